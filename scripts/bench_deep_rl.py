@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""Benchmark the numpy DQN agent: wall time per online step (act + observe incl. updates).
+
+    /tmp/probe_venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64]
+
+Prints us/step for the tunnel-sized (33 actions) and crawler-sized (4 actions) agents, split
+into act and observe, with learning on (after warm-up) and the breakdown of one update.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src" / "kac_controller"))
+
+import numpy as np  # noqa: E402
+
+from kac_controller.deep_rl import CRAWLER_ACTIONS, DQNAgent, DQNConfig, tunnel_actions  # noqa: E402
+from kac_controller.interface import Observation  # noqa: E402
+
+
+def bench(label: str, state_dim: int, actions, cfg: DQNConfig, steps: int) -> None:
+    agent = DQNAgent(state_dim, actions, cfg)
+    rng = np.random.default_rng(1)
+    states = rng.random((steps + cfg.learning_starts + 1, state_dim))
+    rewards = rng.standard_normal(len(states))
+    # warm-up (no updates) so the timed part is all learning steps
+    obs = Observation(states[0])
+    for t in range(cfg.learning_starts):
+        agent.act(obs)
+        obs = Observation(states[t + 1])
+        agent.observe(rewards[t], obs)
+    t_act = t_obs = 0.0
+    pc = time.perf_counter
+    for t in range(cfg.learning_starts, cfg.learning_starts + steps):
+        t0 = pc()
+        agent.act(obs)
+        t1 = pc()
+        obs = Observation(states[t + 1])
+        agent.observe(rewards[t], obs)
+        t2 = pc()
+        t_act += t1 - t0
+        t_obs += t2 - t1
+    n = steps
+    # one update in isolation
+    reps = 500
+    t0 = pc()
+    for _ in range(reps):
+        agent._update()
+    t_upd = (pc() - t0) / reps
+    print(f"{label:<34s} act {1e6 * t_act / n:7.1f} us  observe {1e6 * t_obs / n:7.1f} us  "
+          f"total {1e6 * (t_act + t_obs) / n:7.1f} us/step   (one update {1e6 * t_upd:6.1f} us, "
+          f"{agent.q.n_params} params)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    ap.add_argument("--batch", type=int, default=32)
+    args = ap.parse_args()
+    cfg = DQNConfig(hidden=tuple(args.hidden), batch_size=args.batch)
+    print(f"numpy {np.__version__}, OMP/OPENBLAS threads: "
+          f"{os.environ.get('OMP_NUM_THREADS', '-')}/{os.environ.get('OPENBLAS_NUM_THREADS', '-')}, "
+          f"hidden {cfg.hidden}, batch {cfg.batch_size}, updates/step {cfg.updates_per_step}, "
+          f"{args.steps} learning steps")
+    bench("tunnel  (state 3, 33 fan counts)", 3, tunnel_actions(32), cfg, args.steps)
+    bench("crawler (state 2, 4 actions)", 2, CRAWLER_ACTIONS, cfg, args.steps)
+
+
+if __name__ == "__main__":
+    main()

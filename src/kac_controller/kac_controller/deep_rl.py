@@ -1,0 +1,665 @@
+"""General-purpose deep RL baseline in pure numpy: Double DQN for discrete actions.
+
+The agent implements the project's :class:`~kac_controller.interface.Controller` protocol and
+is meant to be given the same online budget (e.g. 5,000 steps) as the kernel actor-critic.
+
+Pieces (each usable and tested on its own):
+
+* :class:`MLP`           fully connected network, tanh or ReLU hidden layers, linear output,
+                         He / Glorot init, manual backprop. All weights live in one flat
+                         vector (the layer matrices are views), so the optimiser, gradient
+                         clipping and target updates are single vector operations.
+* :class:`Adam`          Adam (Kingma & Ba 2015) on a flat parameter vector.
+* :func:`huber`          Huber loss and its derivative.
+* :class:`ReplayBuffer`  preallocated ring buffer of transitions, uniform sampling.
+* :class:`DQNConfig`     frozen, validated hyper-parameters; every numeric field carries
+                         ``metadata={"description", "min", "max"}`` (see
+                         :func:`parameter_specs`, :func:`validate_config`).
+* :class:`DQNAgent`      Double DQN (van Hasselt et al. 2016) with a target network (soft
+                         Polyak or periodic hard update), Huber loss, global-norm gradient
+                         clipping, epsilon-greedy with a linear decay over the online steps,
+                         learning after a warm-up; ``state_dict`` / ``load_state_dict`` so a
+                         restarted agent continues bit-for-bit.
+
+No rclpy, no torch: numpy only.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import MISSING, asdict, dataclass, field, fields
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .interface import Action, Observation, StepInfo
+
+__all__ = [
+    "MLP",
+    "Adam",
+    "huber",
+    "ReplayBuffer",
+    "DQNConfig",
+    "DQNAgent",
+    "validate_config",
+    "parameter_specs",
+    "tunnel_actions",
+    "CRAWLER_ACTIONS",
+]
+
+#: The crawler's four motor-direction pairs (joint 1, joint 2).
+CRAWLER_ACTIONS: tuple[tuple[float, float], ...] = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+
+
+def tunnel_actions(n_max: int = 32, step: int = 1) -> tuple[tuple[float], ...]:
+    """Fan-count action set ``0, step, 2*step, ..., n_max`` (``n_max`` always included).
+
+    ``tunnel_actions()`` gives the 33 counts 0..32; ``tunnel_actions(step=4)`` gives
+    0, 4, ..., 32 (9 actions).
+    """
+    if int(n_max) != n_max or n_max < 1:
+        raise ValueError(f"n_max={n_max!r} is invalid; valid range: integer >= 1")
+    if int(step) != step or not 1 <= step <= n_max:
+        raise ValueError(f"step={step!r} is invalid; valid range: integer in [1, {n_max}]")
+    counts = list(range(0, int(n_max) + 1, int(step)))
+    if counts[-1] != n_max:
+        counts.append(int(n_max))
+    return tuple((float(c),) for c in counts)
+
+
+# ----------------------------------------------------------------------------------------
+# Network
+# ----------------------------------------------------------------------------------------
+class MLP:
+    """Fully connected network ``x -> act(x W1 + b1) -> ... -> x Wn + bn`` (linear output).
+
+    Parameters are stored in one flat float64 vector ``params`` (layer ``i`` has
+    ``W[i]`` of shape ``(sizes[i], sizes[i+1])`` and ``b[i]`` of shape ``(sizes[i+1],)``, both
+    views into ``params``); :meth:`backward` writes into the matching flat ``grad`` vector.
+
+    Init: biases zero; weights He-normal (std ``sqrt(2/fan_in)``) for ReLU, Glorot-uniform
+    (limit ``sqrt(6/(fan_in+fan_out))``) for tanh. The output layer uses Glorot-uniform scaled
+    by ``out_scale`` so initial Q-values are small.
+    """
+
+    ACTIVATIONS = ("relu", "tanh")
+
+    def __init__(self, sizes: Sequence[int], activation: str = "relu",
+                 rng: np.random.Generator | None = None, out_scale: float = 1.0):
+        sizes = tuple(int(s) for s in sizes)
+        if len(sizes) < 2 or any(s < 1 for s in sizes):
+            raise ValueError(f"sizes={sizes!r} is invalid; need >= 2 layer sizes, each >= 1")
+        if activation not in self.ACTIVATIONS:
+            raise ValueError(f"activation={activation!r} is invalid; valid: {self.ACTIVATIONS}")
+        self.sizes = sizes
+        self.activation = activation
+        n = sum(sizes[i] * sizes[i + 1] + sizes[i + 1] for i in range(len(sizes) - 1))
+        self.n_params = n
+        self.params = np.zeros(n)
+        self.grad = np.zeros(n)
+        self.W, self.b = self._views(self.params)
+        self.gW, self.gb = self._views(self.grad)
+        if rng is not None:
+            self.init(rng, out_scale)
+
+    def _views(self, flat: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        Ws, bs, k = [], [], 0
+        for i in range(len(self.sizes) - 1):
+            fi, fo = self.sizes[i], self.sizes[i + 1]
+            Ws.append(flat[k:k + fi * fo].reshape(fi, fo))
+            k += fi * fo
+            bs.append(flat[k:k + fo])
+            k += fo
+        return Ws, bs
+
+    def init(self, rng: np.random.Generator, out_scale: float = 1.0) -> None:
+        """(Re)initialise the weights in place from ``rng``; biases are set to zero."""
+        last = len(self.W) - 1
+        for i, (W, b) in enumerate(zip(self.W, self.b)):
+            fi, fo = W.shape
+            if i == last or self.activation == "tanh":
+                lim = math.sqrt(6.0 / (fi + fo)) * (out_scale if i == last else 1.0)
+                W[...] = rng.uniform(-lim, lim, size=W.shape)
+            else:
+                W[...] = rng.standard_normal(W.shape) * math.sqrt(2.0 / fi)
+            b[...] = 0.0
+
+    def clone(self) -> "MLP":
+        """A copy with its own parameter storage (used for the target network)."""
+        other = MLP(self.sizes, self.activation)
+        other.params[...] = self.params
+        return other
+
+    def forward(self, x: np.ndarray, keep: bool = False):
+        """Output for a batch ``x`` of shape ``(B, sizes[0])``.
+
+        With ``keep=True`` returns ``(out, cache)`` for :meth:`backward`, else just ``out``.
+        """
+        h = x
+        cache = [x]
+        last = len(self.W) - 1
+        relu = self.activation == "relu"
+        for i in range(last + 1):
+            z = h @ self.W[i]
+            z += self.b[i]
+            if i < last:
+                if relu:
+                    np.maximum(z, 0.0, out=z)
+                else:
+                    np.tanh(z, out=z)
+                if keep:
+                    cache.append(z)
+            h = z
+        return (h, cache) if keep else h
+
+    def backward(self, cache: list[np.ndarray], dout: np.ndarray) -> np.ndarray:
+        """Write d(loss)/d(params) into ``self.grad`` given ``dout`` = d(loss)/d(out).
+
+        ``cache`` is from ``forward(x, keep=True)``; returns ``self.grad`` (the flat vector).
+        """
+        relu = self.activation == "relu"
+        d = dout
+        for i in range(len(self.W) - 1, -1, -1):
+            h_in = cache[i]
+            np.matmul(h_in.T, d, out=self.gW[i])
+            np.sum(d, axis=0, out=self.gb[i])
+            if i > 0:
+                d = d @ self.W[i].T
+                if relu:
+                    d *= h_in > 0.0
+                else:
+                    d *= 1.0 - h_in * h_in
+        return self.grad
+
+
+class Adam:
+    """Adam on a flat parameter vector, bias-corrected as in Kingma & Ba (2015), Alg. 1::
+
+        m <- b1 m + (1-b1) g;  v <- b2 v + (1-b2) g^2;  t <- t+1
+        p <- p - lr * (m / (1-b1^t)) / (sqrt(v / (1-b2^t)) + eps)
+    """
+
+    def __init__(self, n: int, lr: float = 1e-3, beta1: float = 0.9, beta2: float = 0.999,
+                 eps: float = 1e-8):
+        self.lr, self.beta1, self.beta2, self.eps = float(lr), float(beta1), float(beta2), float(eps)
+        self.m = np.zeros(n)
+        self.v = np.zeros(n)
+        self.t = 0
+        self._tmp = np.zeros(n)
+        self._tmp2 = np.zeros(n)
+
+    def step(self, params: np.ndarray, grad: np.ndarray) -> None:
+        """Update ``params`` in place from ``grad``."""
+        b1, b2 = self.beta1, self.beta2
+        self.t += 1
+        self.m *= b1
+        self.m += (1.0 - b1) * grad
+        self.v *= b2
+        np.multiply(grad, grad, out=self._tmp)
+        self._tmp *= 1.0 - b2
+        self.v += self._tmp
+        c1 = 1.0 - b1 ** self.t
+        c2 = 1.0 - b2 ** self.t
+        # denominator: sqrt(v / c2) + eps
+        np.multiply(self.v, 1.0 / c2, out=self._tmp)
+        np.sqrt(self._tmp, out=self._tmp)
+        self._tmp += self.eps
+        np.divide(self.m, self._tmp, out=self._tmp2)
+        self._tmp2 *= self.lr / c1
+        params -= self._tmp2
+
+    def state_dict(self) -> dict:
+        return {"m": self.m.copy(), "v": self.v.copy(), "t": int(self.t)}
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        _assign(self.m, d["m"], "adam.m")
+        _assign(self.v, d["v"], "adam.v")
+        self.t = int(d["t"])
+
+
+def huber(x: np.ndarray, delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Elementwise Huber loss of residual ``x`` and its derivative d(loss)/dx.
+
+    loss = x^2 / 2 for |x| <= delta, delta (|x| - delta/2) otherwise; dloss/dx = clip(x, -delta, delta).
+    """
+    x = np.asarray(x, dtype=float)
+    ax = np.abs(x)
+    quad = ax <= delta
+    loss = np.where(quad, 0.5 * x * x, delta * (ax - 0.5 * delta))
+    return loss, np.clip(x, -delta, delta)
+
+
+# ----------------------------------------------------------------------------------------
+# Replay
+# ----------------------------------------------------------------------------------------
+class ReplayBuffer:
+    """Ring buffer of ``(s, a, r, s', done)``; once full the oldest transition is overwritten."""
+
+    def __init__(self, capacity: int, state_dim: int):
+        if capacity < 1:
+            raise ValueError(f"capacity={capacity!r} is invalid; valid range: >= 1")
+        self.capacity = int(capacity)
+        self.state_dim = int(state_dim)
+        self.s = np.zeros((capacity, state_dim))
+        self.s2 = np.zeros((capacity, state_dim))
+        self.a = np.zeros(capacity, dtype=np.int64)
+        self.r = np.zeros(capacity)
+        self.done = np.zeros(capacity)
+        self.pos = 0        # next slot to write
+        self.size = 0       # number of valid transitions
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, s, a: int, r: float, s2, done: bool) -> None:
+        i = self.pos
+        self.s[i] = s
+        self.a[i] = a
+        self.r[i] = r
+        self.s2[i] = s2
+        self.done[i] = float(done)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def ordered_indices(self) -> np.ndarray:
+        """Slot indices of the stored transitions, oldest first."""
+        if self.size < self.capacity:
+            return np.arange(self.size)
+        return (np.arange(self.capacity) + self.pos) % self.capacity
+
+    def sample(self, rng: np.random.Generator, batch: int):
+        """Uniform sample with replacement: ``(s, a, r, s2, done)`` arrays of length ``batch``."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = rng.integers(0, self.size, size=batch)
+        return self.s[idx], self.a[idx], self.r[idx], self.s2[idx], self.done[idx]
+
+    def state_dict(self) -> dict:
+        return {"s": self.s.copy(), "s2": self.s2.copy(), "a": self.a.copy(), "r": self.r.copy(),
+                "done": self.done.copy(), "pos": int(self.pos), "size": int(self.size)}
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        for k in ("s", "s2", "a", "r", "done"):
+            _assign(getattr(self, k), d[k], f"replay.{k}")
+        self.pos, self.size = int(d["pos"]), int(d["size"])
+
+
+def _assign(dst: np.ndarray, src, what: str) -> None:
+    src = np.asarray(src)
+    if src.shape != dst.shape:
+        raise ValueError(f"{what}: shape {src.shape} does not match {dst.shape}")
+    dst[...] = src
+
+
+# ----------------------------------------------------------------------------------------
+# Config
+# ----------------------------------------------------------------------------------------
+def _num(default, description: str, lo, hi, *, integer: bool = False):
+    return field(default=default, metadata={"description": description, "min": lo, "max": hi,
+                                            "integer": integer})
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Hyper-parameters of :class:`DQNAgent` (validated on construction).
+
+    Defaults are chosen for a 5,000-step online budget (see docs/deep_rl.md).
+    Every numeric field has ``metadata`` with ``description``, inclusive ``min`` / ``max`` and
+    ``integer``; :func:`parameter_specs` lists them for e.g. ROS parameter descriptors.
+    """
+
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={
+        "description": "hidden layer widths of the Q-network", "min": 1, "max": 1024,
+        "integer": True, "sequence": True, "min_len": 1, "max_len": 8})
+    activation: str = field(default="relu", metadata={
+        "description": "hidden-layer activation", "choices": ("relu", "tanh")})
+    gamma: float = _num(0.95, "discount factor", 0.0, 0.9999)
+    lr: float = _num(1e-3, "Adam learning rate", 1e-7, 1.0)
+    adam_beta1: float = _num(0.9, "Adam first-moment decay", 0.0, 0.9999)
+    adam_beta2: float = _num(0.999, "Adam second-moment decay", 0.0, 0.999999)
+    adam_eps: float = _num(1e-8, "Adam denominator epsilon", 1e-12, 1.0)
+    batch_size: int = _num(32, "minibatch size per update", 1, 4096, integer=True)
+    replay_capacity: int = _num(5000, "replay ring-buffer capacity [transitions]", 1, 10_000_000,
+                                integer=True)
+    learning_starts: int = _num(250, "warm-up: online steps stored before the first update "
+                                "(also >= batch_size transitions are needed)", 0, 10_000_000,
+                                integer=True)
+    updates_per_step: int = _num(1, "gradient updates per online step once learning", 0, 64,
+                                 integer=True)
+    target_tau: float = _num(0.01, "target update weight: target <- (1-tau) target + tau online; "
+                             "1 = hard copy", 1e-6, 1.0)
+    target_period: int = _num(1, "apply the target update every this many gradient updates "
+                              "(soft: tau 0.01, period 1; periodic hard: tau 1, period e.g. 250)",
+                              1, 1_000_000, integer=True)
+    double: bool = field(default=True, metadata={
+        "description": "Double DQN target (online argmax, target evaluation); False = plain DQN"})
+    huber_delta: float = _num(1.0, "Huber loss threshold (on the scaled reward's TD error)",
+                              1e-6, 1e6)
+    grad_clip_norm: float = _num(10.0, "global L2 gradient-norm clip; 0 disables", 0.0, 1e9)
+    eps_start: float = _num(1.0, "epsilon-greedy: initial exploration rate", 0.0, 1.0)
+    eps_end: float = _num(0.05, "epsilon-greedy: final exploration rate (<= eps_start)", 0.0, 1.0)
+    eps_decay_steps: int = _num(2500, "online steps over which epsilon decays linearly "
+                                "from eps_start to eps_end", 0, 10_000_000, integer=True)
+    eps_eval: float = _num(0.0, "exploration rate when not training (evaluation mode)", 0.0, 1.0)
+    reward_scale: float = _num(1.0, "rewards are multiplied by this before learning", 1e-9, 1e9)
+    out_init_scale: float = _num(0.1, "scale of the output-layer init (small initial Q)",
+                                 1e-6, 10.0)
+    seed: int = _num(0, "seed of the agent's random generator", 0, 2**63 - 1, integer=True)
+
+    def __post_init__(self):
+        # normalise list -> tuple so the dataclass stays hashable / comparable
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        validate_config(self)
+
+
+def _range_error(name: str, value, spec: str) -> ValueError:
+    return ValueError(f"{name}={value!r} is invalid; valid range: {spec}")
+
+
+def _check_number(name: str, value, meta: Mapping[str, Any]) -> None:
+    lo, hi, integer = meta["min"], meta["max"], meta.get("integer", False)
+    kind = "integer" if integer else "number"
+    spec = f"{kind} in [{lo}, {hi}]"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise _range_error(name, value, spec)
+    if integer and not isinstance(value, (int, np.integer)):
+        raise _range_error(name, value, spec)
+    if not math.isfinite(float(value)) or not lo <= value <= hi:
+        raise _range_error(name, value, spec)
+
+
+def validate_config(cfg) -> None:
+    """Check every field of a config dataclass against its metadata; raise ValueError naming
+    the field, the value and the valid range. Also checks cross-field constraints of DQNConfig."""
+    for f in fields(cfg):
+        meta, value = f.metadata, getattr(cfg, f.name)
+        if "choices" in meta:
+            if value not in meta["choices"]:
+                raise _range_error(f.name, value, f"one of {meta['choices']}")
+        elif meta.get("sequence"):
+            spec = (f"{meta['min_len']}..{meta['max_len']} integers, each in "
+                    f"[{meta['min']}, {meta['max']}]")
+            if not isinstance(value, (tuple, list)) or not meta["min_len"] <= len(value) <= meta["max_len"]:
+                raise _range_error(f.name, value, spec)
+            for v in value:
+                try:
+                    _check_number(f.name, v, meta)
+                except ValueError:
+                    raise _range_error(f.name, value, spec) from None
+        elif "min" in meta:
+            _check_number(f.name, value, meta)
+        elif f.type in ("bool", bool):
+            if not isinstance(value, (bool, np.bool_)):
+                raise _range_error(f.name, value, "True or False")
+    if isinstance(cfg, DQNConfig) and cfg.eps_end > cfg.eps_start:
+        raise _range_error("eps_end", cfg.eps_end, f"number in [0.0, eps_start={cfg.eps_start}]")
+    if isinstance(cfg, DQNConfig) and cfg.batch_size > cfg.replay_capacity:
+        raise _range_error("batch_size", cfg.batch_size,
+                           f"integer in [1, replay_capacity={cfg.replay_capacity}]")
+
+
+def parameter_specs(cls=DQNConfig) -> dict[str, dict[str, Any]]:
+    """``{field: {"default", "description", "min"?, "max"?, "integer"?, "choices"?}}``."""
+    out = {}
+    for f in fields(cls):
+        d = dict(f.metadata)
+        d["default"] = f.default if f.default is not MISSING else None
+        out[f.name] = d
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Agent
+# ----------------------------------------------------------------------------------------
+class DQNAgent:
+    """Double DQN controller for a discrete action set.
+
+    ``actions[i]`` is the ``applied`` vector (plant units) of action index ``i``; ``act``
+    returns ``Action(applied=actions[i], sample=[i])``.
+
+    Per online step (``observe``): store the transition, compute the reported TD error of that
+    transition (before any update), then, once ``learning_starts`` steps are stored and the
+    buffer holds ``batch_size`` transitions, do ``updates_per_step`` minibatch updates (Huber
+    loss on ``y - Q(s, a)``, ``y = r + gamma (1 - done) Q_target(s', argmax_a Q(s', a))``,
+    global-norm clip, Adam, target update every ``target_period`` updates).
+
+    StepInfo: ``td_error`` = ``y - Q(s, a)`` of the latest transition under the networks as they
+    were when it arrived (y as in learning: the Double-DQN target, or ``max_a' Q_target`` with
+    ``double=False``), in the scaled reward units; ``value`` = ``max_a Q(s', a)`` under the
+    online network after this step's updates (what the next ``act`` uses); ``learning`` = the
+    agent is in training mode.
+
+    ``observe(..., terminal=True)`` marks ``s'`` as terminal (no bootstrap); the plants here are
+    continuing tasks and never need it.
+    """
+
+    name = "dqn"
+
+    def __init__(self, state_dim: int, actions: Sequence[Sequence[float]] | Sequence[float],
+                 config: DQNConfig | None = None):
+        if int(state_dim) != state_dim or state_dim < 1:
+            raise ValueError(f"state_dim={state_dim!r} is invalid; valid range: integer >= 1")
+        acts = np.array(actions, dtype=float)
+        if acts.ndim == 1:
+            acts = acts[:, None]
+        if acts.ndim != 2 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
+            raise ValueError(f"actions={actions!r} is invalid; need a non-empty list of "
+                             "equal-length finite action vectors")
+        self.config = config if config is not None else DQNConfig()
+        if not isinstance(self.config, DQNConfig):
+            raise ValueError(f"config={config!r} is invalid; expected a DQNConfig")
+        self.state_dim = int(state_dim)
+        self.actions = acts
+        self.actions.setflags(write=False)
+        self.n_actions = acts.shape[0]
+        self.training = True
+        self._seed = int(self.config.seed)
+        self._build(np.random.default_rng(self._seed))
+
+    # -- construction / reset ----------------------------------------------------------
+    def _build(self, rng: np.random.Generator) -> None:
+        c = self.config
+        self.rng = rng
+        self.q = MLP((self.state_dim, *c.hidden, self.n_actions), c.activation, rng,
+                     out_scale=c.out_init_scale)
+        self.q_target = self.q.clone()
+        self.opt = Adam(self.q.n_params, c.lr, c.adam_beta1, c.adam_beta2, c.adam_eps)
+        self.replay = ReplayBuffer(c.replay_capacity, self.state_dim)
+        self.steps = 0               # transitions observed (online steps)
+        self.updates = 0             # gradient updates done
+        self.last_loss = float("nan")
+        self.last_grad_norm = float("nan")
+        self._pending_s: np.ndarray | None = None   # state of the last act (awaiting observe)
+        self._pending_a = -1
+        self._cache_s: np.ndarray | None = None     # state whose online Q-values are cached
+        self._cache_q: np.ndarray | None = None
+        self._dq = np.zeros((c.batch_size, self.n_actions))
+        self._rows = np.arange(c.batch_size)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget everything learned (weights, optimiser, replay, counters).
+
+        With ``seed`` the generator is reseeded (the agent then behaves exactly like a new one
+        built with that seed); without, a fresh init is drawn from the current generator.
+        """
+        if seed is not None:
+            self._seed = int(seed)
+            rng = np.random.default_rng(self._seed)
+        else:
+            rng = self.rng
+        self._build(rng)
+
+    # -- policy --------------------------------------------------------------------------
+    @property
+    def epsilon(self) -> float:
+        """Current exploration rate (linear decay over ``eps_decay_steps`` online steps)."""
+        c = self.config
+        if not self.training:
+            return c.eps_eval
+        if c.eps_decay_steps == 0:
+            return c.eps_end
+        frac = min(1.0, self.steps / c.eps_decay_steps)
+        return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def _state(self, observation: Observation | np.ndarray) -> np.ndarray:
+        s = observation.state if isinstance(observation, Observation) else observation
+        s = np.asarray(s, dtype=float).reshape(-1)
+        if s.shape[0] != self.state_dim:
+            raise ValueError(f"observation state has {s.shape[0]} dims; the agent expects "
+                             f"state_dim={self.state_dim}")
+        return s
+
+    def q_values(self, observation: Observation | np.ndarray) -> np.ndarray:
+        """Online-network Q-values of one state (copy)."""
+        s = self._state(observation)
+        return self.q.forward(s[None, :])[0].copy()
+
+    def _q_cached(self, s: np.ndarray) -> np.ndarray:
+        if self._cache_s is not None and np.array_equal(self._cache_s, s):
+            return self._cache_q
+        q = self.q.forward(s[None, :])[0]
+        self._cache_s, self._cache_q = s.copy(), q
+        return q
+
+    def act(self, observation: Observation) -> Action:
+        s = self._state(observation)
+        if self.rng.random() < self.epsilon:
+            a = int(self.rng.integers(self.n_actions))
+        else:
+            a = int(np.argmax(self._q_cached(s)))
+        self._pending_s, self._pending_a = s.copy(), a
+        return Action(applied=self.actions[a].copy(), sample=np.array([a]))
+
+    def greedy_action(self, observation: Observation | np.ndarray) -> int:
+        return int(np.argmax(self.q_values(observation)))
+
+    # -- learning ------------------------------------------------------------------------
+    def td_target(self, r: np.ndarray, s2: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Learning target ``y`` for a batch (rewards already scaled)."""
+        qt = self.q_target.forward(s2)
+        if self.config.double:
+            a_star = np.argmax(self.q.forward(s2), axis=1)
+            boot = qt[np.arange(len(a_star)), a_star]
+        else:
+            boot = qt.max(axis=1)
+        return r + self.config.gamma * (1.0 - done) * boot
+
+    def observe(self, reward: float, next_observation: Observation,
+                terminal: bool = False) -> StepInfo:
+        if self._pending_s is None:
+            raise RuntimeError("observe() called before act()")
+        t0 = time.perf_counter()
+        c = self.config
+        s, a = self._pending_s, self._pending_a
+        s2 = self._state(next_observation)
+        r = float(reward) * c.reward_scale
+        if not math.isfinite(r):
+            raise ValueError(f"reward={reward!r} is invalid; must be finite")
+        done = 1.0 if terminal else 0.0
+        # TD error of this transition before learning from it
+        y = self.td_target(np.array([r]), s2[None, :], np.array([done]))[0]
+        td = float(y - self._q_cached(s)[a])
+        self.replay.add(s, a, r, s2, terminal)
+        self.steps += 1
+        self._pending_s, self._pending_a = None, -1
+        if (self.training and self.steps >= c.learning_starts
+                and len(self.replay) >= c.batch_size):
+            for _ in range(c.updates_per_step):
+                self._update()
+        value = float(np.max(self._q_cached(s2)))
+        return StepInfo(td_error=td, value=value,
+                        critic_solve_time_s=time.perf_counter() - t0,
+                        window_fill=len(self.replay), window_size=self.replay.capacity,
+                        learning=self.training)
+
+    def _update(self) -> None:
+        c = self.config
+        s, a, r, s2, done = self.replay.sample(self.rng, c.batch_size)
+        y = self.td_target(r, s2, done)
+        q, cache = self.q.forward(s, keep=True)
+        rows = self._rows
+        err = q[rows, a] - y                                   # d(0.5 err^2)/dq = err
+        np.clip(err, -c.huber_delta, c.huber_delta, out=err)   # Huber derivative
+        dq = self._dq
+        dq.fill(0.0)
+        dq[rows, a] = err / c.batch_size                       # mean over the batch
+        g = self.q.backward(cache, dq)
+        gn = float(np.sqrt(g @ g))
+        if c.grad_clip_norm > 0.0 and gn > c.grad_clip_norm:
+            g *= c.grad_clip_norm / gn
+        self.opt.step(self.q.params, g)
+        self.updates += 1
+        if self.updates % c.target_period == 0:
+            self.update_target(c.target_tau)
+        self._cache_s = None
+        self.last_grad_norm = gn
+
+    def update_target(self, tau: float) -> None:
+        """``target <- (1 - tau) target + tau online``."""
+        if tau >= 1.0:
+            self.q_target.params[...] = self.q.params
+        else:
+            self.q_target.params *= 1.0 - tau
+            self.q_target.params += tau * self.q.params
+
+    def loss(self, s, a, r, s2, done) -> float:
+        """Mean Huber loss of a batch under the current networks (diagnostics / tests)."""
+        y = self.td_target(np.asarray(r, float), np.asarray(s2, float), np.asarray(done, float))
+        q = self.q.forward(np.asarray(s, float))
+        l, _ = huber(q[np.arange(len(y)), np.asarray(a)] - y, self.config.huber_delta)
+        return float(np.mean(l))
+
+    # -- evaluation mode -----------------------------------------------------------------
+    def train(self, mode: bool = True) -> "DQNAgent":
+        """Training mode (epsilon schedule, updates) or, with ``mode=False``, evaluation mode
+        (``eps_eval`` exploration, no updates; transitions are still stored)."""
+        self.training = bool(mode)
+        return self
+
+    def eval(self) -> "DQNAgent":
+        return self.train(False)
+
+    # -- persistence ---------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue identically: config, actions, weights, target,
+        Adam moments, replay buffer, RNG state, counters, pending transition."""
+        return {
+            "config": asdict(self.config),
+            "state_dim": self.state_dim,
+            "actions": self.actions.copy(),
+            "q": self.q.params.copy(),
+            "q_target": self.q_target.params.copy(),
+            "adam": self.opt.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": copy.deepcopy(self.rng.bit_generator.state),
+            "seed": self._seed,
+            "steps": self.steps,
+            "updates": self.updates,
+            "training": self.training,
+            "pending_s": None if self._pending_s is None else self._pending_s.copy(),
+            "pending_a": self._pending_a,
+        }
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        """Restore from :meth:`state_dict`. The config, state_dim and actions must match."""
+        cfg = DQNConfig(**{k: (tuple(v) if k == "hidden" else v) for k, v in d["config"].items()})
+        if cfg != self.config:
+            raise ValueError(f"config in state dict {cfg} does not match the agent's {self.config}")
+        if int(d["state_dim"]) != self.state_dim or not np.array_equal(d["actions"], self.actions):
+            raise ValueError("state_dim/actions in state dict do not match the agent's")
+        _assign(self.q.params, d["q"], "q")
+        _assign(self.q_target.params, d["q_target"], "q_target")
+        self.opt.load_state_dict(d["adam"])
+        self.replay.load_state_dict(d["replay"])
+        bg = getattr(np.random, d["rng"]["bit_generator"])()
+        bg.state = copy.deepcopy(d["rng"])
+        self.rng = np.random.Generator(bg)
+        self._seed = int(d["seed"])
+        self.steps, self.updates = int(d["steps"]), int(d["updates"])
+        self.training = bool(d["training"])
+        ps = d["pending_s"]
+        self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
+        self._pending_a = int(d["pending_a"])
+        self._cache_s = self._cache_q = None
