@@ -1,0 +1,88 @@
+"""Helpers for tests that start real ROS 2 nodes (rclpy + Fast DDS) in separate processes.
+
+The test command (scripts/test.sh) sources scripts/env.sh first, so os.environ already holds the
+venv, the built workspace and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. Every helper here gives
+each test its own ROS_DOMAIN_ID so tests, parallel runs and a developer's shell never cross-talk.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NODES = Path(__file__).resolve().parent / "ros_nodes"
+
+# Domain IDs 101..199 for tests (0..99 are left to shells, see scripts/env.sh); the start
+# depends on the pytest process so two concurrent test runs are unlikely to collide.
+_domains = itertools.count(os.getpid() % 50)
+
+
+def require_ros():
+    """Skip-free guard: a missing ROS environment is a setup failure, never a silent skip."""
+    try:
+        import rclpy  # noqa: F401
+        import kac_msgs  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - only on a broken setup
+        pytest.fail(f"ROS 2 environment missing ({exc}); run the tests via scripts/test.sh")
+
+
+def new_domain_id() -> int:
+    return 101 + (next(_domains) % 99)
+
+
+def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra)
+    return env
+
+
+def ros2_command() -> list[str]:
+    """The `ros2` on PATH (a real ros2cli or the project's stand-in from scripts/env.sh)."""
+    exe = shutil.which("ros2")
+    if exe is None:
+        pytest.fail("no `ros2` on PATH: run the tests via scripts/test.sh")
+    return [exe]
+
+
+def spawn(cmd: list[str], domain_id: int, **extra: str) -> subprocess.Popen:
+    return subprocess.Popen(cmd, env=ros_env(domain_id, **extra), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def spawn_python(script: str | Path, args: list[str], domain_id: int, **extra: str) -> subprocess.Popen:
+    return spawn([sys.executable, str(script), *args], domain_id, **extra)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> str:
+    """Ctrl-C the process, wait for it, return everything it printed."""
+    if proc.poll() is None:
+        proc.send_signal(2)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    out = proc.stdout.read() if proc.stdout else ""
+    return out
+
+
+def wait_for(predicate, timeout: float, spin=None, what: str = "condition") -> None:
+    """Spin (if given) until predicate() is true or fail after timeout wall seconds."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.01)
