@@ -104,7 +104,7 @@ def test_td_target_matches_explicit_formula_on_fixed_batch(double):
     else:
         boot = qt.max(axis=1)
     expect = r + 0.9 * (1 - done) * boot
-    np.testing.assert_allclose(agent.td_target(r, s2, done), expect, rtol=1e-12)
+    np.testing.assert_allclose(agent.td_target(r, s2, 0.9 * (1 - done)), expect, rtol=1e-12)
     if double:   # the two targets really differ here
         assert not np.allclose(expect, r + 0.9 * (1 - done) * qt.max(axis=1))
 
@@ -144,13 +144,14 @@ def test_one_update_equals_explicit_huber_gradient_adam_step():
     # the update drew the batch from the generator right after act's draws
     idx = rng_act.integers(0, 10, size=cfg.batch_size)
     buf = agent.replay
-    s, a, r, s2, d = buf.s[idx], buf.a[idx], buf.r[idx], buf.s2[idx], buf.done[idx]
+    s, a, r, s2, d = buf.s[idx], buf.a[idx], buf.r[idx], buf.s2[idx], buf.disc[idx]
     net = DQNAgent(2, CRAWLER_ACTIONS, cfg).q                 # a scratch net with p0
     net.params[...] = p0
     tgt = DQNAgent(2, CRAWLER_ACTIONS, cfg).q
     tgt.params[...] = t0
     qo2 = explicit_q(net.W, net.b, s2)
-    y = r + cfg.gamma * (1 - d) * explicit_q(tgt.W, tgt.b, s2)[np.arange(8), qo2.argmax(1)]
+    assert np.all(d == cfg.gamma)                          # one-step, no terminals
+    y = r + d * explicit_q(tgt.W, tgt.b, s2)[np.arange(8), qo2.argmax(1)]
 
     def loss(p):
         net.params[...] = p
@@ -322,3 +323,52 @@ def test_load_state_dict_rejects_mismatch():
         DQNAgent(2, CRAWLER_ACTIONS, small_cfg(gamma=0.5)).load_state_dict(d)
     with pytest.raises(ValueError, match="actions"):
         DQNAgent(2, CRAWLER_ACTIONS[::-1], small_cfg()).load_state_dict(d)
+
+
+# -- n-step returns and terminals ----------------------------------------------------------
+def _feed(agent, states, rewards, terminal_at=None):
+    for t, r in enumerate(rewards):
+        agent.act(Observation(states[t]))
+        agent.observe(r, Observation(states[t + 1]), terminal=(t == terminal_at))
+
+
+def test_one_step_transitions_stored_verbatim():
+    agent = DQNAgent(1, [[0.0], [1.0]], small_cfg(gamma=0.8, reward_scale=0.5))
+    states = np.arange(6.0)[:, None] / 10
+    _feed(agent, states, [1.0, 2.0, 3.0, 4.0, 5.0], terminal_at=2)
+    buf = agent.replay
+    np.testing.assert_allclose(buf.r[:5], [0.5, 1.0, 1.5, 2.0, 2.5])
+    np.testing.assert_allclose(buf.s2[:5, 0], states[1:, 0])
+    np.testing.assert_allclose(buf.disc[:5], [0.8, 0.8, 0.0, 0.8, 0.8])
+
+
+def test_n_step_returns_match_explicit_sums():
+    g, n = 0.9, 3
+    agent = DQNAgent(1, [[0.0], [1.0]], small_cfg(gamma=g, n_step=n))
+    states = np.arange(10.0)[:, None] / 10
+    rewards = [1.0, -2.0, 0.5, 3.0, 0.0, 1.5, -1.0]       # terminal after t = 5; t = 6 starts anew
+    _feed(agent, states, rewards[:6], terminal_at=5)
+    buf = agent.replay
+    # t=0..3 get full 3-step returns; t=3's ends in the terminal s_6 and t=4, 5 are flushed
+    # by it: those three have disc 0
+    R = [sum(g ** k * rewards[t + k] for k in range(n)) for t in range(4)]
+    R += [rewards[4] + g * rewards[5], rewards[5]]
+    assert len(buf) == 6
+    np.testing.assert_allclose(buf.r[:6], R, rtol=1e-12)
+    np.testing.assert_allclose(buf.s[:6, 0], states[:6, 0])
+    np.testing.assert_allclose(buf.s2[:6, 0], [states[3, 0], states[4, 0], states[5, 0],
+                                               states[6, 0], states[6, 0], states[6, 0]])
+    np.testing.assert_allclose(buf.disc[:6], [g ** 3] * 3 + [0.0, 0.0, 0.0])
+    assert agent._nq == []
+    _feed(agent, states[6:], [1.0, 1.0])                  # only queued, not yet n steps
+    assert len(buf) == 6 and len(agent._nq) == 2
+
+
+def test_n_step_state_dict_roundtrip_keeps_queue():
+    cfg = small_cfg(n_step=4, seed=2)
+    a, b = DQNAgent(2, CRAWLER_ACTIONS, cfg), DQNAgent(2, CRAWLER_ACTIONS, cfg)
+    random_run(a, 42)
+    b.load_state_dict(pickle.loads(pickle.dumps(a.state_dict())))
+    assert len(b._nq) == 3
+    assert random_run(a, 60, seed=8)[0] == random_run(b, 60, seed=8)[0]
+    np.testing.assert_array_equal(a.replay.r, b.replay.r)

@@ -107,7 +107,7 @@ def test_huber_value_and_gradient():
 def test_replay_ring_buffer_overwrites_oldest_first():
     buf = ReplayBuffer(4, 2)
     for i in range(6):
-        buf.add([i, -i], i % 3, float(i), [i + 1, -i - 1], i == 5)
+        buf.add([i, -i], i % 3, float(i), [i + 1, -i - 1], 0.0 if i == 5 else 0.9)
     assert len(buf) == 4 and buf.pos == 2
     # slots: 0 <- 4, 1 <- 5, 2 <- 2, 3 <- 3
     np.testing.assert_array_equal(buf.r, [4.0, 5.0, 2.0, 3.0])
@@ -116,15 +116,15 @@ def test_replay_ring_buffer_overwrites_oldest_first():
     np.testing.assert_array_equal(buf.s[order][:, 0], [2, 3, 4, 5])
     np.testing.assert_array_equal(buf.s2[order][:, 1], [-3, -4, -5, -6])
     np.testing.assert_array_equal(buf.a[order], [2, 0, 1, 2])
-    np.testing.assert_array_equal(buf.done[order], [0, 0, 0, 1])
-    buf.add([9, 9], 0, 9.0, [9, 9], False)
+    np.testing.assert_array_equal(buf.disc[order], [0.9, 0.9, 0.9, 0.0])
+    buf.add([9, 9], 0, 9.0, [9, 9], 0.9)
     np.testing.assert_array_equal(buf.r[buf.ordered_indices()], [3.0, 4.0, 5.0, 9.0])
 
 
 def test_replay_samples_only_stored_transitions():
     buf = ReplayBuffer(100, 1)
     for i in range(7):
-        buf.add([i], 0, float(i), [i], False)
+        buf.add([i], 0, float(i), [i], 0.9)
     rng = np.random.default_rng(0)
     s, a, r, s2, d = buf.sample(rng, 1000)
     assert set(r.tolist()) == set(float(i) for i in range(7))

@@ -234,7 +234,12 @@ def huber(x: np.ndarray, delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
 # Replay
 # ----------------------------------------------------------------------------------------
 class ReplayBuffer:
-    """Ring buffer of ``(s, a, r, s', done)``; once full the oldest transition is overwritten."""
+    """Ring buffer of ``(s, a, R, s', disc)``; once full the oldest transition is overwritten.
+
+    ``R`` is the (possibly n-step) return and ``disc`` the discount applied to the bootstrap
+    value of ``s'`` (``gamma**n``, or 0 if the transition ended in a terminal state), so the
+    learning target is ``R + disc * Q_target(s', .)``.
+    """
 
     def __init__(self, capacity: int, state_dim: int):
         if capacity < 1:
@@ -245,20 +250,20 @@ class ReplayBuffer:
         self.s2 = np.zeros((capacity, state_dim))
         self.a = np.zeros(capacity, dtype=np.int64)
         self.r = np.zeros(capacity)
-        self.done = np.zeros(capacity)
+        self.disc = np.zeros(capacity)
         self.pos = 0        # next slot to write
         self.size = 0       # number of valid transitions
 
     def __len__(self) -> int:
         return self.size
 
-    def add(self, s, a: int, r: float, s2, done: bool) -> None:
+    def add(self, s, a: int, r: float, s2, disc: float) -> None:
         i = self.pos
         self.s[i] = s
         self.a[i] = a
         self.r[i] = r
         self.s2[i] = s2
-        self.done[i] = float(done)
+        self.disc[i] = float(disc)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -269,18 +274,18 @@ class ReplayBuffer:
         return (np.arange(self.capacity) + self.pos) % self.capacity
 
     def sample(self, rng: np.random.Generator, batch: int):
-        """Uniform sample with replacement: ``(s, a, r, s2, done)`` arrays of length ``batch``."""
+        """Uniform sample with replacement: ``(s, a, r, s2, disc)`` arrays of length ``batch``."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, size=batch)
-        return self.s[idx], self.a[idx], self.r[idx], self.s2[idx], self.done[idx]
+        return self.s[idx], self.a[idx], self.r[idx], self.s2[idx], self.disc[idx]
 
     def state_dict(self) -> dict:
         return {"s": self.s.copy(), "s2": self.s2.copy(), "a": self.a.copy(), "r": self.r.copy(),
-                "done": self.done.copy(), "pos": int(self.pos), "size": int(self.size)}
+                "disc": self.disc.copy(), "pos": int(self.pos), "size": int(self.size)}
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
-        for k in ("s", "s2", "a", "r", "done"):
+        for k in ("s", "s2", "a", "r", "disc"):
             _assign(getattr(self, k), d[k], f"replay.{k}")
         self.pos, self.size = int(d["pos"]), int(d["size"])
 
@@ -332,6 +337,9 @@ class DQNConfig:
     target_period: int = _num(1, "apply the target update every this many gradient updates "
                               "(soft: tau 0.01, period 1; periodic hard: tau 1, period e.g. 250)",
                               1, 1_000_000, integer=True)
+    n_step: int = _num(1, "n-step return length of the stored transitions (1 = standard "
+                       "one-step DQN; 3-5 helps with the tunnel's lagged CO response)", 1, 50,
+                       integer=True)
     double: bool = field(default=True, metadata={
         "description": "Double DQN target (online argmax, target evaluation); False = plain DQN"})
     huber_delta: float = _num(1.0, "Huber loss threshold (on the scaled reward's TD error)",
@@ -419,15 +427,17 @@ class DQNAgent:
     ``actions[i]`` is the ``applied`` vector (plant units) of action index ``i``; ``act``
     returns ``Action(applied=actions[i], sample=[i])``.
 
-    Per online step (``observe``): store the transition, compute the reported TD error of that
-    transition (before any update), then, once ``learning_starts`` steps are stored and the
+    Per online step (``observe``): compute the reported TD error of the transition (before any
+    update), store it (as an n-step transition once ``n_step`` steps are queued), then, once ``learning_starts`` steps are stored and the
     buffer holds ``batch_size`` transitions, do ``updates_per_step`` minibatch updates (Huber
-    loss on ``y - Q(s, a)``, ``y = r + gamma (1 - done) Q_target(s', argmax_a Q(s', a))``,
+    loss on ``y - Q(s, a)``, ``y = R + gamma^n Q_target(s', argmax_a Q(s', a))`` (no bootstrap
+    after a terminal),
     global-norm clip, Adam, target update every ``target_period`` updates).
 
-    StepInfo: ``td_error`` = ``y - Q(s, a)`` of the latest transition under the networks as they
-    were when it arrived (y as in learning: the Double-DQN target, or ``max_a' Q_target`` with
-    ``double=False``), in the scaled reward units; ``value`` = ``max_a Q(s', a)`` under the
+    StepInfo: ``td_error`` = the one-step ``r + gamma boot(s') - Q(s, a)`` of the latest
+    transition under the networks as they were when it arrived (``boot`` as in learning: the
+    Double-DQN ``Q_target(s', argmax Q(s', .))``, or ``max_a' Q_target(s', a')`` with
+    ``double=False``), in scaled reward units, whatever ``n_step`` is; ``value`` = ``max_a Q(s', a)`` under the
     online network after this step's updates (what the next ``act`` uses); ``learning`` = the
     agent is in training mode.
 
@@ -475,6 +485,7 @@ class DQNAgent:
         self._pending_a = -1
         self._cache_s: np.ndarray | None = None     # state whose online Q-values are cached
         self._cache_q: np.ndarray | None = None
+        self._nq: list[tuple[np.ndarray, int, float]] = []   # n-step queue (s, a, r)
         self._dq = np.zeros((c.batch_size, self.n_actions))
         self._rows = np.arange(c.batch_size)
 
@@ -536,15 +547,17 @@ class DQNAgent:
         return int(np.argmax(self.q_values(observation)))
 
     # -- learning ------------------------------------------------------------------------
-    def td_target(self, r: np.ndarray, s2: np.ndarray, done: np.ndarray) -> np.ndarray:
-        """Learning target ``y`` for a batch (rewards already scaled)."""
+    def td_target(self, r: np.ndarray, s2: np.ndarray, disc: np.ndarray) -> np.ndarray:
+        """Learning target ``y = r + disc * boot(s2)`` for a batch (rewards already scaled;
+        ``disc`` = ``gamma**n``, 0 for terminal ``s2``); ``boot`` is
+        ``Q_target(s2, argmax_a Q(s2, a))`` (Double DQN) or ``max_a Q_target(s2, a)``."""
         qt = self.q_target.forward(s2)
         if self.config.double:
             a_star = np.argmax(self.q.forward(s2), axis=1)
             boot = qt[np.arange(len(a_star)), a_star]
         else:
             boot = qt.max(axis=1)
-        return r + self.config.gamma * (1.0 - done) * boot
+        return r + disc * boot
 
     def observe(self, reward: float, next_observation: Observation,
                 terminal: bool = False) -> StepInfo:
@@ -557,11 +570,10 @@ class DQNAgent:
         r = float(reward) * c.reward_scale
         if not math.isfinite(r):
             raise ValueError(f"reward={reward!r} is invalid; must be finite")
-        done = 1.0 if terminal else 0.0
-        # TD error of this transition before learning from it
-        y = self.td_target(np.array([r]), s2[None, :], np.array([done]))[0]
+        # one-step TD error of this transition before learning from it
+        y = self.td_target(np.array([r]), s2[None, :], np.array([0.0 if terminal else c.gamma]))[0]
         td = float(y - self._q_cached(s)[a])
-        self.replay.add(s, a, r, s2, terminal)
+        self._store(s, a, r, s2, terminal)
         self.steps += 1
         self._pending_s, self._pending_a = None, -1
         if (self.training and self.steps >= c.learning_starts
@@ -574,10 +586,30 @@ class DQNAgent:
                         window_fill=len(self.replay), window_size=self.replay.capacity,
                         learning=self.training)
 
+    def _store(self, s: np.ndarray, a: int, r: float, s2: np.ndarray, terminal: bool) -> None:
+        """Push into replay via the n-step queue: once n steps are queued, store
+        ``(s_t, a_t, sum_k gamma^k r_{t+k}, s_{t+n}, gamma^n)``; a terminal flushes the queue
+        with disc 0."""
+        c = self.config
+        q = self._nq
+        q.append((s, a, r))
+        if terminal:
+            while q:
+                R = sum(c.gamma ** k * rk for k, (_, _, rk) in enumerate(q))
+                self.replay.add(q[0][0], q[0][1], R, s2, 0.0)
+                q.pop(0)
+        elif len(q) == c.n_step:
+            if c.n_step == 1:
+                R = r
+            else:
+                R = sum(c.gamma ** k * rk for k, (_, _, rk) in enumerate(q))
+            self.replay.add(q[0][0], q[0][1], R, s2, c.gamma ** c.n_step)
+            q.pop(0)
+
     def _update(self) -> None:
         c = self.config
-        s, a, r, s2, done = self.replay.sample(self.rng, c.batch_size)
-        y = self.td_target(r, s2, done)
+        s, a, r, s2, disc = self.replay.sample(self.rng, c.batch_size)
+        y = self.td_target(r, s2, disc)
         q, cache = self.q.forward(s, keep=True)
         rows = self._rows
         err = q[rows, a] - y                                   # d(0.5 err^2)/dq = err
@@ -604,9 +636,9 @@ class DQNAgent:
             self.q_target.params *= 1.0 - tau
             self.q_target.params += tau * self.q.params
 
-    def loss(self, s, a, r, s2, done) -> float:
+    def loss(self, s, a, r, s2, disc) -> float:
         """Mean Huber loss of a batch under the current networks (diagnostics / tests)."""
-        y = self.td_target(np.asarray(r, float), np.asarray(s2, float), np.asarray(done, float))
+        y = self.td_target(np.asarray(r, float), np.asarray(s2, float), np.asarray(disc, float))
         q = self.q.forward(np.asarray(s, float))
         l, _ = huber(q[np.arange(len(y)), np.asarray(a)] - y, self.config.huber_delta)
         return float(np.mean(l))
@@ -640,6 +672,7 @@ class DQNAgent:
             "training": self.training,
             "pending_s": None if self._pending_s is None else self._pending_s.copy(),
             "pending_a": self._pending_a,
+            "nstep_queue": [(s.copy(), int(a), float(r)) for s, a, r in self._nq],
         }
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
@@ -662,4 +695,6 @@ class DQNAgent:
         ps = d["pending_s"]
         self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
         self._pending_a = int(d["pending_a"])
+        self._nq = [(np.asarray(s, dtype=float).copy(), int(a), float(r))
+                    for s, a, r in d["nstep_queue"]]
         self._cache_s = self._cache_q = None
