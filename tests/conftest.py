@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("kac_controller", "tunnel_sim", "crawler_sim"):
-    path = str(ROOT / "src" / pkg)
+for path in [ROOT / "src" / pkg for pkg in ("kac_controller", "tunnel_sim", "crawler_sim")] + [ROOT / "scripts"]:
+    path = str(path)
     if path not in sys.path:
         sys.path.insert(0, path)
 

@@ -1,0 +1,196 @@
+"""The recorder process: subscribes to topics as raw CDR bytes and writes MCAP bags (rosbag2 layout).
+
+    python -m kac_tools.recorder --topic /tunnel/state=kac_msgs/msg/TunnelState ... [--discover]
+
+It subscribes at start (so nothing published after its subscriptions match is missed) and writes
+into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
+
+    open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
+    close                          -> "closed COUNT"          (messages written in that bag)
+    quit                           -> closes the open bag and exits
+    (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
+
+Messages arriving while no bag is open are counted as ``dropped`` and reported at close. Each
+message is stamped with the sim time from its header (its first field; /clock likewise), read
+from the CDR bytes without decoding; messages without one get the node's (sim) clock.
+``--discover`` also records any other topic that appears (e.g. /rosout), like `ros2 bag record -a`.
+SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import signal
+import sys
+import threading
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+import importlib  # noqa: E402
+
+from kac_tools.bag import BagWriter, header_stamp_ns, qos_yaml  # noqa: E402
+
+HIDDEN = ("/parameter_events",)
+
+
+def _message_class(type_name: str):
+    """'pkg/msg/Type' -> the generated Python class (rosidl_runtime_py is not on PyPI)."""
+    try:
+        pkg, kind, name = type_name.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (AttributeError, ModuleNotFoundError, ValueError) as exc:
+        raise SystemExit(f"recorder: unknown message type {type_name!r}: {exc}")
+
+
+class Recorder(Node):
+    def __init__(self, topics: dict[str, str], discover: bool):
+        super().__init__("kac_recorder")
+        self._lock = threading.Lock()
+        self._bag: BagWriter | None = None
+        self._types: dict[str, str] = {}
+        self._subs = []
+        self.dropped = 0
+        self.counts: dict[str, int] = {}
+        for topic, type_name in topics.items():
+            self._subscribe(topic, type_name)
+        if discover:
+            self.create_timer(0.2, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _subscribe(self, topic: str, type_name: str, reliable: bool = True, transient: bool = False):
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+        self._types[topic] = type_name
+        self._subs.append(self.create_subscription(
+            _message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True))
+
+    def _discover(self):
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._types or topic in HIDDEN or not types:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos) if infos else True
+            transient = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            self._subscribe(topic, types[0], reliable, transient)
+
+    def _on_message(self, topic: str, data: bytes):
+        stamp = header_stamp_ns(data) if self._has_stamp(topic) else None
+        if stamp is None:
+            stamp = self.get_clock().now().nanoseconds
+        with self._lock:
+            if self._bag is None:
+                self.dropped += 1
+                return
+            if topic not in self.counts:
+                self._bag.add_topic(topic, self._types[topic], qos_yaml())
+                self.counts[topic] = 0
+            self._bag.write(topic, data, stamp)
+            self.counts[topic] += 1
+
+    def _has_stamp(self, topic: str) -> bool:
+        t = self._types[topic]
+        return t.startswith("kac_msgs/") or t == "rosgraph_msgs/msg/Clock"
+
+    # control (called from the stdin thread)
+    def open(self, bag_dir: str, custom: dict[str, str]) -> None:
+        with self._lock:
+            if self._bag is not None:
+                raise RuntimeError("a bag is already open")
+            self._bag = BagWriter(bag_dir, custom_data=custom)
+            self.counts = {}
+            self.dropped = 0
+            # declare every known topic up front so empty topics still appear in the metadata
+            for topic, type_name in self._types.items():
+                self._bag.add_topic(topic, type_name, qos_yaml())
+                self.counts[topic] = 0
+
+    def close(self) -> int:
+        with self._lock:
+            if self._bag is None:
+                return 0
+            count = self._bag.message_count
+            self._bag.close()
+            self._bag = None
+            return count
+
+    def progress(self) -> str:
+        with self._lock:
+            return " ".join(f"{t}={c}" for t, c in sorted(self.counts.items()))
+
+
+def _control_loop(rec: Recorder, stop: threading.Event) -> None:
+    def say(line: str) -> None:
+        print(line, flush=True)
+
+    for raw in sys.stdin:
+        words = shlex.split(raw)
+        if not words:
+            continue
+        try:
+            if words[0] == "open" and len(words) >= 2:
+                custom = dict(w.split("=", 1) for w in words[2:])
+                rec.open(words[1], custom)
+                say(f"opened {words[1]}")
+            elif words[0] == "close":
+                dropped = rec.dropped
+                say(f"closed {rec.close()} dropped={dropped}")
+            elif words[0] == "progress":
+                say(f"progress {rec.progress()}")
+            elif words[0] == "quit":
+                break
+            else:
+                say(f"error unknown command {raw.strip()!r}")
+        except Exception as exc:  # noqa: BLE001 - report, keep recording
+            say(f"error {type(exc).__name__}: {exc}")
+    stop.set()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--topic", action="append", default=[], metavar="TOPIC=TYPE",
+                        help="topic to record and its type, e.g. /tunnel/state=kac_msgs/msg/TunnelState")
+    parser.add_argument("--discover", action="store_true", help="also record topics that appear later")
+    parser.add_argument("--open", metavar="BAG_DIR", help="open this bag at start (no stdin control needed)")
+    args = parser.parse_args(argv)
+    topics = {}
+    for item in args.topic:
+        if "=" not in item:
+            parser.error(f"--topic {item!r}: expected TOPIC=TYPE")
+        topic, type_name = item.split("=", 1)
+        topics[topic] = type_name
+
+    rclpy.init(args=["--ros-args", "-p", "use_sim_time:=true"])
+    rec = Recorder(topics, args.discover)
+    if args.open:
+        rec.open(args.open, {})
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    threading.Thread(target=_control_loop, args=(rec, stop), daemon=True).start()
+    print("ready", flush=True)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor()
+    executor.add_node(rec)
+    last = time.monotonic()
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last > 0.5 and rec._bag is not None:
+                last = time.monotonic()
+                print(f"progress {rec.progress()}", flush=True)
+    finally:
+        count = rec.close()
+        rec.destroy_node()
+        rclpy.try_shutdown()
+    print(f"stopped {count}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

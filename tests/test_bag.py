@@ -1,0 +1,158 @@
+"""MCAP bags in the rosbag2 layout: written from raw CDR bytes, read back by an independent
+reader (mcap_ros2), metadata consistent, readable after the writer was killed, and recorded by
+the recorder process from real DDS traffic."""
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from ros_helpers import ROOT, new_domain_id, require_ros, ros_env, wait_for
+
+require_ros()
+
+import rclpy  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from kac_msgs.msg import JetFanCommand, TunnelState  # noqa: E402
+from kac_tools.bag import BagWriter, MessageDefinitions, header_stamp_ns, read_bag  # noqa: E402
+
+
+def _state(step):
+    msg = TunnelState(episode=3, step=step, plant_time=60.0 * step, co=[0.5 * step, 1.0, 2.0],
+                      cell_position=[25.0, 75.0, 125.0], co_peak=24.0 + step / 100.0,
+                      vehicle_class=["car", "bus", "truck"], vehicle_count=[step % 7, 1, 2],
+                      jet_fans_running=step % 33, energy=7.5)
+    msg.header.stamp.sec = 1000 + step
+    msg.header.stamp.nanosec = 250_000_000
+    return msg
+
+
+def _write_bag(bag_dir, steps, chunk_size=256 * 1024):
+    with BagWriter(bag_dir, chunk_size=chunk_size, custom_data={"seed": "7"}) as bag:
+        bag.add_topic("/tunnel/state", "kac_msgs/msg/TunnelState")
+        bag.add_topic("/tunnel/jet_fan_command", "kac_msgs/msg/JetFanCommand")
+        bag.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+        for step in range(steps):
+            state = _state(step)
+            stamp = (1000 + step) * 10**9
+            bag.write("/clock", serialize_message(Clock(clock=state.header.stamp)), stamp)
+            data = serialize_message(state)
+            bag.write("/tunnel/state", data, header_stamp_ns(data))
+            cmd = JetFanCommand(step=step, fan_count=float(step % 33))
+            cmd.header.stamp = state.header.stamp
+            data = serialize_message(cmd)
+            bag.write("/tunnel/jet_fan_command", data, header_stamp_ns(data))
+
+
+def test_header_stamp_read_from_cdr_bytes():
+    msg = _state(42)
+    assert header_stamp_ns(serialize_message(msg)) == (1042 * 10**9 + 250_000_000)
+    assert header_stamp_ns(serialize_message(Clock(clock=msg.header.stamp))) == 1042 * 10**9 + 250_000_000
+
+
+def test_schema_contains_every_dependency_once():
+    text = MessageDefinitions().schema("kac_msgs/msg/TunnelState")
+    assert text.count("MSG: std_msgs/Header") == 1
+    assert text.count("MSG: builtin_interfaces/Time") == 1
+    assert text.index("MSG: std_msgs/Header") < text.index("MSG: builtin_interfaces/Time")
+
+
+def test_bag_reads_back_with_independent_reader_and_metadata_matches(tmp_path):
+    from mcap_ros2.reader import read_ros2_messages
+
+    bag_dir = tmp_path / "episode_000"
+    _write_bag(bag_dir, 300)
+    decoded = [m for m in read_ros2_messages(str(bag_dir / "episode_000_0.mcap"), topics=["/tunnel/state"])]
+    assert [m.ros_msg.step for m in decoded] == list(range(300))
+    for m in decoded:
+        ref = _state(m.ros_msg.step)
+        assert list(m.ros_msg.co) == list(ref.co) and m.ros_msg.co_peak == ref.co_peak
+        assert list(m.ros_msg.vehicle_class) == ["car", "bus", "truck"]
+        assert m.log_time_ns == ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec
+    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    assert meta["message_count"] == 900
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert counts == {"/tunnel/state": 300, "/tunnel/jet_fan_command": 300, "/clock": 300}
+    types = {t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in meta["topics_with_message_count"]}
+    assert types["/tunnel/state"] == "kac_msgs/msg/TunnelState"
+    hashes = [t["topic_metadata"]["type_description_hash"] for t in meta["topics_with_message_count"]]
+    assert all(h.startswith("RIHS01_") for h in hashes)
+    assert yaml.safe_load(meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"])[0]["reliability"] == 1
+    assert meta["relative_file_paths"] == ["episode_000_0.mcap"]
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == 1000 * 10**9
+    assert meta["duration"]["nanoseconds"] == 299 * 10**9 + 250_000_000
+    assert meta["custom_data"] == {"seed": "7"}
+    ours = read_bag(bag_dir)
+    assert not ours.truncated and len(ours.messages) == 900
+
+
+def test_killed_writer_leaves_bag_readable_up_to_last_chunk(tmp_path):
+    full = tmp_path / "full"
+    _write_bag(full, 2000, chunk_size=16 * 1024)
+    data = (full / "full_0.mcap").read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "cut_0.mcap").write_bytes(data[: int(len(data) * 0.6)])  # as if killed mid-write
+    bag = read_bag(cut, topics=["/tunnel/state"])
+    assert bag.truncated
+    steps = [m.message.step for m in bag.messages]
+    assert steps == list(range(len(steps))), "a prefix, in order, nothing invented"
+    assert 0.4 * 2000 < len(steps) < 2000
+
+
+def test_recorder_process_records_dds_traffic(tmp_path):
+    domain = new_domain_id()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kac_tools.recorder", "--topic", "/t/state=kac_msgs/msg/TunnelState",
+         "--topic", "/clock=rosgraph_msgs/msg/Clock"],
+        env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.stdin.write(f"open {tmp_path / 'rec'} seed=11\n")
+        proc.stdin.flush()
+        line = proc.stdout.readline().strip()
+        assert line == f"opened {tmp_path / 'rec'}", line
+        rclpy.init(domain_id=domain)
+        node = rclpy.create_node("bag_test_pub")
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(TunnelState, "/t/state", qos)
+        clock = node.create_publisher(Clock, "/clock", qos)
+        wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
+                 timeout=30, what="recorder subscription")
+        for step in range(50):
+            msg = _state(step)
+            clock.publish(Clock(clock=msg.header.stamp))
+            pub.publish(msg)
+            rclpy.spin_once(node, timeout_sec=0.001)
+        node.destroy_node()
+        rclpy.shutdown()
+
+        def done():
+            proc.stdin.write("progress\n")
+            proc.stdin.flush()
+            while True:
+                line = proc.stdout.readline()
+                if line.startswith("progress") and "/t/state=" in line:
+                    return "/t/state=50" in line
+        wait_for(done, timeout=30, what="50 recorded states")
+        proc.stdin.write("close\n")
+        proc.stdin.flush()
+        while not (line := proc.stdout.readline()).startswith("closed"):
+            pass
+        assert line.split()[1] == "100"
+    finally:
+        proc.stdin.write("quit\n")
+        proc.stdin.flush()
+        proc.wait(20)
+    bag = read_bag(tmp_path / "rec")
+    states = bag.topic("/t/state")
+    assert [m.message.step for m in states] == list(range(50))
+    assert all(m.log_time_ns == (1000 + m.message.step) * 10**9 + 250_000_000 for m in states)
+    assert bag.custom_data == {"seed": "11"}
