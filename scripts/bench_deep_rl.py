@@ -4,7 +4,9 @@
     /tmp/probe_venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64]
 
 Prints us/step for the tunnel-sized (33 actions) and crawler-sized (4 actions) agents, split
-into act and observe, with learning on (after warm-up) and the breakdown of one update.
+into act and observe, with learning on (after warm-up; one minibatch update per step), timed in
+blocks of 250 steps: the best block (least disturbed by other load on a shared machine) and the
+median block, plus one update on its own.
 """
 from __future__ import annotations
 
@@ -34,27 +36,35 @@ def bench(label: str, state_dim: int, actions, cfg: DQNConfig, steps: int) -> No
         agent.act(obs)
         obs = Observation(states[t + 1])
         agent.observe(rewards[t], obs)
-    t_act = t_obs = 0.0
     pc = time.perf_counter
-    for t in range(cfg.learning_starts, cfg.learning_starts + steps):
+    block = 250
+    per_block = []            # (act, observe) seconds per step, per block
+    t = cfg.learning_starts
+    while t < cfg.learning_starts + steps:
+        t_act = t_obs = 0.0
+        for _ in range(block):
+            t0 = pc()
+            agent.act(obs)
+            t1 = pc()
+            obs = Observation(states[t + 1])
+            agent.observe(rewards[t], obs)
+            t_act += t1 - t0
+            t_obs += pc() - t1
+            t += 1
+        per_block.append((t_act / block, t_obs / block))
+    pb = np.array(per_block) * 1e6
+    tot = pb.sum(axis=1)
+    k = int(np.argmin(tot))
+    # one update in isolation, best of 5 blocks
+    upd = []
+    for _ in range(5):
         t0 = pc()
-        agent.act(obs)
-        t1 = pc()
-        obs = Observation(states[t + 1])
-        agent.observe(rewards[t], obs)
-        t2 = pc()
-        t_act += t1 - t0
-        t_obs += t2 - t1
-    n = steps
-    # one update in isolation
-    reps = 500
-    t0 = pc()
-    for _ in range(reps):
-        agent._update()
-    t_upd = (pc() - t0) / reps
-    print(f"{label:<34s} act {1e6 * t_act / n:7.1f} us  observe {1e6 * t_obs / n:7.1f} us  "
-          f"total {1e6 * (t_act + t_obs) / n:7.1f} us/step   (one update {1e6 * t_upd:6.1f} us, "
-          f"{agent.q.n_params} params)")
+        for _ in range(100):
+            agent._update()
+        upd.append((pc() - t0) / 100 * 1e6)
+    print(f"{label:<34s} best block: act {pb[k, 0]:6.1f} + observe {pb[k, 1]:6.1f} = "
+          f"{tot[k]:6.1f} us/step | median {np.median(tot):6.1f} us/step | one update "
+          f"{min(upd):6.1f} us | {agent.q.n_params} params")
 
 
 def main() -> None:

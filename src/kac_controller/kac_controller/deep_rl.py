@@ -486,7 +486,7 @@ class DQNAgent:
         self._cache_s: np.ndarray | None = None     # state whose online Q-values are cached
         self._cache_q: np.ndarray | None = None
         self._nq: list[tuple[np.ndarray, int, float]] = []   # n-step queue (s, a, r)
-        self._dq = np.zeros((c.batch_size, self.n_actions))
+        self._dq = np.zeros((2 * c.batch_size, self.n_actions))
         self._rows = np.arange(c.batch_size)
 
     def reset(self, seed: int | None = None) -> None:
@@ -608,15 +608,22 @@ class DQNAgent:
 
     def _update(self) -> None:
         c = self.config
-        s, a, r, s2, disc = self.replay.sample(self.rng, c.batch_size)
-        y = self.td_target(r, s2, disc)
-        q, cache = self.q.forward(s, keep=True)
+        B = c.batch_size
+        s, a, r, s2, disc = self.replay.sample(self.rng, B)
+        # one online pass over [s; s2]: Q(s, .) for the loss, Q(s2, .) for the Double-DQN argmax
+        q_all, cache = self.q.forward(np.concatenate((s, s2)), keep=True)
+        qt = self.q_target.forward(s2)
         rows = self._rows
-        err = q[rows, a] - y                                   # d(0.5 err^2)/dq = err
+        if c.double:
+            boot = qt[rows, np.argmax(q_all[B:], axis=1)]
+        else:
+            boot = qt.max(axis=1)
+        y = r + disc * boot                                    # = td_target(r, s2, disc)
+        err = q_all[rows, a] - y                               # d(0.5 err^2)/dq = err
         np.clip(err, -c.huber_delta, c.huber_delta, out=err)   # Huber derivative
-        dq = self._dq
-        dq.fill(0.0)
-        dq[rows, a] = err / c.batch_size                       # mean over the batch
+        dq = self._dq                                          # (2B, A); rows B.. stay zero
+        dq[:B].fill(0.0)
+        dq[rows, a] = err / B                                  # mean over the batch
         g = self.q.backward(cache, dq)
         gn = float(np.sqrt(g @ g))
         if c.grad_clip_norm > 0.0 and gn > c.grad_clip_norm:
