@@ -401,9 +401,10 @@ def validate_config(cfg) -> None:
         elif f.type in ("bool", bool):
             if not isinstance(value, (bool, np.bool_)):
                 raise _range_error(f.name, value, "True or False")
-    if isinstance(cfg, DQNConfig) and cfg.eps_end > cfg.eps_start:
+    if hasattr(cfg, "eps_end") and hasattr(cfg, "eps_start") and cfg.eps_end > cfg.eps_start:
         raise _range_error("eps_end", cfg.eps_end, f"number in [0.0, eps_start={cfg.eps_start}]")
-    if isinstance(cfg, DQNConfig) and cfg.batch_size > cfg.replay_capacity:
+    if (hasattr(cfg, "batch_size") and hasattr(cfg, "replay_capacity")
+            and cfg.batch_size > cfg.replay_capacity):
         raise _range_error("batch_size", cfg.batch_size,
                            f"integer in [1, replay_capacity={cfg.replay_capacity}]")
 
@@ -419,47 +420,58 @@ def parameter_specs(cls=DQNConfig) -> dict[str, dict[str, Any]]:
 
 
 # ----------------------------------------------------------------------------------------
-# Agent
+# Agents
 # ----------------------------------------------------------------------------------------
-class DQNAgent:
-    """Double DQN controller for a discrete action set.
+def _polyak(target: MLP, online: MLP, tau: float) -> None:
+    """``target <- (1 - tau) target + tau online`` (an exact copy for ``tau >= 1``)."""
+    if tau >= 1.0:
+        target.params[...] = online.params
+    else:
+        target.params *= 1.0 - tau
+        target.params += tau * online.params
 
-    ``actions[i]`` is the ``applied`` vector (plant units) of action index ``i``; ``act``
-    returns ``Action(applied=actions[i], sample=[i])``.
 
-    Per online step (``observe``): compute the reported TD error of the transition (before any
-    update), store it (as an n-step transition once ``n_step`` steps are queued), then, once ``learning_starts`` steps are stored and the
-    buffer holds ``batch_size`` transitions, do ``updates_per_step`` minibatch updates (Huber
-    loss on ``y - Q(s, a)``, ``y = R + gamma^n Q_target(s', argmax_a Q(s', a))`` (no bootstrap
-    after a terminal),
-    global-norm clip, Adam, target update every ``target_period`` updates).
+def _clip_(g: np.ndarray, max_norm: float) -> float:
+    """Scale ``g`` in place to global L2 norm <= ``max_norm`` (0 = off); returns the norm before."""
+    gn = float(np.sqrt(g @ g))
+    if max_norm > 0.0 and gn > max_norm:
+        g *= max_norm / gn
+    return gn
 
-    StepInfo: ``td_error`` = the one-step ``r + gamma boot(s') - Q(s, a)`` of the latest
-    transition under the networks as they were when it arrived (``boot`` as in learning: the
-    Double-DQN ``Q_target(s', argmax Q(s', .))``, or ``max_a' Q_target(s', a')`` with
-    ``double=False``), in scaled reward units, whatever ``n_step`` is; ``value`` = ``max_a Q(s', a)`` under the
-    online network after this step's updates (what the next ``act`` uses); ``learning`` = the
-    agent is in training mode.
 
-    ``observe(..., terminal=True)`` marks ``s'`` as terminal (no bootstrap); the plants here are
-    continuing tasks and never need it.
+def _log_softmax(z: np.ndarray) -> np.ndarray:
+    z = z - z.max(axis=-1, keepdims=True)
+    return z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
+
+
+class _ReplayAgent:
+    """Shared plumbing of the replay-based agents: action set, pending (s, a) between act and
+    observe, n-step queue, replay, warm-up / update loop, train/eval mode, persistence.
+
+    Subclasses define ``config_cls``, ``_build_nets(rng)``, ``_choose(s) -> int``,
+    ``_td_error(s, a, r, s2, terminal)``, ``_update()``, ``_value(s2)``, ``_nets_state()`` /
+    ``_load_nets_state(d)`` and may override ``_invalidate()`` (drop caches).
     """
 
-    name = "dqn"
+    name = "replay_agent"
+    config_cls: type = object
 
     def __init__(self, state_dim: int, actions: Sequence[Sequence[float]] | Sequence[float],
-                 config: DQNConfig | None = None):
-        if int(state_dim) != state_dim or state_dim < 1:
+                 config=None):
+        if isinstance(state_dim, bool) or int(state_dim) != state_dim or state_dim < 1:
             raise ValueError(f"state_dim={state_dim!r} is invalid; valid range: integer >= 1")
-        acts = np.array(actions, dtype=float)
+        try:
+            acts = np.array(actions, dtype=float)
+        except (TypeError, ValueError):
+            acts = np.zeros((0, 0))
         if acts.ndim == 1:
             acts = acts[:, None]
-        if acts.ndim != 2 or acts.shape[0] < 1 or not np.all(np.isfinite(acts)):
+        if acts.ndim != 2 or acts.shape[0] < 1 or acts.shape[1] < 1 or not np.all(np.isfinite(acts)):
             raise ValueError(f"actions={actions!r} is invalid; need a non-empty list of "
                              "equal-length finite action vectors")
-        self.config = config if config is not None else DQNConfig()
-        if not isinstance(self.config, DQNConfig):
-            raise ValueError(f"config={config!r} is invalid; expected a DQNConfig")
+        self.config = config if config is not None else self.config_cls()
+        if not isinstance(self.config, self.config_cls):
+            raise ValueError(f"config={config!r} is invalid; expected a {self.config_cls.__name__}")
         self.state_dim = int(state_dim)
         self.actions = acts
         self.actions.setflags(write=False)
@@ -472,22 +484,19 @@ class DQNAgent:
     def _build(self, rng: np.random.Generator) -> None:
         c = self.config
         self.rng = rng
-        self.q = MLP((self.state_dim, *c.hidden, self.n_actions), c.activation, rng,
-                     out_scale=c.out_init_scale)
-        self.q_target = self.q.clone()
-        self.opt = Adam(self.q.n_params, c.lr, c.adam_beta1, c.adam_beta2, c.adam_eps)
+        self._build_nets(rng)
         self.replay = ReplayBuffer(c.replay_capacity, self.state_dim)
         self.steps = 0               # transitions observed (online steps)
         self.updates = 0             # gradient updates done
-        self.last_loss = float("nan")
         self.last_grad_norm = float("nan")
         self._pending_s: np.ndarray | None = None   # state of the last act (awaiting observe)
         self._pending_a = -1
-        self._cache_s: np.ndarray | None = None     # state whose online Q-values are cached
-        self._cache_q: np.ndarray | None = None
         self._nq: list[tuple[np.ndarray, int, float]] = []   # n-step queue (s, a, r)
-        self._dq = np.zeros((2 * c.batch_size, self.n_actions))
         self._rows = np.arange(c.batch_size)
+        self._invalidate()
+
+    def _invalidate(self) -> None:
+        pass
 
     def reset(self, seed: int | None = None) -> None:
         """Forget everything learned (weights, optimiser, replay, counters).
@@ -502,18 +511,6 @@ class DQNAgent:
             rng = self.rng
         self._build(rng)
 
-    # -- policy --------------------------------------------------------------------------
-    @property
-    def epsilon(self) -> float:
-        """Current exploration rate (linear decay over ``eps_decay_steps`` online steps)."""
-        c = self.config
-        if not self.training:
-            return c.eps_eval
-        if c.eps_decay_steps == 0:
-            return c.eps_end
-        frac = min(1.0, self.steps / c.eps_decay_steps)
-        return c.eps_start + frac * (c.eps_end - c.eps_start)
-
     def _state(self, observation: Observation | np.ndarray) -> np.ndarray:
         s = observation.state if isinstance(observation, Observation) else observation
         s = np.asarray(s, dtype=float).reshape(-1)
@@ -522,42 +519,12 @@ class DQNAgent:
                              f"state_dim={self.state_dim}")
         return s
 
-    def q_values(self, observation: Observation | np.ndarray) -> np.ndarray:
-        """Online-network Q-values of one state (copy)."""
-        s = self._state(observation)
-        return self.q.forward(s[None, :])[0].copy()
-
-    def _q_cached(self, s: np.ndarray) -> np.ndarray:
-        if self._cache_s is not None and np.array_equal(self._cache_s, s):
-            return self._cache_q
-        q = self.q.forward(s[None, :])[0]
-        self._cache_s, self._cache_q = s.copy(), q
-        return q
-
+    # -- Controller protocol -----------------------------------------------------------
     def act(self, observation: Observation) -> Action:
         s = self._state(observation)
-        if self.rng.random() < self.epsilon:
-            a = int(self.rng.integers(self.n_actions))
-        else:
-            a = int(np.argmax(self._q_cached(s)))
+        a = self._choose(s)
         self._pending_s, self._pending_a = s.copy(), a
         return Action(applied=self.actions[a].copy(), sample=np.array([a]))
-
-    def greedy_action(self, observation: Observation | np.ndarray) -> int:
-        return int(np.argmax(self.q_values(observation)))
-
-    # -- learning ------------------------------------------------------------------------
-    def td_target(self, r: np.ndarray, s2: np.ndarray, disc: np.ndarray) -> np.ndarray:
-        """Learning target ``y = r + disc * boot(s2)`` for a batch (rewards already scaled;
-        ``disc`` = ``gamma**n``, 0 for terminal ``s2``); ``boot`` is
-        ``Q_target(s2, argmax_a Q(s2, a))`` (Double DQN) or ``max_a Q_target(s2, a)``."""
-        qt = self.q_target.forward(s2)
-        if self.config.double:
-            a_star = np.argmax(self.q.forward(s2), axis=1)
-            boot = qt[np.arange(len(a_star)), a_star]
-        else:
-            boot = qt.max(axis=1)
-        return r + disc * boot
 
     def observe(self, reward: float, next_observation: Observation,
                 terminal: bool = False) -> StepInfo:
@@ -570,9 +537,7 @@ class DQNAgent:
         r = float(reward) * c.reward_scale
         if not math.isfinite(r):
             raise ValueError(f"reward={reward!r} is invalid; must be finite")
-        # one-step TD error of this transition before learning from it
-        y = self.td_target(np.array([r]), s2[None, :], np.array([0.0 if terminal else c.gamma]))[0]
-        td = float(y - self._q_cached(s)[a])
+        td = self._td_error(s, a, r, s2, terminal)   # before learning from it
         self._store(s, a, r, s2, terminal)
         self.steps += 1
         self._pending_s, self._pending_a = None, -1
@@ -580,8 +545,9 @@ class DQNAgent:
                 and len(self.replay) >= c.batch_size):
             for _ in range(c.updates_per_step):
                 self._update()
-        value = float(np.max(self._q_cached(s2)))
-        return StepInfo(td_error=td, value=value,
+                self.updates += 1
+            self._invalidate()
+        return StepInfo(td_error=td, value=self._value(s2),
                         critic_solve_time_s=time.perf_counter() - t0,
                         window_fill=len(self.replay), window_size=self.replay.capacity,
                         learning=self.training)
@@ -606,6 +572,160 @@ class DQNAgent:
             self.replay.add(q[0][0], q[0][1], R, s2, c.gamma ** c.n_step)
             q.pop(0)
 
+    # -- evaluation mode -----------------------------------------------------------------
+    def train(self, mode: bool = True):
+        """Training mode (exploration, updates) or, with ``mode=False``, evaluation mode
+        (evaluation policy, no updates; transitions are still stored)."""
+        self.training = bool(mode)
+        return self
+
+    def eval(self):
+        return self.train(False)
+
+    # -- persistence ---------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue identically: config, actions, weights, targets,
+        Adam moments, replay buffer, RNG state, counters, pending transition, n-step queue."""
+        d = {
+            "kind": self.name,
+            "config": asdict(self.config),
+            "state_dim": self.state_dim,
+            "actions": self.actions.copy(),
+            "replay": self.replay.state_dict(),
+            "rng": copy.deepcopy(self.rng.bit_generator.state),
+            "seed": self._seed,
+            "steps": self.steps,
+            "updates": self.updates,
+            "training": self.training,
+            "pending_s": None if self._pending_s is None else self._pending_s.copy(),
+            "pending_a": self._pending_a,
+            "nstep_queue": [(s.copy(), int(a), float(r)) for s, a, r in self._nq],
+        }
+        d.update(self._nets_state())
+        return d
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        """Restore from :meth:`state_dict`. The kind, config, state_dim and actions must match."""
+        if d.get("kind", self.name) != self.name:
+            raise ValueError(f"state dict is of a {d['kind']!r} agent, not {self.name!r}")
+        cfg = self.config_cls(**{k: (tuple(v) if k == "hidden" else v)
+                                 for k, v in d["config"].items()})
+        if cfg != self.config:
+            raise ValueError(f"config in state dict {cfg} does not match the agent's {self.config}")
+        if int(d["state_dim"]) != self.state_dim or not np.array_equal(d["actions"], self.actions):
+            raise ValueError("state_dim/actions in state dict do not match the agent's")
+        self._load_nets_state(d)
+        self.replay.load_state_dict(d["replay"])
+        bg = getattr(np.random, d["rng"]["bit_generator"])()
+        bg.state = copy.deepcopy(d["rng"])
+        self.rng = np.random.Generator(bg)
+        self._seed = int(d["seed"])
+        self.steps, self.updates = int(d["steps"]), int(d["updates"])
+        self.training = bool(d["training"])
+        ps = d["pending_s"]
+        self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
+        self._pending_a = int(d["pending_a"])
+        self._nq = [(np.asarray(s, dtype=float).copy(), int(a), float(r))
+                    for s, a, r in d["nstep_queue"]]
+        self._invalidate()
+
+
+class DQNAgent(_ReplayAgent):
+    """Double DQN controller for a discrete action set.
+
+    ``actions[i]`` is the ``applied`` vector (plant units) of action index ``i``; ``act``
+    returns ``Action(applied=actions[i], sample=[i])``.
+
+    Per online step (``observe``): compute the reported TD error of the transition (before any
+    update), store it (as an n-step transition once ``n_step`` steps are queued), then, once
+    ``learning_starts`` steps are observed and the buffer holds ``batch_size`` transitions, do
+    ``updates_per_step`` minibatch updates: Huber loss on ``y - Q(s, a)`` with
+    ``y = R + gamma^n Q_target(s', argmax_a Q(s', a))`` (no bootstrap after a terminal),
+    global-norm clip, Adam, target update every ``target_period`` updates.
+
+    StepInfo: ``td_error`` = the one-step ``r + gamma boot(s') - Q(s, a)`` of the latest
+    transition under the networks as they were when it arrived (``boot`` as in learning: the
+    Double-DQN ``Q_target(s', argmax Q(s', .))``, or ``max_a' Q_target(s', a')`` with
+    ``double=False``), in scaled reward units, whatever ``n_step`` is; ``value`` =
+    ``max_a Q(s', a)`` under the online network after this step's updates (what the next
+    ``act`` uses); ``learning`` = the agent is in training mode.
+
+    ``observe(..., terminal=True)`` marks ``s'`` as terminal (no bootstrap); the plants here are
+    continuing tasks and never need it.
+    """
+
+    name = "dqn"
+    config_cls = DQNConfig
+
+    def __init__(self, state_dim: int, actions: Sequence[Sequence[float]] | Sequence[float],
+                 config: DQNConfig | None = None):
+        super().__init__(state_dim, actions, config)
+
+    def _build_nets(self, rng: np.random.Generator) -> None:
+        c = self.config
+        self.q = MLP((self.state_dim, *c.hidden, self.n_actions), c.activation, rng,
+                     out_scale=c.out_init_scale)
+        self.q_target = self.q.clone()
+        self.opt = Adam(self.q.n_params, c.lr, c.adam_beta1, c.adam_beta2, c.adam_eps)
+        self._dq = np.zeros((2 * c.batch_size, self.n_actions))
+
+    def _invalidate(self) -> None:
+        self._cache_s: np.ndarray | None = None     # state whose online Q-values are cached
+        self._cache_q: np.ndarray | None = None
+
+    # -- policy --------------------------------------------------------------------------
+    @property
+    def epsilon(self) -> float:
+        """Current exploration rate (linear decay over ``eps_decay_steps`` online steps)."""
+        c = self.config
+        if not self.training:
+            return c.eps_eval
+        if c.eps_decay_steps == 0:
+            return c.eps_end
+        frac = min(1.0, self.steps / c.eps_decay_steps)
+        return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def q_values(self, observation: Observation | np.ndarray) -> np.ndarray:
+        """Online-network Q-values of one state (copy)."""
+        s = self._state(observation)
+        return self.q.forward(s[None, :])[0].copy()
+
+    def _q_cached(self, s: np.ndarray) -> np.ndarray:
+        if self._cache_s is not None and np.array_equal(self._cache_s, s):
+            return self._cache_q
+        q = self.q.forward(s[None, :])[0]
+        self._cache_s, self._cache_q = s.copy(), q
+        return q
+
+    def _choose(self, s: np.ndarray) -> int:
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return int(np.argmax(self._q_cached(s)))
+
+    def greedy_action(self, observation: Observation | np.ndarray) -> int:
+        return int(np.argmax(self.q_values(observation)))
+
+    # -- learning ------------------------------------------------------------------------
+    def td_target(self, r: np.ndarray, s2: np.ndarray, disc: np.ndarray) -> np.ndarray:
+        """Learning target ``y = r + disc * boot(s2)`` for a batch (rewards already scaled;
+        ``disc`` = ``gamma**n``, 0 for terminal ``s2``); ``boot`` is
+        ``Q_target(s2, argmax_a Q(s2, a))`` (Double DQN) or ``max_a Q_target(s2, a)``."""
+        qt = self.q_target.forward(s2)
+        if self.config.double:
+            a_star = np.argmax(self.q.forward(s2), axis=1)
+            boot = qt[np.arange(len(a_star)), a_star]
+        else:
+            boot = qt.max(axis=1)
+        return r + disc * boot
+
+    def _td_error(self, s, a, r, s2, terminal) -> float:
+        disc = 0.0 if terminal else self.config.gamma
+        y = self.td_target(np.array([r]), s2[None, :], np.array([disc]))[0]
+        return float(y - self._q_cached(s)[a])
+
+    def _value(self, s2: np.ndarray) -> float:
+        return float(np.max(self._q_cached(s2)))
+
     def _update(self) -> None:
         c = self.config
         B = c.batch_size
@@ -625,23 +745,14 @@ class DQNAgent:
         dq[:B].fill(0.0)
         dq[rows, a] = err / B                                  # mean over the batch
         g = self.q.backward(cache, dq)
-        gn = float(np.sqrt(g @ g))
-        if c.grad_clip_norm > 0.0 and gn > c.grad_clip_norm:
-            g *= c.grad_clip_norm / gn
+        self.last_grad_norm = _clip_(g, c.grad_clip_norm)
         self.opt.step(self.q.params, g)
-        self.updates += 1
-        if self.updates % c.target_period == 0:
-            self.update_target(c.target_tau)
-        self._cache_s = None
-        self.last_grad_norm = gn
+        if (self.updates + 1) % c.target_period == 0:
+            _polyak(self.q_target, self.q, c.target_tau)
 
     def update_target(self, tau: float) -> None:
         """``target <- (1 - tau) target + tau online``."""
-        if tau >= 1.0:
-            self.q_target.params[...] = self.q.params
-        else:
-            self.q_target.params *= 1.0 - tau
-            self.q_target.params += tau * self.q.params
+        _polyak(self.q_target, self.q, tau)
 
     def loss(self, s, a, r, s2, disc) -> float:
         """Mean Huber loss of a batch under the current networks (diagnostics / tests)."""
@@ -650,58 +761,12 @@ class DQNAgent:
         l, _ = huber(q[np.arange(len(y)), np.asarray(a)] - y, self.config.huber_delta)
         return float(np.mean(l))
 
-    # -- evaluation mode -----------------------------------------------------------------
-    def train(self, mode: bool = True) -> "DQNAgent":
-        """Training mode (epsilon schedule, updates) or, with ``mode=False``, evaluation mode
-        (``eps_eval`` exploration, no updates; transitions are still stored)."""
-        self.training = bool(mode)
-        return self
-
-    def eval(self) -> "DQNAgent":
-        return self.train(False)
-
     # -- persistence ---------------------------------------------------------------------
-    def state_dict(self) -> dict:
-        """Everything needed to continue identically: config, actions, weights, target,
-        Adam moments, replay buffer, RNG state, counters, pending transition."""
-        return {
-            "config": asdict(self.config),
-            "state_dim": self.state_dim,
-            "actions": self.actions.copy(),
-            "q": self.q.params.copy(),
-            "q_target": self.q_target.params.copy(),
-            "adam": self.opt.state_dict(),
-            "replay": self.replay.state_dict(),
-            "rng": copy.deepcopy(self.rng.bit_generator.state),
-            "seed": self._seed,
-            "steps": self.steps,
-            "updates": self.updates,
-            "training": self.training,
-            "pending_s": None if self._pending_s is None else self._pending_s.copy(),
-            "pending_a": self._pending_a,
-            "nstep_queue": [(s.copy(), int(a), float(r)) for s, a, r in self._nq],
-        }
+    def _nets_state(self) -> dict:
+        return {"q": self.q.params.copy(), "q_target": self.q_target.params.copy(),
+                "adam": self.opt.state_dict()}
 
-    def load_state_dict(self, d: Mapping[str, Any]) -> None:
-        """Restore from :meth:`state_dict`. The config, state_dim and actions must match."""
-        cfg = DQNConfig(**{k: (tuple(v) if k == "hidden" else v) for k, v in d["config"].items()})
-        if cfg != self.config:
-            raise ValueError(f"config in state dict {cfg} does not match the agent's {self.config}")
-        if int(d["state_dim"]) != self.state_dim or not np.array_equal(d["actions"], self.actions):
-            raise ValueError("state_dim/actions in state dict do not match the agent's")
+    def _load_nets_state(self, d: Mapping[str, Any]) -> None:
         _assign(self.q.params, d["q"], "q")
         _assign(self.q_target.params, d["q_target"], "q_target")
         self.opt.load_state_dict(d["adam"])
-        self.replay.load_state_dict(d["replay"])
-        bg = getattr(np.random, d["rng"]["bit_generator"])()
-        bg.state = copy.deepcopy(d["rng"])
-        self.rng = np.random.Generator(bg)
-        self._seed = int(d["seed"])
-        self.steps, self.updates = int(d["steps"]), int(d["updates"])
-        self.training = bool(d["training"])
-        ps = d["pending_s"]
-        self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
-        self._pending_a = int(d["pending_a"])
-        self._nq = [(np.asarray(s, dtype=float).copy(), int(a), float(r))
-                    for s, a, r in d["nstep_queue"]]
-        self._cache_s = self._cache_q = None
