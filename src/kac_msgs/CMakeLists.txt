@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MotorCommand.msg"
   "msg/LearnerStatus.msg"
   "srv/ResetEpisode.srv"
+  "srv/SaveState.srv"
   DEPENDENCIES std_msgs
 )
 

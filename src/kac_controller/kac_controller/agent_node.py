@@ -1,43 +1,303 @@
-"""The agent node: runs one controller online against a plant (filled in by the running-system
-work; for now it validates its controller choice and idles)."""
-import sys
+"""The agent node: one controller learning online against a plant, at 1 Hz of sim time.
 
+    ros2 run kac_controller agent --ros-args --params-file src/kac_controller/config/tunnel.yaml
+
+Each plant state (kac_msgs/TunnelState or CrawlerState) is one control step: the task profile
+turns it into an observation and the reward of the previous action, the controller learns from
+that transition (``observe``) and picks the next action (``act``), and the node answers with a
+command carrying the state's step number (lockstep) and publishes a LearnerStatus. Time is the
+plant's: ``use_sim_time`` is on by default and every outgoing stamp is the state's sim stamp.
+
+Robust input: a state the profile refuses (NaN/inf, wrong sizes) is counted, logged and never
+learned from; the last command is repeated so the plant keeps going, and the next transition
+is not learned either (it would span two steps). A step that is not the successor of the last
+one (a lost message, a new episode) starts a new chain instead of faking a transition. A failed
+critic solve keeps the last good solution (the core does this) and is counted.
+
+Learner state: saved to ``state_file`` on shutdown and on the ``~/save_state`` service, and
+loaded at start when ``restore_state`` is true, so a restarted agent continues where it stopped.
+``~/reset`` (kac_msgs/ResetEpisode) forgets everything and reseeds, for a new episode.
+
+Parameters: ``controller``, ``task`` and the structural ones are read-only; the learning rate
+and exploration (``actor.alpha``, ``actor.sigma_a``, ``actor.temperature``, ...) and
+``learning`` may change at runtime (validated). A bad value makes the node exit 1 with a
+message naming the parameter.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
 import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-CONTROLLERS = ("kernel_ac_main", "kernel_ac_alternative", "kernel_ac_lstd", "nac_rls", "fixed",
-               "threshold", "pi", "dqn")
+from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
+from kac_msgs.srv import ResetEpisode, SaveState
+
+from kac_controller import factory
+from kac_controller.interface import Action
+from kac_controller.persistence import load_controller_state, save_controller_state
+from kac_controller.profiles import InvalidState
+
+TASK_IO = {
+    "tunnel": (TunnelState, JetFanCommand, "/tunnel/state", "/tunnel/jet_fan_command"),
+    "crawler": (CrawlerState, MotorCommand, "/crawler/state", "/crawler/motor_command"),
+}
+_FMAX = sys.float_info.max
+_IMAX = 2**63 - 1
+
+
+class ConfigError(ValueError):
+    """A parameter value the node refuses; the message names the parameter."""
+
+
+def _descriptor(spec: factory.ParamSpec) -> ParameterDescriptor:
+    text = spec.description
+    if spec.choices:
+        text += f" (one of {', '.join(map(str, spec.choices))})"
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
+    default = spec.default
+    if isinstance(default, bool) or not isinstance(default, (int, float)):
+        return d
+    lo = -_FMAX if spec.min is None else spec.min
+    hi = _FMAX if spec.max is None else spec.max
+    if isinstance(default, int):
+        d.integer_range = [IntegerRange(from_value=int(max(lo, -_IMAX)), to_value=int(min(hi, _IMAX)), step=1)]
+    else:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
 
 
 class AgentNode(Node):
-    def __init__(self):
-        super().__init__("kac_agent")
-        kind = self.declare_parameter(
-            "controller", "kernel_ac_main",
-            ParameterDescriptor(description=f"controller to run, one of {', '.join(CONTROLLERS)}",
-                                read_only=True)).value
-        if kind not in CONTROLLERS:
-            raise ValueError(f"parameter 'controller' = {kind!r} is not one of {', '.join(CONTROLLERS)}")
+    def __init__(self, **kwargs):
+        super().__init__("kac_agent", **kwargs)
+        if not self.has_parameter("use_sim_time"):
+            self.declare_parameter("use_sim_time", True)
+        self.kind = self._declare("controller", "kernel_ac_main",
+                                  f"controller to run: {', '.join(factory.CONTROLLERS)}",
+                                  choices=factory.CONTROLLERS)
+        self.task = self._declare("task", "tunnel", f"task profile: {', '.join(factory.TASKS)}",
+                                  choices=factory.TASKS)
+        self.seed = self._declare("seed", 0, "seed of the controller's random generator", 0, _IMAX)
+        state_type, command_type, state_topic, command_topic = TASK_IO[self.task]
+        state_topic = self._declare("state_topic", state_topic, "plant state topic")
+        command_topic = self._declare("command_topic", command_topic, "plant command topic")
+        status_topic = self._declare("status_topic", "/agent/status", "learner status topic")
+        self.state_file = self._declare("state_file", "", "learner state file (.npz); '' = none")
+        restore = self._declare("restore_state", False, "load state_file at start if it exists")
+        self.save_on_shutdown = self._declare("save_on_shutdown", True,
+                                              "save the learner to state_file on shutdown")
+        self.learning = self._declare("learning", True, "learn online (false: act only)",
+                                      read_only=False)
+
+        self.values = {}
+        for spec in factory.parameter_specs(self.kind, self.task):
+            self.values[spec.name] = self._declare_spec(spec)
+        try:
+            self.profile = factory.make_profile(self.task, self.values)
+            self.controller = factory.make_controller(self.kind, self.task, self.values,
+                                                      seed=self.seed, profile=self.profile)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"invalid parameters for controller '{self.kind}': {exc}") from exc
+        if restore and self.state_file and Path(self.state_file).exists():
+            load_controller_state(self.controller, self.state_file)
+            self.get_logger().info(f"restored learner state from {self.state_file}")
+        self._set_learning(self.learning)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.command_type = command_type
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.command_pub = self.create_publisher(command_type, command_topic, qos)
+        self.status_pub = self.create_publisher(LearnerStatus, status_topic, qos)
+        self.create_subscription(state_type, state_topic, self._on_state, qos)
+        self.create_service(ResetEpisode, "~/reset", self._on_reset)
+        self.create_service(SaveState, "~/save_state", self._on_save)
+
+        self.states_rejected = 0
+        self.solve_failures = 0
+        self._last = None          # (episode, step) of the last state acted on
+        self._chain = False        # the last state was valid and acted on: a transition can follow
+        self._last_action: Action | None = None
+        self._wait_for_episode_start = False
+        self.get_logger().info(
+            f"{self.kind} on {self.task}: {state_topic} -> {command_topic}, status {status_topic}")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self, name, default, description, lo=None, hi=None, choices=None, read_only=True):
+        spec = factory.ParamSpec(name, default, description, lo, hi, choices, read_only)
+        return self._declare_spec(spec)
+
+    def _declare_spec(self, spec: factory.ParamSpec):
+        try:
+            value = self.declare_parameter(spec.name, spec.default, _descriptor(spec)).value
+        except ParameterException as exc:
+            raise ConfigError(f"parameter '{spec.name}': {exc}") from exc
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(f"parameter '{spec.name}' = {value!r} is not one of "
+                              f"{', '.join(map(str, spec.choices))}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"parameter '{spec.name}' = {value} is not finite")
+        return list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else value
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == "learning":
+                continue
+            if p.name in factory.RUNTIME and p.name in self.values:
+                try:
+                    factory.check_runtime_value(self.controller, p.name, p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        for p in params:
+            if p.name == "learning":
+                self._set_learning(bool(p.value))
+            elif p.name in factory.RUNTIME and p.name in self.values:
+                factory.apply_runtime_value(self.controller, p.name, p.value)
+                self.values[p.name] = p.value
+                self.get_logger().info(f"{p.name} set to {p.value}")
+        return SetParametersResult(successful=True)
+
+    def _set_learning(self, on: bool) -> None:
+        self.learning = on
+        if hasattr(self.controller, "learning_enabled"):
+            self.controller.learning_enabled = on
+        elif hasattr(self.controller, "training"):
+            self.controller.training = on
+
+    # ------------------------------------------------------------------ services
+    def _on_reset(self, request, response):
+        self.controller.reset(int(request.seed))
+        self._set_learning(self.learning)
+        self._chain = False
+        self._last = None
+        self._last_action = None
+        self._wait_for_episode_start = True
+        response.success = True
+        response.message = f"{self.kind} reset with seed {request.seed}; waiting for step 0"
+        return response
+
+    def _on_save(self, request, response):
+        path = request.path or self.state_file
+        if not path:
+            response.success, response.message = False, "no path given and state_file is ''"
+            return response
+        try:
+            save_controller_state(self.controller, path)
+            response.success, response.message = True, f"saved to {path}"
+        except (OSError, ValueError, TypeError) as exc:
+            response.success, response.message = False, f"save failed: {exc}"
+        return response
+
+    def save_state(self) -> None:
+        if self.state_file and self.save_on_shutdown:
+            save_controller_state(self.controller, self.state_file)
+            self.get_logger().info(f"saved learner state to {self.state_file}")
+
+    # ------------------------------------------------------------------ the control step
+    def _on_state(self, msg) -> None:
+        key = (msg.episode, msg.step)
+        if self._wait_for_episode_start:
+            if msg.step != 0:
+                return  # a state of the previous episode, still in flight after a reset
+            self._wait_for_episode_start = False
+        if key == self._last:
+            return  # a duplicate: the command for it was sent already
+        try:
+            obs, reward = self.profile.observe(msg)
+        except InvalidState as exc:
+            self.states_rejected += 1
+            self.get_logger().warning(f"rejected state episode {msg.episode} step {msg.step}: {exc} "
+                                      f"({self.states_rejected} rejected so far)",
+                                      throttle_duration_sec=5.0)
+            self._chain = False
+            self._last = key
+            if self._last_action is not None:
+                self._publish_command(msg, self._last_action)
+            return
+        successor = (self._chain and self._last is not None and msg.episode == self._last[0]
+                     and msg.step == self._last[1] + 1)
+        t0 = time.perf_counter()
+        info = None
+        if successor:
+            info = self.controller.observe(reward, obs)
+            if info.solve_failed:
+                self.solve_failures += 1
+                self.get_logger().warning(f"critic solve failed at step {msg.step}; keeping the last "
+                                          f"good solution ({self.solve_failures} so far)",
+                                          throttle_duration_sec=5.0)
+        action = self.controller.act(obs)
+        elapsed = time.perf_counter() - t0
+        self._last, self._chain, self._last_action = key, True, action
+        self._publish_command(msg, action)
+        self._publish_status(msg, obs, reward if successor else math.nan, info, action, elapsed)
+
+    def _publish_command(self, state_msg, action: Action) -> None:
+        cmd = self.command_type()
+        cmd.header.stamp = state_msg.header.stamp
+        cmd.step = state_msg.step
+        if self.task == "tunnel":
+            cmd.fan_count = self.profile.command(action)
+        else:
+            cmd.direction = self.profile.command(action)
+        self.command_pub.publish(cmd)
+
+    def _publish_status(self, state_msg, obs, reward, info, action: Action, elapsed: float) -> None:
+        s = LearnerStatus()
+        s.header.stamp = state_msg.header.stamp
+        s.episode, s.step, s.controller = state_msg.episode, state_msg.step, self.kind
+        s.reward = float(reward)
+        s.state = [float(x) for x in obs.state]
+        s.action_sample = [float(x) for x in np.asarray(action.sample, dtype=float).ravel()]
+        s.action_applied = [float(x) for x in np.asarray(action.applied, dtype=float).ravel()]
+        if info is not None:
+            s.td_error, s.value = float(info.td_error), float(info.value)
+            s.critic_solve_time = float(info.critic_solve_time_s) or elapsed
+            s.window_fill, s.window_size = int(info.window_fill), int(info.window_size)
+            s.learning = bool(info.learning)
+        else:
+            s.td_error = s.value = math.nan
+            s.critic_solve_time = 0.0
+            s.learning = False
+        s.states_rejected, s.solve_failures = self.states_rejected, self.solve_failures
+        self.status_pub.publish(s)
 
 
-def main(args=None):
+def main(args=None) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(args=args)
     try:
         node = AgentNode()
-    except ValueError as exc:
-        print(f"kac_agent: {exc}", file=sys.stderr)
+    except (ConfigError, ValueError) as exc:
+        print(f"kac_agent: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
+    code = 0
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:  # noqa: BLE001 - log what killed the node, then save and exit 1
+        node.get_logger().error(f"agent failed: {type(exc).__name__}: {exc}")
+        code = 1
     finally:
+        try:
+            node.save_state()
+        except (OSError, ValueError, TypeError) as exc:
+            print(f"kac_agent: saving the learner state failed: {exc}", file=sys.stderr)
+            code = 1
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == "__main__":

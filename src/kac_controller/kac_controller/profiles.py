@@ -1,0 +1,177 @@
+"""Task profiles: what a plant's message means to a controller, and what the controller's
+action means to the plant. Pure Python (no rclpy); the agent node and the in-process loop share
+them, so a ROS run and an in-process run see identical states and rewards.
+
+A profile turns one plant state (a kac_msgs message, or any object with the same attribute
+names, e.g. a plant core's step result) into
+
+- ``Observation.state``: the normalised state vector (about [0, 1] per dimension, so the kernel
+  width sigma = 0.3 of the paper means something),
+- ``Observation.signals``: raw measurements for classical controllers,
+- the reward of the transition that led to it,
+
+and refuses states that are malformed (NaN/inf, wrong sizes) with :class:`InvalidState`, so
+they never reach a learner. A user with a real plant that speaks the same messages only changes
+these parameters (and topic remaps).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from kac_controller.config import _Validated, param
+from kac_controller.interface import Action, Observation
+
+
+class InvalidState(ValueError):
+    """A plant state that must not be learned from; the message says why."""
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise InvalidState(f"{name} = {value} is not finite")
+    return value
+
+
+def _scale(x: float, lo: float, hi: float) -> float:
+    """Piecewise-linear scaling of [lo, hi] onto [0, 1], clipped outside."""
+    return min(1.0, max(0.0, (x - lo) / (hi - lo)))
+
+
+# ------------------------------------------------------------------------------------ tunnel
+
+@dataclass(frozen=True)
+class TunnelProfileConfig(_Validated):
+    """How the tunnel's state becomes the learner's state and the reward of Eq. 47.
+
+    State (in this order, each scaled piecewise-linearly to [0, 1] and clipped):
+      1. peak CO along the tube, over [co_low, co_high] ppm;
+      2. if use_source: the total traffic CO source (sum over cells) over [0, source_high] ppm/s;
+         it acts as feed-forward: CO reaches the portal minutes after the traffic emits it;
+      3. if use_fans: the fans running over [0, jet_fans_installed] (off by default: with it
+         the policy learned period-2 flip-flops, see ../shared/notes/tunnel_plant.md).
+
+    Reward, Eq. 47 with E_JF = energy / energy_unit_kwh:
+      r = -((CO - CO_ref) + K E_JF)  if CO > CO_ref,   r = -E_JF  otherwise.
+    The paper leaves the unit of E_JF open. energy_unit_kwh = 16 (the energy of all 32 fans
+    for one minute, so E_JF is the fraction of full fan power) keeps the two branches
+    continuous at CO_ref up to K; energy_unit_kwh = 1 (E_JF in kWh) makes exceeding the limit
+    cheaper than ventilating and the learner settles above it (docs/results.md shows both).
+    """
+
+    co_ref: float = param(25.0, "allowable CO level CO_ref of Eq. 47 [ppm]", 0.0, 1000.0,
+                          min_exclusive=True)
+    k_weight: float = param(0.045, "energy weight K of Eq. 47 above CO_ref [-]", 0.0, 1000.0)
+    energy_unit_kwh: float = param(16.0, "energy unit of E_JF in Eq. 47: E_JF = energy / unit "
+                                   "[kWh]", 0.0, 1e6, min_exclusive=True)
+    co_low: float = param(15.0, "peak CO mapped to state 0 [ppm]", 0.0, 1000.0)
+    co_high: float = param(35.0, "peak CO mapped to state 1 [ppm]", 0.0, 1000.0)
+    use_source: bool = param(True, "put the total traffic CO source in the state")
+    source_high: float = param(0.05, "total CO source mapped to state 1 [ppm/s]", 0.0, 1e6,
+                               min_exclusive=True)
+    use_fans: bool = param(False, "put the fans running in the state")
+    jet_fans_installed: int = param(32, "number of jet fans (action upper bound) [-]", 1, 255)
+
+    def _extra_checks(self) -> None:
+        if not self.co_high > self.co_low:
+            raise ValueError(f"TunnelProfileConfig.co_high = {self.co_high!r} must be > "
+                             f"co_low = {self.co_low!r}")
+
+
+class TunnelProfile:
+    """kac_msgs/TunnelState -> (Observation, reward); fan count -> JetFanCommand value."""
+
+    name = "tunnel"
+
+    def __init__(self, config: TunnelProfileConfig | None = None):
+        self.config = config or TunnelProfileConfig()
+
+    @property
+    def state_dim(self) -> int:
+        return 1 + int(self.config.use_source) + int(self.config.use_fans)
+
+    def reward(self, co_peak_ppm: float, energy_kwh: float) -> float:
+        """Eq. 47."""
+        c = self.config
+        e_jf = energy_kwh / c.energy_unit_kwh
+        if co_peak_ppm > c.co_ref:
+            return -((co_peak_ppm - c.co_ref) + c.k_weight * e_jf)
+        return -e_jf
+
+    def observe(self, msg) -> tuple[Observation, float]:
+        c = self.config
+        co = np.asarray(msg.co, dtype=float)
+        source = np.asarray(msg.pollutant_source, dtype=float)
+        if co.size == 0 or co.size != len(msg.cell_position):
+            raise InvalidState(f"co has {co.size} cells but cell_position has {len(msg.cell_position)}")
+        if source.size != co.size:
+            raise InvalidState(f"pollutant_source has {source.size} cells, co has {co.size}")
+        if not (np.all(np.isfinite(co)) and np.all(np.isfinite(source))):
+            raise InvalidState("co or pollutant_source holds NaN/inf")
+        co_peak = _finite("co_peak", msg.co_peak)
+        energy = _finite("energy", msg.energy)
+        air = _finite("air_velocity", msg.air_velocity)
+        if energy < 0:
+            raise InvalidState(f"energy = {energy} kWh is negative")
+        source_total = float(source.sum())
+        fans = int(msg.jet_fans_running)
+        state = [_scale(co_peak, c.co_low, c.co_high)]
+        if c.use_source:
+            state.append(_scale(source_total, 0.0, c.source_high))
+        if c.use_fans:
+            state.append(fans / c.jet_fans_installed)
+        signals = {"co_peak_ppm": co_peak, "pollutant_source_total_ppm_s": source_total,
+                   "fans_running": float(fans), "air_velocity_m_s": air, "energy_kwh": energy}
+        return Observation(np.asarray(state), signals), self.reward(co_peak, energy)
+
+    def command(self, action: Action) -> float:
+        """The fan count to send: a whole number in [0, jet_fans_installed]."""
+        n = float(np.asarray(action.applied, dtype=float).ravel()[0])
+        return float(min(self.config.jet_fans_installed, max(0, round(n))))
+
+
+# ------------------------------------------------------------------------------------ crawler
+
+@dataclass(frozen=True)
+class CrawlerProfileConfig(_Validated):
+    """The crawler: state = the two normalised joint angles the plant reports (its own
+    piecewise-linear scaling to [0, 1]); reward = forward displacement of the body in the step
+    times reward_per_m (the paper's reward is the distance moved; the gain only rescales it)."""
+
+    reward_per_m: float = param(100.0, "reward per metre of forward body motion [1/m]", 0.0,
+                                1e6, min_exclusive=True)
+
+
+class CrawlerProfile:
+    """kac_msgs/CrawlerState -> (Observation, reward); motor directions -> MotorCommand value."""
+
+    name = "crawler"
+    state_dim = 2
+
+    def __init__(self, config: CrawlerProfileConfig | None = None):
+        self.config = config or CrawlerProfileConfig()
+
+    def observe(self, msg) -> tuple[Observation, float]:
+        q = np.asarray(msg.joint_angle_normalized, dtype=float)
+        if q.size != 2:
+            raise InvalidState(f"joint_angle_normalized has {q.size} values, expected 2")
+        if not np.all(np.isfinite(q)):
+            raise InvalidState("joint_angle_normalized holds NaN/inf")
+        displacement = _finite("displacement", msg.displacement)
+        angles = np.asarray(msg.joint_angle, dtype=float)
+        signals = {"displacement_m": displacement, "body_position_m": _finite("body_position", msg.body_position),
+                   "tip_contact": float(bool(msg.tip_contact))}
+        signals.update({f"joint_angle_{i}_rad": float(a) for i, a in enumerate(angles)})
+        return Observation(np.clip(q, 0.0, 1.0), signals), displacement * self.config.reward_per_m
+
+    @staticmethod
+    def command(action: Action) -> list[int]:
+        """Motor directions to send: +1/-1 per joint."""
+        return [1 if d > 0 else -1 for d in np.asarray(action.applied, dtype=float).ravel()]
+
+
+PROFILES = {"tunnel": (TunnelProfile, TunnelProfileConfig),
+            "crawler": (CrawlerProfile, CrawlerProfileConfig)}
