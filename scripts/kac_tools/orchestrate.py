@@ -1,0 +1,373 @@
+"""Run an experiment through real ROS 2 nodes: plant, agent and recorder as separate processes.
+
+One run = one plant node + one agent node + one recorder on a ROS_DOMAIN_ID of its own, for
+E episodes of T lockstep steps. Per episode the orchestrator opens a new bag (one directory per
+episode, rosbag2 layout), resets the agent (a fresh learner, seeded) and then the plant (same
+seed: traffic / noise), waits until the recorder has T+1 plant states and T+1 learner statuses,
+and closes the bag. Nodes stay up across episodes, so start-up and discovery are paid once.
+
+Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every other process
+is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
+and whether the plant had fallen back to its fail-safe. Ctrl-C stops everything the same way
+(the open bag is closed and stays readable).
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+PLANTS = {
+    "tunnel": dict(package="tunnel_sim", executable="tunnel_sim", node="tunnel_sim",
+                   state_topic="/tunnel/state", state_type="kac_msgs/msg/TunnelState",
+                   command_topic="/tunnel/jet_fan_command", command_type="kac_msgs/msg/JetFanCommand"),
+    "crawler": dict(package="crawler_sim", executable="crawler_sim", node="crawler_sim",
+                    state_topic="/crawler/state", state_type="kac_msgs/msg/CrawlerState",
+                    command_topic="/crawler/motor_command", command_type="kac_msgs/msg/MotorCommand"),
+}
+STATUS_TOPIC = "/agent/status"
+AGENT_NODE = "kac_agent"
+
+
+class RunFailed(RuntimeError):
+    """The run could not finish; the message says which process failed, where and why."""
+
+
+@dataclass
+class RunSpec:
+    task: str = "tunnel"
+    controller: str = "kernel_ac_main"
+    episodes: int = 1
+    steps: int = 5000
+    seed: int = 1                      # episode e (0-based) uses seed + e, plant and agent alike
+    out_dir: Path = ROOT / "results" / "bags" / "default"
+    agent_params_file: Path | None = None   # default: src/kac_controller/config/<task>.yaml
+    agent_params: dict = field(default_factory=dict)   # -p overrides, name -> value
+    plant_params: dict = field(default_factory=dict)
+    domain_id: int | None = None
+    step_timeout_s: float = 30.0       # no recorded progress for this long = the run is stuck
+    command_timeout_s: float = 2.0     # plant fail-safe after this long without a command
+    name: str = ""
+
+    def run_name(self) -> str:
+        return self.name or f"{self.task}_{self.controller}"
+
+
+def _ros_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+def pick_domain_id() -> int:
+    """200..229 for experiments (tests use 101..199, shells 0..99)."""
+    return 200 + os.getpid() % 30
+
+
+def ros2_executable() -> str:
+    exe = shutil.which("ros2")
+    if exe is None:
+        raise RunFailed("no `ros2` on PATH: source scripts/env.sh (or run via scripts/run.sh)")
+    return exe
+
+
+class Child:
+    """A node process with its output in a log file (and, for the recorder, a line queue)."""
+
+    def __init__(self, name: str, cmd: list[str], env: dict, log_path: Path, control: bool = False):
+        self.name = name
+        self.log_path = log_path
+        self._log = open(log_path, "w")
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.proc = subprocess.Popen(
+            cmd, env=env, text=True, bufsize=1,
+            stdin=subprocess.PIPE if control else subprocess.DEVNULL,
+            stdout=subprocess.PIPE if control else self._log,
+            stderr=self._log if control else subprocess.STDOUT,
+            start_new_session=True)  # our Ctrl-C handling decides when children stop
+        if control:
+            threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
+            self.lines.put(line.rstrip("\n"))
+
+    def send(self, line: str) -> None:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, prefix: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while True:
+            if self.proc.poll() is not None and self.lines.empty():
+                raise RunFailed(f"{self.name} exited with code {self.proc.returncode} "
+                                f"(log: {self.log_path}):\n{self.tail()}")
+            try:
+                line = self.lines.get(timeout=max(0.01, min(0.2, deadline - time.monotonic())))
+            except queue.Empty:
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{self.name} did not answer '{prefix}' within {timeout:.0f} s")
+                continue
+            if line.startswith("error"):
+                raise RunFailed(f"{self.name}: {line}")
+            if line.startswith(prefix):
+                return line
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, n: int = 15) -> str:
+        self._log.flush()
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()[-n:]
+        except OSError:
+            return ""
+        return "\n".join("    " + line for line in lines)
+
+    def stop(self, timeout: float = 10.0) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._log.flush()
+
+
+class Progress:
+    """One status line: carriage-return updates on a terminal, a line every 10 % otherwise."""
+
+    def __init__(self, label: str, total_steps: int, stream=sys.stderr):
+        self.label, self.total, self.stream = label, total_steps, stream
+        self.tty = stream.isatty()
+        self.t0 = time.monotonic()
+        self._last_decile = -1
+
+    def update(self, episode: int, episodes: int, step: int, done_steps: int) -> None:
+        elapsed = time.monotonic() - self.t0
+        rate = done_steps / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - done_steps) / rate if rate > 0 else float("nan")
+        text = (f"[{self.label}] episode {episode + 1}/{episodes} step {step} | "
+                f"{done_steps}/{self.total} steps, {rate:,.0f} steps/s, ETA {eta:,.0f} s")
+        if self.tty:
+            self.stream.write("\r" + text.ljust(100))
+            self.stream.flush()
+        else:
+            decile = int(10 * done_steps / max(1, self.total))
+            if decile != self._last_decile:
+                self._last_decile = decile
+                self.stream.write(text + "\n")
+                self.stream.flush()
+
+    def finish(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+
+
+def _counts(line: str) -> dict[str, int]:
+    out = {}
+    for item in line.split()[1:]:
+        topic, _, n = item.rpartition("=")
+        out[topic] = int(n)
+    return out
+
+
+def run(spec: RunSpec, progress: bool = True) -> list[Path]:
+    """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed."""
+    if spec.task not in PLANTS:
+        raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
+    plant = PLANTS[spec.task]
+    out = Path(spec.out_dir)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    domain = spec.domain_id if spec.domain_id is not None else pick_domain_id()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "scripts"), env.get("PYTHONPATH", "")])
+    ros2 = ros2_executable()
+    params_file = spec.agent_params_file or ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"
+
+    recorder_cmd = [sys.executable, "-m", "kac_tools.recorder", "--discover",
+                    "--topic", f"{plant['state_topic']}={plant['state_type']}",
+                    "--topic", f"{plant['command_topic']}={plant['command_type']}",
+                    "--topic", f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus",
+                    "--topic", "/clock=rosgraph_msgs/msg/Clock"]
+    plant_args = {"lockstep": True, "autostart": False, "max_steps": spec.steps,
+                  "command_timeout": spec.command_timeout_s, "seed": spec.seed, **spec.plant_params}
+    plant_cmd = [ros2, "run", plant["package"], plant["executable"], "--ros-args"]
+    for k, v in plant_args.items():
+        plant_cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
+                  **spec.agent_params}
+    agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
+    if params_file and Path(params_file).exists():
+        agent_cmd += ["--params-file", str(params_file)]
+    for k, v in agent_args.items():
+        agent_cmd += ["-p", f"{k}:={_ros_value(v)}"]
+
+    import rclpy
+    from kac_msgs.srv import ResetEpisode
+
+    children: list[Child] = []
+    bags: list[Path] = []
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("kac_orchestrator", context=context)
+    previous_sigint = signal.getsignal(signal.SIGINT)
+    interrupted = threading.Event()
+
+    def on_sigint(*_):
+        interrupted.set()
+    signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGTERM, on_sigint)
+    recorder = None
+    try:
+        recorder = Child("recorder", recorder_cmd, env, out / "logs" / "recorder.log", control=True)
+        children.append(recorder)
+        recorder.expect("ready", 60)
+        children.append(Child("plant", plant_cmd, env, out / "logs" / "plant.log"))
+        children.append(Child("agent", agent_cmd, env, out / "logs" / "agent.log"))
+        plant_reset = node.create_client(ResetEpisode, f"/{plant['node']}/reset")
+        agent_reset = node.create_client(ResetEpisode, f"/{AGENT_NODE}/reset")
+
+        def check_children():
+            if interrupted.is_set():
+                raise KeyboardInterrupt
+            for c in children:
+                if not c.alive():
+                    raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
+                                    f"(log: {c.log_path}):\n{c.tail()}")
+
+        def call(client, seed: int, what: str):
+            deadline = time.monotonic() + 60
+            while not client.wait_for_service(timeout_sec=0.2):
+                check_children()
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{what} service {client.srv_name} not available after 60 s")
+            future = client.call_async(ResetEpisode.Request(seed=seed))
+            while not future.done():
+                check_children()
+                rclpy.spin_once(node, timeout_sec=0.05)
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{what} reset did not answer within 60 s")
+            reply = future.result()
+            if not reply.success:
+                raise RunFailed(f"{what} refused the reset: {reply.message}")
+
+        # Lockstep needs the agent and the recorder matched before the first state is published.
+        deadline = time.monotonic() + 60
+        while not (node.count_subscribers(plant["state_topic"]) >= 2
+                   and node.count_publishers(plant["command_topic"]) >= 1
+                   and node.count_subscribers(STATUS_TOPIC) >= 1):
+            check_children()
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if time.monotonic() > deadline:
+                raise RunFailed("nodes did not discover each other within 60 s "
+                                f"(ROS_DOMAIN_ID {domain}); see {out / 'logs'}")
+
+        label = spec.run_name()
+        bar = Progress(label, spec.episodes * spec.steps) if progress else None
+        for episode in range(spec.episodes):
+            seed = spec.seed + episode
+            bag_dir = out / f"episode_{episode:03d}"
+            if bag_dir.exists():
+                shutil.rmtree(bag_dir)
+            meta = {"task": spec.task, "controller": spec.controller, "episode": episode,
+                    "seed": seed, "steps": spec.steps, "run": label,
+                    "agent_params": json.dumps(spec.agent_params, sort_keys=True),
+                    "plant_params": json.dumps(spec.plant_params, sort_keys=True)}
+            recorder.send("open " + " ".join([str(bag_dir)] + [f"{k}={v}" for k, v in meta.items()]))
+            recorder.expect("opened", 30)
+            call(agent_reset, seed, "agent")
+            call(plant_reset, seed, "plant")
+            want = spec.steps + 1
+            last_progress, last_states = time.monotonic(), -1
+            while True:
+                check_children()
+                try:
+                    line = recorder.lines.get(timeout=0.2)
+                except queue.Empty:
+                    line = ""
+                if line.startswith("error"):
+                    raise RunFailed(f"recorder: {line}")
+                if line.startswith("progress"):
+                    counts = _counts(line)
+                    states = counts.get(plant["state_topic"], 0)
+                    statuses = counts.get(STATUS_TOPIC, 0)
+                    if states != last_states:
+                        last_states, last_progress = states, time.monotonic()
+                    if bar:
+                        bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
+                    if states >= want and statuses >= want:
+                        break
+                if time.monotonic() - last_progress > spec.step_timeout_s:
+                    raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
+                                    f"(recorded {last_states} of {want} states); logs in {out / 'logs'}")
+                rclpy.spin_once(node, timeout_sec=0)
+            recorder.send("close")
+            recorder.expect("closed", 60)
+            bags.append(bag_dir)
+        if bar:
+            bar.finish()
+        return bags
+    except RunFailed as exc:
+        raise RunFailed(_with_fail_safe_note(str(exc), recorder, out)) from None
+    finally:
+        if recorder is not None and recorder.alive():
+            try:
+                recorder.send("quit")
+                recorder.proc.wait(15)
+            except (OSError, subprocess.TimeoutExpired, ValueError):
+                pass
+        for c in reversed(children):
+            c.stop()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        signal.signal(signal.SIGINT, previous_sigint)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _with_fail_safe_note(message: str, recorder, out: Path) -> str:
+    """Add what the last open bag says about the plant's fail-safe (it is closed by now)."""
+    if recorder is not None and recorder.alive():
+        try:
+            recorder.send("close")
+            recorder.expect("closed", 30)
+        except RunFailed:
+            pass
+    bags = sorted(out.glob("episode_*"))
+    if not bags:
+        return message
+    try:
+        from kac_tools.bag import iter_bag
+        first_fail_safe, last_step = None, None
+        for m in iter_bag(bags[-1]):
+            if m.topic.endswith("/state"):
+                last_step = m.message.step
+                if m.message.fail_safe and first_fail_safe is None:
+                    first_fail_safe = m.message.step
+        if first_fail_safe is not None:
+            message += (f"\nplant fail-safe engaged at step {first_fail_safe} of {bags[-1].name} "
+                        f"(last recorded step {last_step}); bag: {bags[-1]}")
+        elif last_step is not None:
+            message += f"\nlast recorded plant step {last_step} in {bags[-1]}"
+    except Exception as exc:  # noqa: BLE001 - the note is a courtesy; never mask the failure
+        message += f"\n(could not read {bags[-1]}: {exc})"
+    return message

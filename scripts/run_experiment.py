@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Run controllers online against a plant through real ROS 2 nodes, recording MCAP bags.
+
+    python scripts/run_experiment.py                                  # default tunnel scenario
+    python scripts/run_experiment.py --task crawler --controller kernel_ac_alternative \
+        --episodes 3 --steps 2000 --set critic.window=25
+    python scripts/run_experiment.py --controller fixed pi kernel_ac_main --episodes 2
+
+Each controller is one run: a plant node, an agent node and a recorder on their own
+ROS_DOMAIN_ID, E episodes of T lockstep steps; episode e uses seed + e for the plant and the
+agent, so every controller sees the same traffic. Bags land in OUT/<task>_<controller>/
+episode_NNN/ (rosbag2 layout), node logs in OUT/<task>_<controller>/logs/. At the end a
+summary table (last 500 steps of each episode) is printed and written next to the bags.
+Use scripts/env.sh first, or scripts/run.sh, which bootstraps and then calls this.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, pick_domain_id, run  # noqa: E402
+
+
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    if text.startswith("[") and text.endswith("]"):
+        return [_value(v.strip()) for v in text[1:-1].split(",") if v.strip()]
+    return text
+
+
+def _pairs(items, flag):
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"{flag} {item!r}: expected NAME=VALUE")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _value(v.strip())
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--task", default="tunnel", choices=("tunnel", "crawler"))
+    p.add_argument("--controller", nargs="+", default=["kernel_ac_main"],
+                   help="one or more of kernel_ac_main kernel_ac_alternative kernel_ac_lstd nac_rls "
+                        "dqn fixed threshold pi")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--steps", type=int, default=5000, help="control steps per episode")
+    p.add_argument("--seed", type=int, default=1, help="seed of episode 0 (episode e: seed + e)")
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "bags",
+                   help="output folder (default results/bags)")
+    p.add_argument("--params-file", type=Path, help="agent parameter YAML "
+                   "(default src/kac_controller/config/<task>.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="agent parameter override, e.g. critic.window=25 (repeatable)")
+    p.add_argument("--plant-set", action="append", default=[], metavar="NAME=VALUE",
+                   help="plant node parameter override, e.g. traffic_mode=realistic")
+    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the first run (default: picked)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    if args.episodes < 1 or args.steps < 1:
+        p.error("--episodes and --steps must be >= 1")
+
+    agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
+    domain = args.domain_id if args.domain_id is not None else pick_domain_id()
+    results = {}
+    t0 = time.monotonic()
+    for i, controller in enumerate(args.controller):
+        spec = RunSpec(task=args.task, controller=controller, episodes=args.episodes, steps=args.steps,
+                       seed=args.seed, out_dir=args.out / f"{args.task}_{controller}",
+                       agent_params_file=args.params_file, agent_params=agent_params,
+                       plant_params=plant_params, domain_id=(domain + i) % 232)
+        started = time.monotonic()
+        try:
+            bags = run(spec, progress=not args.no_progress)
+        except RunFailed as exc:
+            print(f"run_experiment: {spec.run_name()} failed: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("\nrun_experiment: interrupted; nodes stopped, bags closed", file=sys.stderr)
+            return 130
+        seconds = time.monotonic() - started
+        steps = args.episodes * args.steps
+        print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} "
+              f"({steps} steps in {seconds:.1f} s, {steps / seconds:,.0f} steps/s)", file=sys.stderr)
+        results[controller] = bags
+    try:
+        from kac_tools import analysis
+    except ImportError:
+        return 0
+    table = analysis.summarize_runs(args.task, results)
+    print(table)
+    (args.out / f"summary_{args.task}.md").write_text(table + "\n")
+    print(f"total {time.monotonic() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
