@@ -1,0 +1,114 @@
+"""Shared plumbing of the learning controllers: seeding, the pending (s_t, a_t) between act and
+observe, the action mapping and state_dict persistence (including the RNG state)."""
+from __future__ import annotations
+
+import json
+from typing import Dict, Optional
+
+import numpy as np
+
+from .actors import GaussianActor, GibbsActor
+from .interface import Action, Observation
+
+
+def make_rng(seed: Optional[int]) -> np.random.Generator:
+    """The one RNG of an agent: PCG64 seeded with ``seed`` (None = OS entropy)."""
+    return np.random.Generator(np.random.PCG64(seed))
+
+
+def rng_state_json(rng: np.random.Generator) -> str:
+    return json.dumps(rng.bit_generator.state)
+
+
+def set_rng_state(rng: np.random.Generator, s) -> None:
+    rng.bit_generator.state = json.loads(str(s))
+
+
+class PolicyControllerBase:
+    """act() for an actor over features; subclasses implement ``_learn``.
+
+    Attributes: ``explore`` (sample from the policy; False = act with the mean / argmax),
+    ``learning_enabled`` (False = observe() does not change any learned state except the RNG).
+    """
+
+    name = "policy"
+
+    def _init_policy(self, actor, features, seed: Optional[int]) -> None:
+        self.actor = actor
+        self.features = features
+        self.seed = seed
+        self.rng = make_rng(seed)
+        self.explore = True
+        self.learning_enabled = True
+        self._phi_t = np.zeros(features.n_features)
+        self._s_t: Optional[np.ndarray] = None
+        self._a_t = 0.0
+        self._pending = False
+        self._obs_state_ref = None
+        self._next_state_ref = None
+        self.steps_ = 0
+
+    @property
+    def theta_(self) -> np.ndarray:
+        """The actor parameters (view)."""
+        return self.actor.theta_
+
+    def _policy_act(self, observation: Observation) -> Action:
+        s = np.array(observation.state, dtype=float).reshape(-1)
+        self._obs_state_ref = observation.state
+        phi = self.features(s)
+        self._phi_t[:] = phi
+        actor = self.actor
+        if self.explore:
+            a = actor.sample(self._phi_t, self.rng)
+        else:
+            a = actor.greedy(self._phi_t)
+        self._s_t = s
+        self._a_t = a
+        self._pending = True
+        if isinstance(actor, GibbsActor):
+            return Action(applied=actor.applied(a), sample=np.array([a], dtype=np.int64))
+        return Action(applied=actor.applied(a), sample=np.array([a], dtype=float))
+
+    def greedy_action(self, observation: Observation) -> Action:
+        """The action without exploration (mean / argmax); changes no state."""
+        s = np.asarray(observation.state, dtype=float).reshape(-1)
+        a = self.actor.greedy(self.features(s))
+        if isinstance(self.actor, GibbsActor):
+            return Action(applied=self.actor.applied(a), sample=np.array([a], dtype=np.int64))
+        return Action(applied=self.actor.applied(a), sample=np.array([a], dtype=float))
+
+    def _require_pending(self) -> None:
+        if not self._pending:
+            raise RuntimeError(f"{type(self).__name__}.observe() called without a preceding "
+                               "act(): the interface order is act -> observe -> act ...")
+
+    # ------------------------------------------------------------------ persistence
+    def _base_state(self) -> Dict[str, object]:
+        d: Dict[str, object] = {
+            "rng_state": rng_state_json(self.rng),
+            "steps": int(self.steps_),
+            "pending": bool(self._pending),
+            "pending_phi": self._phi_t.copy(),
+            "pending_a": np.asarray(self._a_t, dtype=float),
+            "explore": bool(self.explore),
+            "learning_enabled": bool(self.learning_enabled),
+        }
+        d["pending_s"] = (np.zeros(0) if self._s_t is None else self._s_t.copy())
+        for k, v in self.actor.state_dict().items():
+            d["actor." + k] = v
+        return d
+
+    def _load_base_state(self, d: Dict[str, object]) -> None:
+        set_rng_state(self.rng, d["rng_state"])
+        self.steps_ = int(d["steps"])
+        self._pending = bool(d["pending"])
+        self._phi_t[:] = np.asarray(d["pending_phi"])
+        a = float(np.asarray(d["pending_a"]))
+        self._a_t = int(a) if isinstance(self.actor, GibbsActor) else a
+        ps = np.asarray(d["pending_s"], dtype=float)
+        self._s_t = ps.copy() if ps.size else None
+        self.explore = bool(d["explore"])
+        self.learning_enabled = bool(d["learning_enabled"])
+        self.actor.load_state_dict({k[len("actor."):]: v for k, v in d.items()
+                                    if k.startswith("actor.")})

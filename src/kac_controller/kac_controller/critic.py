@@ -1,0 +1,551 @@
+"""Sliding-window kernel critic of the paper (section 2, Eqs. 12-38), plus a windowed kernel
+LSTD option.
+
+Notation (paper): at step t the window holds the N + 1 states s_{t-N+1} .. s_{t+1} and the N
+rewards r_{t-N+1} .. r_t of the N most recent transitions (s_i, r_i, s_{i+1}); so the transition
+of step t is already in the window when the TD error of Eq. 44 is computed (``td_error =
+'in_window'``, the paper's indexing; ``'pre_update'`` uses the critic fitted before admitting it).
+
+    D = diag(beta^(N-1), ..., beta^0)                         (Eq. 17, N x N)
+    H = [[1, -gamma, 0, ...], ..., [..., 0, 1, -gamma]]       (Eq. 18, N x (N+1))
+    K_t = [k(s_i, s_j)]                                       (Eq. 23, (N+1) x (N+1))
+    V(s) = sum_i alpha_i k(s_i, s)                            (Eqs. 25/28)
+
+Three solutions for A_t = [alpha_{t-N+1} .. alpha_{t+1}]:
+
+* ``main``        (Eq. 27)  A = (eps I + K H^T D^2 H K)^{-1} K H^T D^2 R, i.e. the minimiser of
+  ||D (R - H K A)||^2 + eps ||A||^2 (Eq. 16 with a ridge; a Bellman-residual fit).
+* ``alternative`` (Eq. 29)  A = (K + c I)^{-1} (DH)^+ D R, with (K + c I)^{-1} maintained
+  recursively (Eqs. 33-38 in the regularised sliding-window form of Van Vaerenbergh et al.
+  2006; c -> 0 is the paper's form, which breaks down on repeated states) and the constant
+  (DH)^+ D (= H^+, beta drops out) precomputed.
+* ``lstd``        (beyond the paper)  A = (Phi^T D^2 H K + eps I)^{-1} Phi^T D^2 R with
+  Phi = the first N rows of K: the windowed kernel LSTD fixed point.
+
+Implementation (all O(N^2) per step except the main/LSTD factorisation, O(N^3/3) / O(2N^3/3)):
+the states live in a ring of N + 1 *slots* (state number j in slot j mod (N+1)) and the
+transitions in a ring of N *rows*; K is stored in slot order, which is the Eq. 24 update (drop
+the oldest row/column, add the new one) up to a fixed symmetric permutation. The matrices
+U = H K (rows u_i = k(s_i, .) - gamma k(s_{i+1}, .)), G = (HK)^T D^2 (HK) (main) and
+L = Phi^T D^2 (HK) (LSTD) are updated incrementally: rank-one removal of the oldest transition,
+scaling by beta^2, rank-one addition of the newest, and recomputation of the row/column of the
+replaced slot. They are recomputed from the stored states every ``rebuild_every`` slides.
+
+Window filling (t < N): with ``fill = 'grow'`` the critic solves the same problems on the n < N
+transitions it has (D = diag(beta^(n-1)..beta^0), H n x (n+1)); empty slots get alpha = 0.
+With ``fill = 'wait'`` it does not solve until the window is full (V = 0, ``ready`` False).
+"""
+from __future__ import annotations
+
+from time import perf_counter
+from typing import Dict
+
+import numpy as np
+from scipy.linalg import get_blas_funcs, get_lapack_funcs, solveh_banded
+
+from .config import CriticConfig, validate
+from .kernels import gaussian_kernel_matrix, gaussian_kernel_vector
+
+_f64 = np.zeros((1, 1))
+_ger = get_blas_funcs("ger", (_f64,))
+_potrf, _potrs = get_lapack_funcs(("potrf", "potrs"), (_f64,))
+_getrf, _getrs = get_lapack_funcs(("getrf", "getrs"), (_f64,))
+
+
+def bellman_matrix(n: int, gamma: float) -> np.ndarray:
+    """H of Eq. 18 (n x (n+1)): row i is e_i - gamma e_{i+1}."""
+    H = np.zeros((n, n + 1))
+    idx = np.arange(n)
+    H[idx, idx] = 1.0
+    H[idx, idx + 1] = -gamma
+    return H
+
+
+def discount_weights(n: int, beta: float) -> np.ndarray:
+    """Diagonal of D (Eq. 17): beta^(n-1), ..., beta^0 (oldest first)."""
+    return beta ** np.arange(n - 1, -1, -1, dtype=float)
+
+
+def min_norm_bellman_solution(R: np.ndarray, gamma: float) -> np.ndarray:
+    """Y = H^+ R = (DH)^+ D R for H of Eq. 18 sized by len(R), in O(n):
+    Y = H^T z with (H H^T) z = R, H H^T tridiagonal (1 + gamma^2 on, -gamma off the diagonal).
+    """
+    n = len(R)
+    R = np.asarray(R, float)
+    if n == 1:
+        z = R / (1.0 + gamma * gamma)
+        return np.array([z[0], -gamma * z[0]])
+    ab = np.empty((2, n))
+    ab[0, 0] = 0.0
+    ab[0, 1:] = -gamma
+    ab[1, :] = 1.0 + gamma * gamma
+    z = solveh_banded(ab, R)
+    Y = np.empty(n + 1)
+    Y[:n] = z
+    Y[n] = 0.0
+    Y[1:] -= gamma * z
+    return Y
+
+
+_SCRATCH = ("_xw", "_work", "_work_diag", "_tmpS", "_tmpS2", "_tmpN", "_tmpN2", "_rhs",
+            "_W2", "_P2", "_bS", "_A_buf", "_A_buf2")
+
+
+class SlidingWindowCritic:
+    """The sliding-window kernel critic (one of 'main', 'alternative', 'lstd').
+
+    Usage::
+
+        critic = SlidingWindowCritic(CriticConfig(method="main", window=60), state_dim=3)
+        critic.start(s0)
+        td = critic.push(s0, r0, s1)   # admits (s0, r0, s1), refits, returns TD_0 (Eq. 44)
+        critic.value(s)                # V(s), Eq. 28
+
+    ``push`` must be called with consecutive transitions (its ``s`` is the previous
+    ``s_next``); :meth:`start` begins a new chain and empties the window.
+    """
+
+    def __init__(self, config: CriticConfig, state_dim: int):
+        validate(config)
+        self.config = config
+        self.state_dim = int(state_dim)
+        c = config
+        self.method = c.method
+        self.N = N = c.window
+        self.S = S = N + 1
+        self.gamma = float(c.gamma)
+        self.beta = float(c.beta)
+        self.beta2 = self.beta * self.beta
+        self._inv2s2 = 0.5 / (c.sigma * c.sigma)
+        self._neg_inv2s2 = -self._inv2s2
+        # hot-path flags
+        self._alt = self.method == "alternative"
+        self._lstd = self.method == "lstd"
+        self._pre_update = c.td_error == "pre_update"
+        self._wait = c.fill == "wait"
+        self._skip_repeats = bool(c.skip_repeats)
+        self._rebuild_every = int(c.rebuild_every)
+        self._eps = float(c.epsilon)
+        self._one_plus_c = 1.0 + float(c.inverse_reg)
+        self._scale = self.beta != 1.0
+        # W2[k] = beta^(2((N-1-k) mod N)); the row weights beta^(2 age) are a view of it.
+        k = np.arange(2 * N)
+        self._W2 = self.beta2 ** ((N - 1 - k) % N).astype(float)
+        self._w_oldest = self.beta2 ** (N - 1)
+        if self.method == "alternative":
+            P = np.linalg.pinv(discount_weights(N, self.beta)[:, None]
+                               * bellman_matrix(N, self.gamma))   # (DH)^+, (N+1) x N
+            P = P * discount_weights(N, self.beta)[None, :]       # (DH)^+ D  (= H^+)
+            self._P2 = np.ascontiguousarray(np.vstack([P, P]))    # rotations are views
+        self._alloc()
+
+    # ------------------------------------------------------------------ storage
+    def _alloc(self) -> None:
+        N, S, d = self.N, self.S, self.state_dim
+        self._X = np.zeros((S, d))          # slot states
+        self._Xs = np.zeros((S, d))         # X / sigma^2
+        self._hx = np.zeros(S)              # |x|^2 / (2 sigma^2)
+        self._K = np.zeros((S, S))          # slot kernel matrix (0 for empty slots)
+        self._A = np.zeros(S)               # alpha in slot order
+        self._R2 = np.zeros(2 * N)          # rewards: row r at r and r + N (time-order views)
+        self._b = np.zeros(S + 1)           # kernel column; b[S] = 0 is the 'empty' index
+        self._bS = self._b[:S]
+        self._xw = np.zeros((S, d))
+        self._from = np.full(N, S, dtype=np.intp)   # slot of s_i for each transition row
+        self._to = np.full(N, S, dtype=np.intp)     # slot of s_{i+1}
+        self._work = np.zeros((S, S))
+        self._rhs = np.zeros(S)
+        self._tmpS = np.zeros(S)
+        self._tmpS2 = np.zeros(S)
+        self._tmpN = np.zeros(N)
+        self._tmpN2 = np.zeros(N)
+        self._work_diag = self._work.reshape(-1)[:: S + 1]
+        self._A_buf = self._A
+        self._A_buf2 = np.zeros(S)
+        if self.method in ("main", "lstd"):
+            self._Ut = np.zeros((S, N))     # U^T, U = H K in slot/row order
+            if self.method == "main":
+                self._G = np.zeros((S, S))
+            else:
+                self._Phit = np.zeros((S, N))  # Phi^T: column i = k(s_i, .)
+                self._L = np.zeros((S, S))
+        else:
+            self._Kinv = np.zeros((S, S))
+        self.n_states = 0       # states in the window (<= N + 1)
+        self.n_transitions = 0  # transitions in the window (<= N)
+        self._j = 0             # number of states admitted since start()
+        self._slides = 0        # slides since the last rebuild
+        self.last_td_ = float("nan")
+        self.last_value_ = float("nan")
+        self.solve_failed_ = False
+        self.admitted_ = False
+        self.steps_ = 0
+        self._solve_time = 0.0
+
+    # ------------------------------------------------------------------ inspection
+    @property
+    def full(self) -> bool:
+        return self.n_transitions == self.N
+
+    @property
+    def ready(self) -> bool:
+        """Whether the critic has a fitted value function to learn from."""
+        if self.config.fill == "wait":
+            return self.full
+        return self.n_transitions >= 1
+
+    def _time_slots(self) -> np.ndarray:
+        j0 = self._j - self.n_states
+        return (np.arange(j0, self._j)) % self.S
+
+    @property
+    def window_(self) -> np.ndarray:
+        """States s_{t-N+1} .. s_{t+1} of the window, oldest first (copy)."""
+        return self._X[self._time_slots()].copy()
+
+    @property
+    def rewards_(self) -> np.ndarray:
+        """Rewards r_{t-N+1} .. r_t of the window, oldest first (copy)."""
+        n = self.n_transitions
+        i_last = self._j - 2
+        rows = np.arange(i_last - n + 1, i_last + 1) % self.N
+        return self._R2[rows].copy()
+
+    @property
+    def alpha_(self) -> np.ndarray:
+        """A_t = [alpha_{t-N+1} .. alpha_{t+1}] (Eq. 20), oldest first (copy)."""
+        return self._A[self._time_slots()].copy()
+
+    def kernel_matrix(self) -> np.ndarray:
+        """K_t of Eq. 23 in time order (copy of the incrementally maintained matrix)."""
+        sl = self._time_slots()
+        return self._K[np.ix_(sl, sl)].copy()
+
+    # ------------------------------------------------------------------ evaluation
+    def kernel_vector(self, s: np.ndarray) -> np.ndarray:
+        """[k(s_i, s)] over the window slots (slot order, zeros on empty slots)."""
+        out = np.empty(self.S)
+        np.subtract(self._X, s, out=self._xw)
+        np.multiply(self._xw, self._xw, out=self._xw)
+        self._xw.sum(axis=1, out=out)
+        out *= -self._inv2s2
+        np.exp(out, out=out)
+        if self.n_states < self.S:
+            out[self._empty_mask()] = 0.0
+        return out
+
+    def _empty_mask(self) -> np.ndarray:
+        m = np.ones(self.S, bool)
+        m[self._time_slots()] = False
+        return m
+
+    def value(self, s: np.ndarray) -> float:
+        """V(s) = sum_i alpha_i k(s_i, s), Eq. 28 (0 before the first fit)."""
+        if self.n_states == 0:
+            return 0.0
+        return float(self.kernel_vector(np.asarray(s, float)) @ self._A)
+
+    def values(self, states: np.ndarray) -> np.ndarray:
+        """V at each row of ``states`` (Eq. 28)."""
+        states = np.atleast_2d(np.asarray(states, float))
+        if self.n_states == 0:
+            return np.zeros(len(states))
+        sl = self._time_slots()
+        Kq = gaussian_kernel_matrix(states, self._X[sl], self.config.sigma)
+        return Kq @ self._A[sl]
+
+    def td_error(self, s: np.ndarray, r: float, s_next: np.ndarray) -> float:
+        """TD = r + gamma V(s') - V(s) with the current fit (Eq. 44)."""
+        return float(r + self.gamma * self.value(s_next) - self.value(s))
+
+    # ------------------------------------------------------------------ updates
+    def start(self, s0: np.ndarray) -> None:
+        """Begin a new chain at state s0: empty the window, alpha = 0."""
+        self._alloc()
+        s0 = np.asarray(s0, float).reshape(self.state_dim)
+        self._X[0] = s0
+        self._Xs[0] = s0 * (2.0 * self._inv2s2)
+        self._hx[0] = self._inv2s2 * float(s0 @ s0)
+        self._K[0, 0] = 1.0
+        if self.method == "alternative":
+            self._Kinv[0, 0] = 1.0 / (1.0 + self.config.inverse_reg)
+        self.n_states = 1
+        self._j = 1
+
+    @property
+    def last_state(self) -> np.ndarray:
+        return self._X[(self._j - 1) % self.S]
+
+    def _is_repeat(self, s: np.ndarray, r: float, s_next: np.ndarray) -> bool:
+        if self.n_transitions < 1 or self.n_states < 2:
+            return False
+        tol = self.config.repeat_tol
+        prev = self._X[(self._j - 2) % self.S]
+        r_last = self._R2[(self._j - 2) % self.N]
+        return (abs(r - r_last) <= tol and np.max(np.abs(s_next - s)) <= tol
+                and np.max(np.abs(s - prev)) <= tol)
+
+    def push(self, s: np.ndarray, r: float, s_next: np.ndarray) -> float:
+        """Admit the transition (s, r, s_next), refit (Eqs. 24, 27/29/LSTD), return TD_t.
+
+        ``s`` must equal the last state of the window (the previous ``s_next``; only the
+        corner-trap check reads it). Sets ``last_td_``, ``last_value_`` (V(s_next)),
+        ``solve_failed_``, ``admitted_``.
+        """
+        self.steps_ += 1
+        if s_next.__class__ is not np.ndarray or s_next.dtype != np.float64:
+            s_next = np.asarray(s_next, dtype=float)
+        r = float(r)
+        if self.n_states == 0:
+            self.start(s)
+        S = self.S
+        j = self._j
+        p = (j - 1) % S                # slot of s (= s_t)
+        self.solve_failed_ = False
+        if self._skip_repeats and self._is_repeat(s, r, s_next):
+            self.admitted_ = False
+            v_next = float(self._K[p] @ self._A)   # s_next == s within repeat_tol
+            td = r + (self.gamma - 1.0) * v_next
+            self.last_td_, self.last_value_ = td, v_next
+            self._solve_time = 0.0
+            return td
+        self.admitted_ = True
+        o = j % S                      # slot for s_next (holds the oldest state if full)
+        q = (j - 1) % self.N           # row for the new transition (holds the oldest if full)
+        full_states = self.n_states == S
+        # kernel column k(slot states, s_next) (Eq. 24); slot o still holds the oldest state
+        # -||x - s'||^2/(2 sigma^2) = x.s'/sigma^2 - |x|^2/(2 sigma^2) - |s'|^2/(2 sigma^2)
+        bs = self._bS
+        np.matmul(self._Xs, s_next, out=bs)
+        bs -= self._hx
+        bs -= self._inv2s2 * float(s_next @ s_next)
+        np.minimum(bs, 0.0, out=bs)
+        np.exp(bs, out=bs)
+        if not full_states:
+            bs[self.n_states:] = 0.0    # during filling the used slots are 0..n_states-1
+        pre = self._pre_update
+        if pre:
+            v_old_next = float(bs @ self._A)
+            v_old_cur = float(self._K[p] @ self._A)
+        t0 = perf_counter()
+        A_prev = self._A
+        if self._alt:
+            self._push_alternative(s_next, r, o, q, full_states)
+        else:
+            self._push_kernel_ls(s_next, r, o, q, p, full_states)
+        self._solve_time = perf_counter() - t0
+        # TD error, Eq. 44
+        A = self._A
+        K = self._K
+        v_next = float(K[o] @ A)
+        if pre:
+            td = r + self.gamma * v_old_next - v_old_cur
+        else:
+            td = r + self.gamma * v_next - float(K[p] @ A)
+        if not (td == td and abs(td) < 1e300):        # non-finite: keep the last good fit
+            self.solve_failed_ = True
+            self._A = A_prev if A_prev is not A else np.zeros(S)
+            v_next = float(K[o] @ self._A)
+            td = r + self.gamma * v_next - float(K[p] @ self._A)
+        self.last_td_, self.last_value_ = td, v_next
+        return td
+
+    def _admit_common(self, s_next, r, o, q, full_states) -> None:
+        """Slot/row bookkeeping shared by all methods (Eq. 24 in slot order)."""
+        b = self._bS
+        self._X[o] = s_next
+        np.multiply(s_next, 2.0 * self._inv2s2, out=self._Xs[o])
+        self._hx[o] = self._inv2s2 * float(s_next @ s_next)
+        b[o] = 1.0
+        K = self._K
+        K[o] = b
+        K[:, o] = b
+        R2 = self._R2
+        R2[q] = r
+        R2[q + self.N] = r
+        if not full_states:
+            self.n_states += 1
+        if self.n_transitions < self.N:
+            self.n_transitions += 1
+        self._j += 1
+        self._slides += 1
+
+    def _row_weights(self) -> np.ndarray:
+        """beta^(2 age) per transition row (a view; the newest row has weight 1)."""
+        s0 = (self.N - 1 - (self._j - 2)) % self.N
+        return self._W2[s0: s0 + self.N]
+
+    def _time_rewards(self) -> np.ndarray:
+        """R_t (Eq. 21) oldest first, as a view (window full)."""
+        s0 = (self._j - 1 - self.N) % self.N
+        return self._R2[s0: s0 + self.N]
+
+    def _push_kernel_ls(self, s_next, r, o, q, p, full_states) -> None:
+        gamma = self.gamma
+        Ut = self._Ut                    # U^T: column i = u_i = k(s_i, .) - gamma k(s_{i+1}, .)
+        lstd = self._lstd
+        M = self._L if lstd else self._G
+        if self.n_transitions == self.N:
+            # remove the oldest transition (row q) with weight beta^(2(N-1)), before scaling
+            if lstd:
+                _ger(-self._w_oldest, Ut[:, q], self._Phit[:, q], a=M.T, overwrite_a=1)
+            else:
+                u = self._tmpS
+                u[:] = Ut[:, q]
+                _ger(-self._w_oldest, u, u, a=M.T, overwrite_a=1)
+        if self._scale:
+            M *= self.beta2
+        self._admit_common(s_next, r, o, q, full_states)
+        b = self._b
+        K = self._K
+        # new row o of U^T for the existing transitions: k(s_i, s') - gamma k(s_{i+1}, s')
+        fr, to = self._from, self._to
+        fr[q] = self.S                   # the replaced transition is rebuilt below
+        to[q] = self.S
+        urow = Ut[o]
+        np.take(b, to, out=urow)
+        urow *= -gamma
+        ft = self._tmpN
+        np.take(b, fr, out=ft)
+        urow += ft
+        # the new transition s_t -> s_{t+1} (row q): u = K[p] - gamma K[o]
+        unew = self._tmpS
+        np.multiply(K[o], -gamma, out=unew)
+        unew += K[p]
+        Ut[:, q] = unew
+        fr[q] = p
+        to[q] = o
+        w = self._row_weights()
+        wu = self._tmpN2
+        np.multiply(w, urow, out=wu)
+        if lstd:
+            Phit = self._Phit
+            Phit[o] = ft
+            Phit[o, q] = K[p, o]
+            Phit[:, q] = K[p]
+            _ger(1.0, unew, K[p], a=M.T, overwrite_a=1)
+            np.matmul(Phit, wu, out=M[:, o])
+            np.multiply(w, Phit[o], out=ft)
+            np.matmul(Ut, ft, out=M[o])
+        else:
+            _ger(1.0, unew, unew, a=M.T, overwrite_a=1)
+            col = np.matmul(Ut, wu, out=self._tmpS)
+            M[o] = col
+            M[:, o] = col
+        if self._rebuild_every and self._slides >= self._rebuild_every:
+            self.rebuild()
+        if self._wait and self.n_transitions < self.N:
+            return
+        # rhs = K H^T D^2 R (main) or Phi^T D^2 R (LSTD), then solve
+        wr = np.multiply(w, self._R2[: self.N], out=self._tmpN)
+        rhs = np.matmul(self._Phit if lstd else Ut, wr, out=self._rhs)
+        work = self._work
+        np.copyto(work, M)
+        self._work_diag += self._eps
+        if lstd:
+            lu, piv, info = _getrf(work.T, overwrite_a=1)
+            if info == 0:
+                x, info = _getrs(lu, piv, rhs, trans=1)
+        else:
+            c, info = _potrf(work.T, lower=0, overwrite_a=1, clean=0)
+            if info == 0:
+                x, info = _potrs(c, rhs)
+        if info != 0:
+            self.solve_failed_ = True
+            return
+        self._A = x
+
+    def _push_alternative(self, s_next, r, o, q, full_states) -> None:
+        Kinv = self._Kinv
+        bs = self._bS
+        if full_states:
+            # Eqs. 33-35: remove the oldest state (slot o): B^-1 = F - f f^T / e
+            f = self._tmpS2
+            f[:] = Kinv[o]
+            _ger(-1.0 / f[o], f, f, a=Kinv.T, overwrite_a=1)
+            # row/column o are now ~0; they are overwritten below and b[o] = 0 ignores them
+        # Eqs. 36-38 (regularised): q = B^-1 k, g = 1 / (1 + c - k^T q)
+        bs[o] = 0.0
+        qv = np.matmul(Kinv, bs, out=self._tmpS)
+        denom = self._one_plus_c - float(bs @ qv)
+        if not denom > 1e-300:
+            self.solve_failed_ = True
+            denom = self.config.inverse_reg
+        g = 1.0 / denom
+        _ger(g, qv, qv, a=Kinv.T, overwrite_a=1)
+        np.multiply(qv, -g, out=Kinv[o])
+        Kinv[:, o] = Kinv[o]
+        Kinv[o, o] = g
+        self._admit_common(s_next, r, o, q, full_states)
+        if self._rebuild_every and self._slides >= self._rebuild_every:
+            self.rebuild()
+        if self._wait and self.n_transitions < self.N:
+            return
+        # Y = (DH)^+ D R (Eq. 32) in slot order, then A = (K + cI)^-1 Y (Eq. 29)
+        if self.n_transitions == self.N:
+            j0 = self._j % self.S         # slot of the oldest state
+            Y = np.matmul(self._P2[self.S - j0: 2 * self.S - j0], self._time_rewards(),
+                          out=self._rhs)
+        else:
+            n = self.n_transitions
+            Y = self._rhs
+            Y[:] = 0.0
+            Y[: n + 1] = min_norm_bellman_solution(self.rewards_, self.gamma)
+        A = self._A_buf if self._A is not self._A_buf else self._A_buf2
+        self._A = np.matmul(Kinv, Y, out=A)
+
+    def rebuild(self) -> None:
+        """Recompute K, U, G/L and (K + cI)^-1 from the stored states (removes drift)."""
+        self._slides = 0
+        S, N = self.S, self.N
+        sl = self._time_slots()
+        K = np.zeros((S, S))
+        K[np.ix_(sl, sl)] = gaussian_kernel_matrix(self._X[sl], sigma=self.config.sigma)
+        self._K[:] = K
+        if self.method == "alternative":
+            Kinv = np.zeros((S, S))
+            Kinv[np.ix_(sl, sl)] = np.linalg.inv(K[np.ix_(sl, sl)]
+                                                 + self.config.inverse_reg * np.eye(len(sl)))
+            self._Kinv[:] = 0.5 * (Kinv + Kinv.T)
+            return
+        Kz = np.vstack([K, np.zeros((1, S))])
+        U = Kz[self._from] - self.gamma * Kz[self._to]
+        self._Ut[:] = U.T
+        w = self._row_weights()
+        if self.method == "main":
+            G = U.T @ (w[:, None] * U)
+            self._G[:] = 0.5 * (G + G.T)
+        else:
+            Phi = Kz[self._from]
+            self._Phit[:] = Phi.T
+            self._L[:] = Phi.T @ (w[:, None] * U)
+
+    # ------------------------------------------------------------------ persistence
+    _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_")
+
+    def state_dict(self) -> Dict[str, object]:
+        d: Dict[str, object] = {}
+        for name, val in vars(self).items():
+            if isinstance(val, np.ndarray) and name not in _SCRATCH:
+                d[name] = val.copy()
+        for name in self._SCALARS:
+            d[name] = int(getattr(self, name))
+        d["method"] = self.method
+        return d
+
+    def load_state_dict(self, d: Dict[str, object]) -> None:
+        if str(d["method"]) != self.method:
+            raise ValueError(f"state_dict is for critic method {d['method']!r}, "
+                             f"this critic is {self.method!r}")
+        for name, val in d.items():
+            if name == "method":
+                continue
+            if name in self._SCALARS:
+                setattr(self, name, int(val))
+                continue
+            cur = getattr(self, name)
+            val = np.asarray(val)
+            if cur.shape != val.shape:
+                raise ValueError(f"state_dict[{name!r}] has shape {val.shape}, expected "
+                                 f"{cur.shape} (different window or state_dim?)")
+            cur[...] = val
