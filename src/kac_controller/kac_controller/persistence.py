@@ -1,7 +1,8 @@
 """Save and load a controller's learned state (``state_dict()``) as one .npz file.
 
 Nested dicts are flattened with '/' in the keys; every value is stored as a numpy array
-(no pickle), and 0-d arrays come back as Python scalars/strings. The file is written to a
+(no pickle), and 0-d arrays come back as Python scalars/strings; integers beyond int64 (RNG
+states) are stored as tagged strings. The file is written to a
 temporary name and renamed, so a crash during saving never leaves a half-written state.
 """
 from __future__ import annotations
@@ -12,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+_BIGINT = "__bigint__:"
+_NONE = "__none__"
+
 
 def _flatten(d: dict, prefix: str = "") -> dict[str, np.ndarray]:
     out = {}
@@ -21,6 +25,10 @@ def _flatten(d: dict, prefix: str = "") -> dict[str, np.ndarray]:
             raise ValueError(f"state key {name!r} contains '/'")
         if isinstance(value, dict):
             out.update(_flatten(value, name + "/"))
+        elif isinstance(value, int) and not isinstance(value, bool) and not -2**63 <= value < 2**63:
+            out[name] = np.asarray(_BIGINT + str(value))  # e.g. PCG64's 128-bit state
+        elif value is None:
+            out[name] = np.asarray(_NONE)
         else:
             arr = np.asarray(value)
             if arr.dtype == object:
@@ -36,7 +44,12 @@ def _unflatten(flat: dict[str, np.ndarray]) -> dict[str, Any]:
         *parents, leaf = name.split("/")
         for p in parents:
             node = node.setdefault(p, {})
-        node[leaf] = arr.item() if arr.ndim == 0 else arr
+        value = arr.item() if arr.ndim == 0 else arr
+        if isinstance(value, str) and value.startswith(_BIGINT):
+            value = int(value[len(_BIGINT):])
+        elif isinstance(value, str) and value == _NONE:
+            value = None
+        node[leaf] = value
     return out
 
 
