@@ -190,8 +190,11 @@ def _counts(line: str) -> dict[str, int]:
     return out
 
 
-def run(spec: RunSpec, progress: bool = True) -> list[Path]:
-    """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed."""
+def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
+    """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed.
+
+    ``on_started(pids)`` is called with {"recorder": pid, "plant": pid, "agent": pid} once all
+    processes run (tests use it to kill a node on purpose)."""
     if spec.task not in PLANTS:
         raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
     plant = PLANTS[spec.task]
@@ -244,6 +247,8 @@ def run(spec: RunSpec, progress: bool = True) -> list[Path]:
         recorder.expect("ready", 60)
         children.append(Child("plant", plant_cmd, env, out / "logs" / "plant.log"))
         children.append(Child("agent", agent_cmd, env, out / "logs" / "agent.log"))
+        if on_started is not None:
+            on_started({c.name: c.proc.pid for c in children})
         plant_reset = node.create_client(ResetEpisode, f"/{plant['node']}/reset")
         agent_reset = node.create_client(ResetEpisode, f"/{AGENT_NODE}/reset")
 
@@ -252,6 +257,10 @@ def run(spec: RunSpec, progress: bool = True) -> list[Path]:
                 raise KeyboardInterrupt
             for c in children:
                 if not c.alive():
+                    if c.name == "agent" and children[1].alive():
+                        # let the plant show what it does without commands (its fail-safe)
+                        # and the recorder record it before everything is stopped
+                        time.sleep(spec.command_timeout_s + 2.0)
                     raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
                                     f"(log: {c.log_path}):\n{c.tail()}")
 

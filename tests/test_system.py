@@ -1,0 +1,132 @@
+"""Issue 6: the running system - plant, agent and recorder as real ROS 2 processes over DDS.
+
+Each test runs the orchestrator on a ROS_DOMAIN_ID of its own, for short lockstep episodes."""
+import math
+import os
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ros_helpers import ROOT, new_domain_id, require_ros, ros2_command, ros_env
+
+require_ros()
+
+from mcap_ros2.reader import read_ros2_messages  # noqa: E402
+
+from kac_tools.orchestrate import RunFailed, RunSpec, run  # noqa: E402
+
+STEPS = 150
+
+
+def _run(tmp_path, task, controller="kernel_ac_main", steps=STEPS, episodes=1, seed=3, name="run", **kw):
+    spec = RunSpec(task=task, controller=controller, episodes=episodes, steps=steps, seed=seed,
+                   out_dir=tmp_path / name, domain_id=new_domain_id(), **kw)
+    return run(spec, progress=False)
+
+
+def _decoded(bag_dir, topic):
+    files = sorted(bag_dir.glob("*.mcap"))
+    return [m.ros_msg for m in read_ros2_messages(str(files[0]), topics=[topic])]
+
+
+def _replay_tunnel(states, commands, seed):
+    """The plant's own computation of the same episode: the in-process plant, same seed, fed the
+    recorded commands."""
+    from tunnel_sim.plant import TunnelPlant
+    plant = TunnelPlant(seed=seed)
+    first = plant.reset(seed)
+    peaks = [first.co_peak_ppm]
+    by_step = {c.step: c for c in commands}
+    for step in range(len(states) - 1):
+        peaks.append(plant.step(int(by_step[step].fan_count)).co_peak_ppm)
+    return np.array(peaks)
+
+
+def test_tunnel_episode_recorded_once_per_step_and_matches_plant(tmp_path):
+    [bag] = _run(tmp_path, "tunnel")
+    states = _decoded(bag, "/tunnel/state")
+    statuses = _decoded(bag, "/agent/status")
+    commands = _decoded(bag, "/tunnel/jet_fan_command")
+    assert [s.step for s in states] == list(range(STEPS + 1)), "every step exactly once"
+    assert [s.step for s in statuses] == list(range(STEPS + 1))
+    assert sorted({c.step for c in commands}) == list(range(STEPS + 1))
+    assert not any(s.fail_safe for s in states)
+    # sim time: one second per control step, one plant minute per step
+    stamps = np.array([s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states])
+    assert np.allclose(np.diff(stamps), 1.0)
+    assert np.allclose(np.diff([s.plant_time for s in states]), 60.0)
+    clock = _decoded(bag, "/clock")
+    assert len(clock) >= STEPS
+    # the learner learned at every step after the first, and TD errors are finite
+    assert all(s.controller == "kernel_ac_main" for s in statuses)
+    assert all(math.isfinite(s.td_error) for s in statuses[1:])
+    # contents match the plant's own computation of the same episode
+    peaks = _replay_tunnel(states, commands, seed=3)
+    assert np.array_equal(peaks, [s.co_peak for s in states])
+
+
+def test_crawler_episode_through_dds(tmp_path):
+    [bag] = _run(tmp_path, "crawler", steps=STEPS)
+    states = _decoded(bag, "/crawler/state")
+    commands = {c.step: list(c.direction) for c in _decoded(bag, "/crawler/motor_command")}
+    assert [s.step for s in states] == list(range(STEPS + 1))
+    from crawler_sim.plant import CrawlerPlant
+    plant = CrawlerPlant(seed=3)
+    plant.reset(3)
+    for s in states[1:]:
+        r = plant.step(commands[s.step - 1])
+        assert r.body_position == s.body_position and list(r.joint_angle) == list(s.joint_angle)
+
+
+def test_same_seed_same_bag_contents(tmp_path):
+    def contents(bag):
+        out = []
+        for topic in ("/tunnel/state", "/tunnel/jet_fan_command", "/agent/status"):
+            for m in _decoded(bag, topic):
+                fields = {f: getattr(m, f) for f in m.__slots__} if hasattr(m, "__slots__") else vars(m)
+                fields = {k: v for k, v in fields.items() if k != "critic_solve_time"}  # wall time
+                out.append((topic, repr(sorted(fields.items(), key=lambda kv: kv[0]))))
+        return out
+    [a] = _run(tmp_path, "tunnel", steps=60, name="a", seed=11)
+    [b] = _run(tmp_path, "tunnel", steps=60, name="b", seed=11)
+    [c] = _run(tmp_path, "tunnel", steps=60, name="c", seed=12)
+    assert contents(a) == contents(b)
+    assert contents(a) != contents(c)
+
+
+def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):
+    out = tmp_path / "killed"
+    spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=100000, seed=1,
+                   out_dir=out, domain_id=new_domain_id(), command_timeout_s=0.5, step_timeout_s=20)
+
+    def kill_agent_later(pids):
+        def killer():
+            deadline = time.monotonic() + 90
+            log = out / "logs" / "recorder.log"
+            while time.monotonic() < deadline:  # wait until the episode is well under way
+                if log.exists() and "/tunnel/state=" in log.read_text() and \
+                        int(log.read_text().rsplit("/tunnel/state=", 1)[1].split()[0]) > 50:
+                    break
+                time.sleep(0.1)
+            os.killpg(pids["agent"], signal.SIGKILL)   # ros2 run and the node with it
+        threading.Thread(target=killer, daemon=True).start()
+
+    with pytest.raises(RunFailed) as err:
+        run(spec, progress=False, on_started=kill_agent_later)
+    text = str(err.value)
+    assert "agent exited" in text
+    assert "fail-safe engaged" in text
+
+
+def test_bad_parameter_file_makes_agent_exit_1_naming_the_parameter(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("kac_agent:\n  ros__parameters:\n    critic:\n      beta: 1.5\n")
+    result = subprocess.run(ros2_command() + ["run", "kac_controller", "agent", "--ros-args",
+                                              "--params-file", str(bad)],
+                            env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1
+    assert "critic.beta" in result.stderr and "1.5" in result.stderr
