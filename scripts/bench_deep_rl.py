@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark the numpy DQN agent: wall time per online step (act + observe incl. updates).
+"""Benchmark the numpy DQN (and discrete SAC) agents: wall time per online step (act + observe incl. updates).
 
     /tmp/probe_venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64]
 
@@ -21,12 +21,13 @@ sys.path.insert(0, str(ROOT / "src" / "kac_controller"))
 
 import numpy as np  # noqa: E402
 
-from kac_controller.deep_rl import CRAWLER_ACTIONS, DQNAgent, DQNConfig, tunnel_actions  # noqa: E402
+from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig,  # noqa: E402
+                                    SACDiscreteAgent, SACDiscreteConfig, tunnel_actions)
 from kac_controller.interface import Observation  # noqa: E402
 
 
-def bench(label: str, state_dim: int, actions, cfg: DQNConfig, steps: int) -> None:
-    agent = DQNAgent(state_dim, actions, cfg)
+def bench(label: str, agent_cls, state_dim: int, actions, cfg, steps: int) -> None:
+    agent = agent_cls(state_dim, actions, cfg)
     rng = np.random.default_rng(1)
     states = rng.random((steps + cfg.learning_starts + 1, state_dim))
     rewards = rng.standard_normal(len(states))
@@ -64,7 +65,7 @@ def bench(label: str, state_dim: int, actions, cfg: DQNConfig, steps: int) -> No
         upd.append((pc() - t0) / 100 * 1e6)
     print(f"{label:<34s} best block: act {pb[k, 0]:6.1f} + observe {pb[k, 1]:6.1f} = "
           f"{tot[k]:6.1f} us/step | median {np.median(tot):6.1f} us/step | one update "
-          f"{min(upd):6.1f} us | {agent.q.n_params} params")
+          f"{min(upd):6.1f} us")
 
 
 def main() -> None:
@@ -72,14 +73,22 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--agent", choices=("dqn", "sac", "both"), default="both")
     args = ap.parse_args()
     cfg = DQNConfig(hidden=tuple(args.hidden), batch_size=args.batch)
+    sac = SACDiscreteConfig(hidden=tuple(args.hidden), batch_size=args.batch)
     print(f"numpy {np.__version__}, OMP/OPENBLAS threads: "
           f"{os.environ.get('OMP_NUM_THREADS', '-')}/{os.environ.get('OPENBLAS_NUM_THREADS', '-')}, "
           f"hidden {cfg.hidden}, batch {cfg.batch_size}, updates/step {cfg.updates_per_step}, "
           f"{args.steps} learning steps")
-    bench("tunnel  (state 3, 33 fan counts)", 3, tunnel_actions(32), cfg, args.steps)
-    bench("crawler (state 2, 4 actions)", 2, CRAWLER_ACTIONS, cfg, args.steps)
+    if args.agent in ("dqn", "both"):
+        bench("DQN tunnel  (state 3, 33 actions)", DQNAgent, 3, tunnel_actions(32), cfg, args.steps)
+        bench("DQN crawler (state 2, 4 actions)", DQNAgent, 2, CRAWLER_ACTIONS, cfg, args.steps)
+    if args.agent in ("sac", "both"):
+        bench("SAC tunnel  (state 3, 33 actions)", SACDiscreteAgent, 3, tunnel_actions(32), sac,
+              args.steps)
+        bench("SAC crawler (state 2, 4 actions)", SACDiscreteAgent, 2, CRAWLER_ACTIONS, sac,
+              args.steps)
 
 
 if __name__ == "__main__":

@@ -11,29 +11,7 @@ from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig, huber,
                                     parameter_specs, tunnel_actions)
 from kac_controller.interface import Action, Controller, Observation, StepInfo
 
-
-def explicit_q(params_W, params_b, x, activation="relu"):
-    """Independent forward pass from the weight matrices."""
-    h = x
-    for i, (W, b) in enumerate(zip(params_W, params_b)):
-        h = h @ W + b
-        if i < len(params_W) - 1:
-            h = np.maximum(h, 0) if activation == "relu" else np.tanh(h)
-    return h
-
-
-def random_run(agent, steps, seed=123, state_dim=None):
-    """Drive the agent with random states/rewards; return the actions and infos."""
-    rng = np.random.default_rng(seed)
-    d = agent.state_dim if state_dim is None else state_dim
-    obs = Observation(rng.random(d))
-    acts, infos = [], []
-    for _ in range(steps):
-        a = agent.act(obs)
-        obs = Observation(rng.random(d))
-        infos.append(agent.observe(float(rng.standard_normal()), obs))
-        acts.append(int(a.sample[0]))
-    return acts, infos
+from deep_rl_helpers import explicit_q, random_run
 
 
 def small_cfg(**kw):

@@ -13,11 +13,10 @@ import pytest
 from kac_controller.deep_rl import CRAWLER_ACTIONS, DQNAgent, DQNConfig
 from kac_controller.interface import Observation
 
+from deep_rl_helpers import (GAMMA, N, SLIP, chain_move, chain_value_iteration,
+                             quadrant)
+
 SEEDS = [0, 1, 2, 3]
-
-
-def quadrant(x):
-    return 2 * (x[..., 0] >= 0.5).astype(int) + (x[..., 1] >= 0.5).astype(int)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -39,29 +38,6 @@ def test_contextual_bandit_reaches_best_action(seed):
     acc = np.mean(greedy[away] == quadrant(grid[away]))
     assert acc >= 0.95, acc
     assert np.mean(greedy == quadrant(grid)) >= 0.9
-
-
-N, SLIP, GAMMA, R_LEFT, R_RIGHT = 6, 0.1, 0.9, 0.1, 0.7
-
-
-def chain_move(s, a):
-    if a == 0:
-        return (0, R_LEFT) if s == 0 else (s - 1, 0.0)
-    return (0, R_RIGHT) if s == N - 1 else (s + 1, 0.0)
-
-
-def chain_value_iteration():
-    Q = np.zeros((N, 2))
-    for _ in range(1000):
-        V = Q.max(axis=1)
-        Qn = np.zeros_like(Q)
-        for s in range(N):
-            for a in range(2):
-                for actual, p in ((a, 1 - SLIP), (1 - a, SLIP)):
-                    s2, r = chain_move(s, actual)
-                    Qn[s, a] += p * (r + GAMMA * V[s2])
-        Q = Qn
-    return Q
 
 
 def test_chain_optimal_policy_is_state_dependent():

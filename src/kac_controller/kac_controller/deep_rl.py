@@ -42,6 +42,8 @@ __all__ = [
     "ReplayBuffer",
     "DQNConfig",
     "DQNAgent",
+    "SACDiscreteConfig",
+    "SACDiscreteAgent",
     "validate_config",
     "parameter_specs",
     "tunnel_actions",
@@ -362,6 +364,59 @@ class DQNConfig:
         validate_config(self)
 
 
+@dataclass(frozen=True)
+class SACDiscreteConfig:
+    """Hyper-parameters of :class:`SACDiscreteAgent` (validated on construction).
+
+    Same conventions as :class:`DQNConfig` (inclusive ``min`` / ``max`` in the metadata).
+    """
+
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={
+        "description": "hidden layer widths of the actor and of each critic", "min": 1,
+        "max": 1024, "integer": True, "sequence": True, "min_len": 1, "max_len": 8})
+    activation: str = field(default="relu", metadata={
+        "description": "hidden-layer activation", "choices": ("relu", "tanh")})
+    gamma: float = _num(0.95, "discount factor", 0.0, 0.9999)
+    actor_lr: float = _num(3e-4, "Adam learning rate of the policy network", 1e-7, 1.0)
+    critic_lr: float = _num(1e-3, "Adam learning rate of the two critics", 1e-7, 1.0)
+    alpha_lr: float = _num(3e-4, "Adam learning rate of log(alpha) (temperature)", 1e-7, 1.0)
+    adam_beta1: float = _num(0.9, "Adam first-moment decay", 0.0, 0.9999)
+    adam_beta2: float = _num(0.999, "Adam second-moment decay", 0.0, 0.999999)
+    adam_eps: float = _num(1e-8, "Adam denominator epsilon", 1e-12, 1.0)
+    batch_size: int = _num(32, "minibatch size per update", 1, 4096, integer=True)
+    replay_capacity: int = _num(5000, "replay ring-buffer capacity [transitions]", 1, 10_000_000,
+                                integer=True)
+    learning_starts: int = _num(250, "warm-up: online steps observed before the first update "
+                                "(also >= batch_size transitions are needed)", 0, 10_000_000,
+                                integer=True)
+    updates_per_step: int = _num(1, "gradient updates per online step once learning", 0, 64,
+                                 integer=True)
+    target_tau: float = _num(0.01, "critic target update weight (1 = hard copy)", 1e-6, 1.0)
+    target_period: int = _num(1, "apply the target update every this many gradient updates",
+                              1, 1_000_000, integer=True)
+    n_step: int = _num(1, "n-step return length of the stored transitions", 1, 50, integer=True)
+    huber_delta: float = _num(10.0, "Huber threshold of the critic loss (large = MSE)",
+                              1e-6, 1e6)
+    grad_clip_norm: float = _num(10.0, "global L2 gradient-norm clip per network; 0 disables",
+                                 0.0, 1e9)
+    init_alpha: float = _num(0.1, "initial entropy temperature alpha", 1e-6, 100.0)
+    autotune_alpha: bool = field(default=True, metadata={
+        "description": "learn alpha so the policy entropy tracks the target entropy"})
+    target_entropy_ratio: float = _num(0.5, "target entropy as a fraction of the maximum "
+                                       "log(n_actions)", 0.0, 1.0)
+    eval_greedy: bool = field(default=True, metadata={
+        "description": "in eval mode take argmax pi (True) or keep sampling from pi (False)"})
+    reward_scale: float = _num(1.0, "rewards are multiplied by this before learning", 1e-9, 1e9)
+    out_init_scale: float = _num(0.1, "scale of the output-layer inits (near-uniform initial "
+                                 "policy, small initial Q)", 1e-6, 10.0)
+    seed: int = _num(0, "seed of the agent's random generator", 0, 2**63 - 1, integer=True)
+
+    def __post_init__(self):
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        validate_config(self)
+
+
 def _range_error(name: str, value, spec: str) -> ValueError:
     return ValueError(f"{name}={value!r} is invalid; valid range: {spec}")
 
@@ -409,10 +464,10 @@ def validate_config(cfg) -> None:
                            f"integer in [1, replay_capacity={cfg.replay_capacity}]")
 
 
-def parameter_specs(cls=DQNConfig) -> dict[str, dict[str, Any]]:
+def parameter_specs(cls=None) -> dict[str, dict[str, Any]]:
     """``{field: {"default", "description", "min"?, "max"?, "integer"?, "choices"?}}``."""
     out = {}
-    for f in fields(cls):
+    for f in fields(DQNConfig if cls is None else cls):
         d = dict(f.metadata)
         d["default"] = f.default if f.default is not MISSING else None
         out[f.name] = d
@@ -770,3 +825,159 @@ class DQNAgent(_ReplayAgent):
         _assign(self.q.params, d["q"], "q")
         _assign(self.q_target.params, d["q_target"], "q_target")
         self.opt.load_state_dict(d["adam"])
+
+
+class SACDiscreteAgent(_ReplayAgent):
+    """Soft actor-critic for discrete actions (Christodoulou 2019, arXiv:1910.07207).
+
+    Actor: softmax policy ``pi(.|s)`` from an MLP of logits. Two critics ``Q1, Q2`` with Polyak
+    targets. Per update (minibatch from replay, n-step returns as in :class:`DQNAgent`):
+
+    * critic target  ``y = R + disc * sum_a' pi(a'|s') [min_i Q_i,target(s', a') - alpha log pi(a'|s')]``;
+      each critic minimises the Huber loss of ``Q_i(s, a) - y`` (``huber_delta``; large = MSE);
+    * actor          minimises ``E_s sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]``
+                     (gradient w.r.t. the logits ``z``: ``pi * (h - <pi, h>)``, ``h = alpha log pi - minQ``),
+                     with the critics' values from before this update's critic steps;
+    * temperature    with ``autotune_alpha``, ``log alpha`` takes an Adam step along
+                     ``H(pi) - H_target``, ``H_target = target_entropy_ratio * log(n_actions)``.
+
+    Acting: sample ``a ~ pi(.|s)`` when training; in eval mode ``argmax pi`` (``eval_greedy``).
+    StepInfo: ``td_error`` = one-step ``r + gamma V_target(s') - min_i Q_i(s, a)`` before the
+    update (``V_target`` the soft value of the target above); ``value`` = soft
+    ``V(s') = sum_a pi(a|s') [min_i Q_i(s', a) - alpha log pi(a|s')]`` with the online critics
+    after this step's updates.
+    """
+
+    name = "sac_discrete"
+    config_cls = SACDiscreteConfig
+
+    def __init__(self, state_dim: int, actions: Sequence[Sequence[float]] | Sequence[float],
+                 config: SACDiscreteConfig | None = None):
+        super().__init__(state_dim, actions, config)
+
+    def _build_nets(self, rng: np.random.Generator) -> None:
+        c = self.config
+        sizes = (self.state_dim, *c.hidden, self.n_actions)
+        self.actor = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
+        self.q1 = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
+        self.q2 = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
+        self.q1_target, self.q2_target = self.q1.clone(), self.q2.clone()
+        ab = (c.adam_beta1, c.adam_beta2, c.adam_eps)
+        self.actor_opt = Adam(self.actor.n_params, c.actor_lr, *ab)
+        self.q1_opt = Adam(self.q1.n_params, c.critic_lr, *ab)
+        self.q2_opt = Adam(self.q2.n_params, c.critic_lr, *ab)
+        self.log_alpha = np.array([math.log(c.init_alpha)])
+        self.alpha_opt = Adam(1, c.alpha_lr, *ab)
+        self.target_entropy = c.target_entropy_ratio * math.log(self.n_actions)
+        self.last_entropy = float("nan")
+        self._dq = np.zeros((c.batch_size, self.n_actions))
+
+    @property
+    def alpha(self) -> float:
+        return float(math.exp(self.log_alpha[0]))
+
+    # -- policy --------------------------------------------------------------------------
+    def policy(self, observation: Observation | np.ndarray) -> np.ndarray:
+        """``pi(.|s)`` of one state."""
+        s = self._state(observation)
+        return np.exp(_log_softmax(self.actor.forward(s[None, :])[0]))
+
+    def greedy_action(self, observation: Observation | np.ndarray) -> int:
+        return int(np.argmax(self.policy(observation)))
+
+    def q_values(self, observation: Observation | np.ndarray) -> np.ndarray:
+        """``min(Q1, Q2)(s, .)`` of one state."""
+        s = self._state(observation)[None, :]
+        return np.minimum(self.q1.forward(s), self.q2.forward(s))[0]
+
+    def _choose(self, s: np.ndarray) -> int:
+        p = np.exp(_log_softmax(self.actor.forward(s[None, :])[0]))
+        if not self.training and self.config.eval_greedy:
+            return int(np.argmax(p))
+        cp = np.cumsum(p)
+        return int(min(np.searchsorted(cp, self.rng.random() * cp[-1], side="right"),
+                       self.n_actions - 1))
+
+    # -- learning ------------------------------------------------------------------------
+    def _soft_value(self, s2: np.ndarray, qa: MLP, qb: MLP) -> np.ndarray:
+        logp = _log_softmax(self.actor.forward(s2))
+        qmin = np.minimum(qa.forward(s2), qb.forward(s2))
+        return np.sum(np.exp(logp) * (qmin - self.alpha * logp), axis=1)
+
+    def td_target(self, r: np.ndarray, s2: np.ndarray, disc: np.ndarray) -> np.ndarray:
+        """Critic target ``y = r + disc * V_target(s2)`` for a batch (rewards already scaled)."""
+        return r + disc * self._soft_value(s2, self.q1_target, self.q2_target)
+
+    def _td_error(self, s, a, r, s2, terminal) -> float:
+        disc = 0.0 if terminal else self.config.gamma
+        y = self.td_target(np.array([r]), s2[None, :], np.array([disc]))[0]
+        return float(y - self.q_values(s)[a])
+
+    def _value(self, s2: np.ndarray) -> float:
+        return float(self._soft_value(s2[None, :], self.q1, self.q2)[0])
+
+    def actor_loss_grad(self, s: np.ndarray, qmin: np.ndarray | None = None
+                        ) -> tuple[float, np.ndarray, float]:
+        """Actor loss on states ``s`` given ``qmin = min(Q1, Q2)(s, .)`` (default: the current
+        critics), its gradient (written into ``actor.grad``, returned) and the mean entropy."""
+        z, cache = self.actor.forward(s, keep=True)
+        logp = _log_softmax(z)
+        p = np.exp(logp)
+        if qmin is None:
+            qmin = np.minimum(self.q1.forward(s), self.q2.forward(s))
+        h = self.alpha * logp - qmin
+        loss = float(np.mean(np.sum(p * h, axis=1)))
+        dz = p * (h - np.sum(p * h, axis=1, keepdims=True))
+        dz /= len(s)
+        g = self.actor.backward(cache, dz)
+        entropy = float(-np.mean(np.sum(p * logp, axis=1)))
+        return loss, g, entropy
+
+    def _update(self) -> None:
+        c = self.config
+        B = c.batch_size
+        s, a, r, s2, disc = self.replay.sample(self.rng, B)
+        y = self.td_target(r, s2, disc)
+        rows = self._rows
+        qs = []
+        for net, opt in ((self.q1, self.q1_opt), (self.q2, self.q2_opt)):
+            q, cache = net.forward(s, keep=True)
+            qs.append(q.copy())
+            err = q[rows, a] - y
+            np.clip(err, -c.huber_delta, c.huber_delta, out=err)
+            dq = self._dq
+            dq.fill(0.0)
+            dq[rows, a] = err / B
+            g = net.backward(cache, dq)
+            _clip_(g, c.grad_clip_norm)
+            opt.step(net.params, g)
+        # actor and temperature losses use the same batch and the critics as they were before
+        # this update's critic steps (as in the usual simultaneous SAC update)
+        _, g, entropy = self.actor_loss_grad(s, np.minimum(qs[0], qs[1]))
+        self.last_grad_norm = _clip_(g, c.grad_clip_norm)
+        self.actor_opt.step(self.actor.params, g)
+        self.last_entropy = entropy
+        if c.autotune_alpha:
+            # J(log a) = log a * (H - H_target) (Haarnoja et al. 2018, Eq. 18 for discrete pi);
+            # dJ/dlog a = H - H_target: alpha falls while the policy is more random than wanted
+            self.alpha_opt.step(self.log_alpha, np.array([entropy - self.target_entropy]))
+        if (self.updates + 1) % c.target_period == 0:
+            _polyak(self.q1_target, self.q1, c.target_tau)
+            _polyak(self.q2_target, self.q2, c.target_tau)
+
+    # -- persistence ---------------------------------------------------------------------
+    _NETS = ("actor", "q1", "q2", "q1_target", "q2_target")
+    _OPTS = ("actor_opt", "q1_opt", "q2_opt", "alpha_opt")
+
+    def _nets_state(self) -> dict:
+        d = {k: getattr(self, k).params.copy() for k in self._NETS}
+        d.update({k: getattr(self, k).state_dict() for k in self._OPTS})
+        d["log_alpha"] = self.log_alpha.copy()
+        return d
+
+    def _load_nets_state(self, d: Mapping[str, Any]) -> None:
+        for k in self._NETS:
+            _assign(getattr(self, k).params, d[k], k)
+        for k in self._OPTS:
+            getattr(self, k).load_state_dict(d[k])
+        _assign(self.log_alpha, d["log_alpha"], "log_alpha")
