@@ -295,12 +295,29 @@ def test_save_load_continue_equals_not_stopping(split_after_act, roundtrip):
     assert b.rng.bit_generator.state == ref.rng.bit_generator.state
 
 
-def test_load_state_dict_rejects_mismatch():
+def test_load_state_dict_rejects_structural_mismatch_adopts_the_rest():
     d = DQNAgent(2, CRAWLER_ACTIONS, small_cfg()).state_dict()
-    with pytest.raises(ValueError, match="config"):
-        DQNAgent(2, CRAWLER_ACTIONS, small_cfg(gamma=0.5)).load_state_dict(d)
+    with pytest.raises(ValueError, match=r"hidden=\(16, 16\).*hidden=\(8, 8\)"):
+        DQNAgent(2, CRAWLER_ACTIONS, small_cfg(hidden=(8, 8))).load_state_dict(d)
+    with pytest.raises(ValueError, match="replay_capacity"):
+        DQNAgent(2, CRAWLER_ACTIONS, small_cfg(replay_capacity=300)).load_state_dict(d)
     with pytest.raises(ValueError, match="actions"):
         DQNAgent(2, CRAWLER_ACTIONS[::-1], small_cfg()).load_state_dict(d)
+    with pytest.raises(ValueError, match="state_dim=3"):
+        DQNAgent(3, CRAWLER_ACTIONS, small_cfg()).load_state_dict(d)
+    other = DQNAgent(2, CRAWLER_ACTIONS, small_cfg(gamma=0.5, lr=0.01))
+    other.load_state_dict(d)                     # e.g. lr changed at run time before the save
+    assert other.config == small_cfg()
+
+
+def test_runtime_config_replacement_takes_effect():
+    """A ROS node may swap in dataclasses.replace(agent.config, lr=...) while running."""
+    a = DQNAgent(2, CRAWLER_ACTIONS, small_cfg(learning_starts=8, seed=1))
+    b = DQNAgent(2, CRAWLER_ACTIONS, small_cfg(learning_starts=8, seed=1, lr=0.05))
+    a.config = dataclasses.replace(a.config, lr=0.05)
+    random_run(a, 30)
+    random_run(b, 30)
+    np.testing.assert_array_equal(a.q.params, b.q.params)
 
 
 # -- n-step returns and terminals ----------------------------------------------------------
@@ -350,3 +367,27 @@ def test_n_step_state_dict_roundtrip_keeps_queue():
     assert len(b._nq) == 3
     assert random_run(a, 60, seed=8)[0] == random_run(b, 60, seed=8)[0]
     np.testing.assert_array_equal(a.replay.r, b.replay.r)
+
+
+@pytest.mark.parametrize("agent_cls", ["dqn", "sac"])
+@pytest.mark.parametrize("n_step", [1, 3])
+def test_npz_persistence_without_pickle(agent_cls, n_step, tmp_path):
+    """The project's .npz persistence (no pickle) restores the agent exactly, n-step queue too."""
+    persistence = pytest.importorskip("kac_controller.persistence")
+    from kac_controller.deep_rl import SACDiscreteAgent, SACDiscreteConfig
+    if agent_cls == "dqn":
+        make = lambda: DQNAgent(2, CRAWLER_ACTIONS, small_cfg(seed=4, n_step=n_step))  # noqa: E731
+    else:
+        make = lambda: SACDiscreteAgent(2, CRAWLER_ACTIONS, SACDiscreteConfig(  # noqa: E731
+            hidden=(16, 16), batch_size=8, learning_starts=20, seed=4, n_step=n_step))
+    ref, a = make(), make()
+    random_run(ref, 50)
+    random_run(a, 50)
+    persistence.save_controller_state(a, tmp_path / "agent.npz")
+    b = make()
+    persistence.load_controller_state(b, tmp_path / "agent.npz")
+    assert len(b._nq) == n_step - 1
+    (a_ref, i_ref), (a_b, i_b) = random_run(ref, 50, seed=7), random_run(b, 50, seed=7)
+    assert a_ref == a_b
+    assert [(i.td_error, i.value) for i in i_ref] == [(i.td_error, i.value) for i in i_b]
+    np.testing.assert_array_equal(ref.replay.r, b.replay.r)

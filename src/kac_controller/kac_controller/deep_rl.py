@@ -494,6 +494,17 @@ def _clip_(g: np.ndarray, max_norm: float) -> float:
     return gn
 
 
+def _set_adam(opt: Adam, lr: float, c) -> None:
+    """Use the agent's current config (it may be replaced at run time, e.g. a new lr)."""
+    opt.lr, opt.beta1, opt.beta2, opt.eps = lr, c.adam_beta1, c.adam_beta2, c.adam_eps
+
+
+def _plain(v):
+    """0-d numpy values (e.g. from an .npz) -> Python scalars."""
+    return v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else \
+        (v.item() if isinstance(v, np.generic) else v)
+
+
 def _log_softmax(z: np.ndarray) -> np.ndarray:
     z = z - z.max(axis=-1, keepdims=True)
     return z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
@@ -654,21 +665,39 @@ class _ReplayAgent:
             "training": self.training,
             "pending_s": None if self._pending_s is None else self._pending_s.copy(),
             "pending_a": self._pending_a,
-            "nstep_queue": [(s.copy(), int(a), float(r)) for s, a, r in self._nq],
+            # the n-step queue as plain arrays (no object arrays: savez without pickle works)
+            "nstep_s": np.array([q[0] for q in self._nq]).reshape(len(self._nq), self.state_dim),
+            "nstep_a": np.array([q[1] for q in self._nq], dtype=np.int64),
+            "nstep_r": np.array([q[2] for q in self._nq], dtype=float),
         }
         d.update(self._nets_state())
         return d
 
+    #: config fields that fix array shapes or the network; a state dict must agree on them
+    STRUCTURAL = ("hidden", "activation", "batch_size", "replay_capacity")
+
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
-        """Restore from :meth:`state_dict`. The kind, config, state_dim and actions must match."""
+        """Restore from :meth:`state_dict`.
+
+        The kind, state_dim, actions and the :attr:`STRUCTURAL` config fields must match (else
+        ValueError naming them); the other config fields (e.g. a learning rate changed at run
+        time) are taken from the state dict, so the agent continues exactly as saved.
+        """
         if d.get("kind", self.name) != self.name:
             raise ValueError(f"state dict is of a {d['kind']!r} agent, not {self.name!r}")
-        cfg = self.config_cls(**{k: (tuple(v) if k == "hidden" else v)
-                                 for k, v in d["config"].items()})
-        if cfg != self.config:
-            raise ValueError(f"config in state dict {cfg} does not match the agent's {self.config}")
-        if int(d["state_dim"]) != self.state_dim or not np.array_equal(d["actions"], self.actions):
-            raise ValueError("state_dim/actions in state dict do not match the agent's")
+        saved = {k: (tuple(int(h) for h in v) if k == "hidden" else _plain(v))
+                 for k, v in d["config"].items()}
+        cfg = self.config_cls(**saved)
+        for k in self.STRUCTURAL:
+            if getattr(cfg, k) != getattr(self.config, k):
+                raise ValueError(f"state dict has config {k}={getattr(cfg, k)!r}, the agent "
+                                 f"{k}={getattr(self.config, k)!r}")
+        if int(d["state_dim"]) != self.state_dim:
+            raise ValueError(f"state dict has state_dim={int(d['state_dim'])}, the agent "
+                             f"state_dim={self.state_dim}")
+        if not np.array_equal(np.asarray(d["actions"]), self.actions):
+            raise ValueError("state dict actions do not match the agent's actions")
+        self.config = cfg
         self._load_nets_state(d)
         self.replay.load_state_dict(d["replay"])
         bg = getattr(np.random, d["rng"]["bit_generator"])()
@@ -680,8 +709,9 @@ class _ReplayAgent:
         ps = d["pending_s"]
         self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
         self._pending_a = int(d["pending_a"])
-        self._nq = [(np.asarray(s, dtype=float).copy(), int(a), float(r))
-                    for s, a, r in d["nstep_queue"]]
+        ns = np.asarray(d["nstep_s"], dtype=float).reshape(-1, self.state_dim)
+        na, nr = np.asarray(d["nstep_a"]).reshape(-1), np.asarray(d["nstep_r"]).reshape(-1)
+        self._nq = [(ns[i].copy(), int(na[i]), float(nr[i])) for i in range(len(na))]
         self._invalidate()
 
 
@@ -801,6 +831,7 @@ class DQNAgent(_ReplayAgent):
         dq[rows, a] = err / B                                  # mean over the batch
         g = self.q.backward(cache, dq)
         self.last_grad_norm = _clip_(g, c.grad_clip_norm)
+        _set_adam(self.opt, c.lr, c)
         self.opt.step(self.q.params, g)
         if (self.updates + 1) % c.target_period == 0:
             _polyak(self.q_target, self.q, c.target_tau)
@@ -950,14 +981,18 @@ class SACDiscreteAgent(_ReplayAgent):
             dq[rows, a] = err / B
             g = net.backward(cache, dq)
             _clip_(g, c.grad_clip_norm)
+            _set_adam(opt, c.critic_lr, c)
             opt.step(net.params, g)
         # actor and temperature losses use the same batch and the critics as they were before
         # this update's critic steps (as in the usual simultaneous SAC update)
         _, g, entropy = self.actor_loss_grad(s, np.minimum(qs[0], qs[1]))
         self.last_grad_norm = _clip_(g, c.grad_clip_norm)
+        _set_adam(self.actor_opt, c.actor_lr, c)
         self.actor_opt.step(self.actor.params, g)
         self.last_entropy = entropy
+        self.target_entropy = c.target_entropy_ratio * math.log(self.n_actions)
         if c.autotune_alpha:
+            _set_adam(self.alpha_opt, c.alpha_lr, c)
             # J(log a) = log a * (H - H_target) (Haarnoja et al. 2018, Eq. 18 for discrete pi);
             # dJ/dlog a = H - H_target: alpha falls while the policy is more random than wanted
             self.alpha_opt.step(self.log_alpha, np.array([entropy - self.target_entropy]))
