@@ -1,0 +1,274 @@
+"""Issue 5: the crawler_sim node over real DDS (separate processes, own ROS_DOMAIN_ID each).
+
+Run through scripts/test.sh (it sources the built workspace); every process gets
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST from tests/ros_helpers.py.
+"""
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, spawn, stop, wait_for
+
+require_ros()
+
+import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rcl_interfaces.srv import DescribeParameters, SetParameters  # noqa: E402
+
+from kac_msgs.msg import CrawlerState, MotorCommand  # noqa: E402
+from kac_msgs.srv import ResetEpisode  # noqa: E402
+
+from crawler_sim import ACTIONS, CrawlerConfig, CrawlerPlant, optimal_gait  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def sim_cmd(*params: str) -> list:
+    args = []
+    for p in params:
+        args += ["-p", p]
+    return ros2_command() + ["run", "crawler_sim", "crawler_sim", "--ros-args", *args]
+
+
+def test_lockstep_episode_with_scripted_commander(tmp_path):
+    """The commander (own process) drives approach + 3 optimal cycles; the node's states equal
+    the in-process plant step for step (noise on, same seed), nothing beyond max_steps, one
+    invalid command counted, /clock at one step per sim second, reset starts episode 1."""
+    gait = optimal_gait(CrawlerConfig())
+    script = list(gait.approach) + list(gait.actions) * 3
+    steps = len(script)
+    domain = new_domain_id()
+    out = tmp_path / "states.json"
+    sim = spawn(sim_cmd(f"max_steps:={steps}", "seed:=5", "angle_noise_std:=0.01",
+                        "command_timeout:=0.0"), domain)
+    try:
+        cmd = spawn([sys.executable, str(HERE / "crawler_commander.py"),
+                     "--actions", ",".join(map(str, script)), "--steps", str(steps),
+                     "--invalid-at", "3", "--reset-seed", "11", "--out", str(out)], domain)
+        try:
+            cmd.wait(timeout=90)
+        except subprocess.TimeoutExpired:
+            cmd.kill()
+        cmd_out = cmd.stdout.read()
+        assert cmd.returncode == 0, cmd_out
+    finally:
+        sim_out = stop(sim)
+    assert "rejected command for step 3" in sim_out, sim_out
+    data = json.loads(out.read_text())
+    states = data["states"]
+    ep0 = [s for s in states if s["episode"] == 0]
+    ep1 = [s for s in states if s["episode"] == 1]
+    assert [s["step"] for s in ep0] == list(range(steps + 1))         # nothing beyond max_steps
+
+    plant = CrawlerPlant(CrawlerConfig(angle_noise_std=0.01), seed=5)
+    ref = [plant.reset(5)] + [plant.step_index(a) for a in script]
+    for s, r in zip(ep0, ref):
+        assert s["joint_angle"] == list(r.joint_angle)
+        assert s["joint_angle_normalized"] == list(r.joint_angle_normalized)
+        assert s["body_position"] == r.body_position and s["displacement"] == r.displacement
+        assert (s["tip_x"], s["tip_z"], s["tip_contact"]) == (r.tip_x, r.tip_z, r.tip_contact)
+        assert s["plant_time"] == r.plant_time == s["stamp"] == float(r.step)
+        assert not s["fail_safe"] and s["frame_id"] == "world"
+        assert s["commands_rejected"] == (0 if r.step <= 3 else 1)
+    # the gait through ROS earns the optimum over the replayed cycles
+    k0 = len(gait.approach)
+    mean = (ep0[-1]["body_position"] - ep0[k0]["body_position"]) / (3 * len(gait.actions))
+    assert mean == pytest.approx(gait.speed, rel=1e-12)
+    # /clock: whole sim seconds, never backwards, up to the last step
+    clocks = data["clocks"]
+    assert clocks == sorted(clocks) and max(clocks) == float(steps)
+    assert all(c == int(c) for c in clocks)
+    # reset: episode 1 at step 0, links horizontal, clock did not go back
+    assert data["reset_reply"] == {"success": True, "episode": 1,
+                                   "message": "episode 1 started with seed 11"}
+    assert ep1 and ep1[0]["step"] == 0 and ep1[0]["body_position"] == 0.0
+    assert ep1[0]["stamp"] == float(steps) and ep1[0]["plant_time"] == 0.0
+    r0 = CrawlerPlant(CrawlerConfig(angle_noise_std=0.01), seed=0).reset(11)
+    assert ep1[0]["joint_angle"] == list(r0.joint_angle)
+
+
+@pytest.mark.parametrize("param,expect", [
+    ("command_timeout:=-1.0", "command_timeout"),
+    ("arm_levels:=1", "arm_levels"),
+    ("angle_noise_std:=5.0", "angle_noise_std"),
+    ("max_steps:=-3", "max_steps"),
+    ("lockstep:=3", "lockstep"),
+    ("initial_hand_angle:=0.05", "initial_hand_angle"),
+])
+def test_bad_parameter_exits_1_naming_it(param, expect):
+    result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert expect in result.stderr, result.stderr
+
+
+def test_config_yaml_is_accepted_and_matches_defaults():
+    import yaml
+    from crawler_sim.params import all_param_specs
+    path = HERE.parents[1] / "src" / "crawler_sim" / "config" / "crawler_sim.yaml"
+    values = yaml.safe_load(path.read_text())["crawler_sim"]["ros__parameters"]
+    specs = {s.name: s for s in all_param_specs()}
+    assert set(values) == set(specs)
+    for k, v in values.items():
+        assert v == specs[k].default, k
+
+
+class _Peer:
+    """The test process as a second DDS participant (commander / observer / param client)."""
+
+    def __init__(self, domain):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node("crawler_test_peer", context=self.ctx)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.states = []
+        self.pub = None                 # created by the first send(): a commander appears
+        self.node.create_subscription(CrawlerState, "/crawler/state", self.states.append, QOS)
+
+    def spin(self):
+        self.executor.spin_once(timeout_sec=0.02)
+
+    def wait(self, pred, timeout, what):
+        wait_for(pred, timeout, spin=self.spin, what=what)
+
+    def call(self, client, request, timeout=20):
+        assert client.wait_for_service(timeout_sec=timeout)
+        fut = client.call_async(request)
+        self.executor.spin_until_future_complete(fut, timeout_sec=timeout)
+        return fut.result()
+
+    def send(self, step, direction):
+        if self.pub is None:
+            self.pub = self.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
+        self.wait(lambda: self.pub.get_subscription_count() > 0, 30, "the node's subscription")
+        self.pub.publish(MotorCommand(step=step, direction=list(direction)))
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def sim_and_peer(request):
+    domain = new_domain_id()
+    params = getattr(request, "param", [])
+    sim = spawn(sim_cmd(*params), domain)
+    peer = _Peer(domain)
+    yield sim, peer
+    peer.close()
+    out = stop(sim)
+    request.node.sim_output = out
+
+
+@pytest.mark.parametrize("sim_and_peer", [["command_timeout:=0.4", "republish_period:=0.2"]],
+                         indirect=True)
+def test_lockstep_fail_safe_holds_motors_and_recovers(sim_and_peer):
+    sim, peer = sim_and_peer
+    peer.wait(lambda: any(s.step == 0 for s in peer.states), 30, "step-0 state")
+    # no command publisher yet -> not armed: the node waits at step 0 (republishing), no fail-safe
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 1.2:
+        peer.spin()
+    assert {s.step for s in peer.states} == {0} and not any(s.fail_safe for s in peer.states)
+    assert len(peer.states) >= 3                                    # republished for late joiners
+    for k in range(3):
+        peer.send(k, ACTIONS[3])
+        peer.wait(lambda: any(s.step == k + 1 for s in peer.states), 10, f"step {k + 1}")
+    last = [s for s in peer.states if s.step == 3][0]
+    # now silent: after 0.4 s a held step, flagged, joints and body unchanged
+    peer.wait(lambda: any(s.step == 4 for s in peer.states), 5, "fail-safe step")
+    held = [s for s in peer.states if s.step == 4][0]
+    assert held.fail_safe and held.displacement == 0.0
+    assert list(held.joint_angle) == list(last.joint_angle)
+    assert held.body_position == last.body_position
+    # a valid command for the current step clears it
+    peer.wait(lambda: True, 1, "")
+    cur = max(s.step for s in peer.states)
+    peer.send(cur, ACTIONS[0])
+    peer.wait(lambda: any(s.step == cur + 1 and not s.fail_safe for s in peer.states), 5,
+              "recovered step")
+    assert sim.poll() is None
+
+
+@pytest.mark.parametrize("sim_and_peer", [["lockstep:=false", "real_time_factor:=20.0",
+                                           "command_timeout:=0.0"]], indirect=True)
+def test_free_running_holds_last_command_and_stops_at_max_steps(sim_and_peer):
+    """Free-running at 20 steps per wall second: steps come without being answered, the last
+    command is held, a runtime max_steps stops the episode, a reset starts the next one."""
+    sim, peer = sim_and_peer
+    peer.wait(lambda: len(peer.states) >= 3, 30, "free-running states")
+    assert all(s.displacement == 0.0 and not s.fail_safe for s in peer.states)  # no command yet
+    peer.send(0, ACTIONS[0])                    # step field ignored when free-running
+    cfg = CrawlerConfig()
+    top = [cfg.arm_angle_max, cfg.hand_angle_max]
+    peer.wait(lambda: list(peer.states[-1].joint_angle) == top, 20, "(+1,+1) held to the limits")
+    setp = peer.node.create_client(SetParameters, "/crawler_sim/set_parameters")
+    stop_at = peer.states[-1].step + 10
+    res = peer.call(setp, SetParameters.Request(parameters=[
+        Parameter("max_steps", value=stop_at).to_parameter_msg()])).results[0]
+    assert res.successful, res.reason
+    peer.wait(lambda: peer.states[-1].step >= stop_at, 20, "max_steps")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.5:
+        peer.spin()
+    assert max(s.step for s in peer.states) == stop_at         # stopped at max_steps
+    # reset restarts the episode (its steps count from 0 again, so it runs to max_steps again)
+    client = peer.node.create_client(ResetEpisode, "/crawler_sim/reset")
+    reply = peer.call(client, ResetEpisode.Request(seed=4))
+    assert reply.success and reply.episode == 1
+    peer.wait(lambda: any(s.episode == 1 and s.step >= 5 for s in peer.states), 20,
+              "episode 1 running")
+    stamps = [s.header.stamp.sec for s in peer.states]
+    assert stamps == sorted(stamps)                            # sim time never goes back
+
+
+def test_parameter_descriptors_and_runtime_validation(sim_and_peer):
+    sim, peer = sim_and_peer
+    describe = peer.node.create_client(DescribeParameters, "/crawler_sim/describe_parameters")
+    reply = peer.call(describe, DescribeParameters.Request(
+        names=["body_length", "arm_levels", "angle_noise_std", "command_timeout", "lockstep"]))
+    d = {x.name: x for x in reply.descriptors}
+    assert d["body_length"].read_only and d["body_length"].floating_point_range[0].to_value == 5.0
+    assert d["arm_levels"].integer_range[0].from_value == 2
+    assert not d["angle_noise_std"].read_only and "noise" in d["angle_noise_std"].description
+    assert not d["command_timeout"].read_only and d["lockstep"].read_only
+    setp = peer.node.create_client(SetParameters, "/crawler_sim/set_parameters")
+    res = peer.call(setp, SetParameters.Request(parameters=[
+        Parameter("angle_noise_std", value=3.0).to_parameter_msg()])).results[0]
+    assert not res.successful and "angle_noise_std" in res.reason
+    res = peer.call(setp, SetParameters.Request(parameters=[
+        Parameter("body_length", value=0.3).to_parameter_msg()])).results[0]
+    assert not res.successful
+    res = peer.call(setp, SetParameters.Request(parameters=[
+        Parameter("angle_noise_std", value=0.05).to_parameter_msg()])).results[0]
+    assert res.successful, res.reason
+    # invalid commands are counted and reported in the state
+    peer.wait(lambda: len(peer.states) > 0, 30, "first state")
+    peer.send(0, [1, 1, 1])
+    peer.send(0, [2, -1])
+    peer.send(0, ACTIONS[1])
+    peer.wait(lambda: any(s.step == 1 for s in peer.states), 10, "step 1")
+    s1 = [s for s in peer.states if s.step == 1][0]
+    assert s1.commands_rejected == 2
+    assert math.isfinite(s1.joint_angle[0])
+
+
+@pytest.mark.parametrize("sim_and_peer", [["command_timeout:=0.5"]], indirect=True)
+def test_lockstep_present_but_silent_commander_triggers_fail_safe(sim_and_peer):
+    """A command publisher that never answers (e.g. its first command was lost): after
+    command_timeout the node holds the motors for a step instead of deadlocking."""
+    sim, peer = sim_and_peer
+    peer.pub = peer.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
+    peer.wait(lambda: any(s.step == 1 for s in peer.states), 30, "fail-safe step 1")
+    s1 = [s for s in peer.states if s.step == 1][0]
+    assert s1.fail_safe and s1.displacement == 0.0 and list(s1.joint_angle) == [0.0, 0.0]
+    assert "fail-safe" in stop(sim)
