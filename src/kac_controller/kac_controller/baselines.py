@@ -142,9 +142,9 @@ class PIController:
 
     name = "pi"
 
-    def __init__(self, setpoint: float = 23.5, kp: float = 1.0, ki: float = 0.1,
-                 k_ff: float = 0.0, source_ref: float = 2.635, n_bias: float = 15.0,
-                 n_min: int = 0, n_max: int = 32, q_hyst: float = 0.2,
+    def __init__(self, setpoint: float = 24.75, kp: float = 3.0, ki: float = 0.2,
+                 k_ff: float = 20.0, source_ref: float = 2.635, n_bias: float = 15.0,
+                 n_min: int = 0, n_max: int = 32, q_hyst: float = 0.3,
                  max_delta: int | None = None):
         if max_delta is None:
             max_delta = max(1, n_max)

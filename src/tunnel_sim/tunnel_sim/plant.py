@@ -317,6 +317,15 @@ class TunnelPlant:
         return self._result(counts, speeds, nreq, nrun, nstart, energy, usum / self.T)
 
     # -------------------------------------------------------------------------------------
+    def __getstate__(self):
+        st = self.__dict__.copy()
+        del st["_c"]                        # a view into _g; rebuilt on unpickle / deepcopy
+        return st
+
+    def __setstate__(self, st):
+        self.__dict__.update(st)
+        self._c = self._g[1:self.n + 1]
+
     @property
     def co(self) -> np.ndarray:
         return self._c

@@ -67,7 +67,7 @@ def test_pi_quantised_integers_in_range():
 
 
 def test_pi_quantisation_hysteresis():
-    pi = PIController(setpoint=20.0, kp=1.0, ki=0.0, q_hyst=0.3, n_bias=15)
+    pi = PIController(setpoint=20.0, kp=1.0, ki=0.0, k_ff=0.0, q_hyst=0.3, n_bias=15)
     assert pi.act(obs(20.7)).applied[0] == 15     # v = 15.7: within 0.5 + 0.3
     assert pi.act(obs(20.9)).applied[0] == 16     # v = 15.9 -> 16
     assert pi.act(obs(20.4)).applied[0] == 16     # v = 15.4: held
@@ -98,8 +98,13 @@ def test_bad_args_refused():
         FixedFans(40)
 
 
-def test_baselines_on_plant_keep_co_under_limit():
-    plant = TunnelPlant(TunnelConfig(), 1)
-    log = run_episode(plant, PIController(), steps=1500, seed=1)
-    s = log.summary(500)
-    assert s["co_max"] < 27.0 and s["co_std"] < 1.5
+def test_tuned_baselines_beat_fixed_fans_on_the_plant():
+    """Full episode, Table 1 window (Thursday daytime): PI and threshold reduce the CO spread
+    and the peak of fixed fans (the tuned results are in docs/tunnel_plant.md)."""
+    fixed = run_episode(TunnelPlant(TunnelConfig(), 1), FixedFans(), steps=5000, seed=1)
+    pi = run_episode(TunnelPlant(TunnelConfig(), 1), PIController(), steps=5000, seed=1)
+    th = run_episode(TunnelPlant(TunnelConfig(), 1), ThresholdController(), steps=5000, seed=1)
+    f, p, t = fixed.summary(500), pi.summary(500), th.summary(500)
+    assert p["co_std"] < 0.5 * f["co_std"] and p["co_max"] < f["co_max"] - 1.0
+    assert t["co_std"] < f["co_std"] and t["co_max"] < f["co_max"]
+    assert 24.0 < p["co_mean"] < 25.5

@@ -191,3 +191,14 @@ def test_calibration_uncontrolled_row():
     co = np.array([plant.step(15).co_peak_ppm for _ in range(5000)])[-500:]
     assert 23.0 < co.mean() < 26.0
     assert 1.4 < co.std() < 3.2
+
+
+def test_deepcopy_snapshot_continues_identically():
+    import copy
+    p = TunnelPlant(TunnelConfig(traffic_mode="realistic"), 3)
+    for _ in range(50):
+        p.step(12)
+    q = copy.deepcopy(p)
+    a = [p.step(20).co_ppm for _ in range(30)]
+    b = [q.step(20).co_ppm for _ in range(30)]
+    np.testing.assert_array_equal(a, b)

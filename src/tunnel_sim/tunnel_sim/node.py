@@ -1,0 +1,352 @@
+"""The tunnel_sim node: the tunnel ventilation plant as a ROS 2 simulator that owns /clock.
+
+    ros2 run tunnel_sim tunnel_sim --ros-args --params-file src/tunnel_sim/config/tunnel_sim.yaml
+
+A thin shell around ``tunnel_sim.plant.TunnelPlant`` (all physics lives there):
+
+- publishes kac_msgs/TunnelState on ``state_topic`` (default /tunnel/state) after every step and
+  after a reset (step 0), stamped with the simulator's time, and rosgraph_msgs/Clock on /clock.
+  The control loop runs at 1 Hz of sim time: /clock advances ``sim_seconds_per_step`` (1 s) per
+  control step while each step integrates ``plant_seconds_per_step`` (60 s) of tunnel physics;
+  the state carries both (header.stamp and plant_time). The clock never goes backwards (a reset
+  restarts the episode's step and plant_time, not the clock).
+- QoS of state, command and clock: RELIABLE, KEEP_LAST depth 10, volatile. States are
+  sensor-like, but lockstep must not lose the one state the commander is waiting for (a lost
+  state would stall the loop until the fail-safe); depth 10 absorbs bursts when the commander
+  is slow without letting stale states pile up.
+- subscribes to kac_msgs/JetFanCommand on ``command_topic`` (default /tunnel/jet_fan_command).
+- **lockstep** (default): step k+1 is computed only when the command answering step k (its
+  ``step`` field equal to k) has arrived; commands for other steps are stale and ignored. While
+  waiting, the current state is re-published every ``republish_period`` wall seconds so a
+  commander that joins late still gets it. Deterministic and as fast as the machine allows.
+- **free-running** (``lockstep: false``): a wall timer steps the plant every
+  sim_seconds_per_step / real_time_factor wall seconds with the last valid command held (the
+  nominal count until the first one).
+- **fail-safe**: without a valid command for ``command_timeout`` wall seconds the plant runs the
+  nominal fan count (``fans_nominal``, 15), states are flagged ``fail_safe`` and a warning is
+  logged (an info line when valid commands return). In lockstep the timeout counts from the
+  first publication of the awaited state, and only once a valid command has been received since
+  the node started (a simulator started before its agent waits at step 0 instead of running
+  off); each expiry is one nominal step, so the node keeps stepping at the timeout pace. In
+  free-running mode it counts from the last valid command (or the episode start). 0 disables it.
+- ``~/reset`` (kac_msgs/srv/ResetEpisode): new episode with the given seed (episode counter + 1);
+  the step-0 state is published at once.
+- ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset
+  (the last published state, ``step == max_steps``, is the final one; it is logged).
+- invalid commands (NaN/inf, fractional, negative, > fans installed) are rejected, counted
+  (state field ``commands_rejected``) and logged (throttled).
+
+Parameters: every one declared with a ParameterDescriptor (description, range, read_only) from
+``tunnel_sim.params`` (the plant's from TunnelConfig's field metadata, all read-only).
+``real_time_factor``, ``command_timeout``, ``max_steps`` and ``republish_period`` may change at
+runtime (validated). An invalid value at startup makes the node exit 1 with a message naming the
+parameter.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Optional
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from kac_msgs.msg import JetFanCommand, TunnelState
+from kac_msgs.srv import ResetEpisode
+
+from .params import (RUNTIME_PARAMS, InvalidCommand, ParamSpec, all_param_specs, check_value,
+                     parse_fan_count, plant_config_from_values)
+from .plant import TunnelPlant, TunnelStepResult
+
+_NS = 1_000_000_000
+_WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
+
+
+class ConfigError(ValueError):
+    """A parameter value the node refuses; the message names the parameter."""
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """ParameterDescriptor with description, read_only and (numbers) the closed range."""
+    text = spec.description
+    if spec.choices:
+        text += f" (one of {', '.join(spec.choices)})"
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
+    if isinstance(spec.default, bool) or spec.min is None:
+        return d
+    if isinstance(spec.default, int):
+        d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
+    else:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
+                                                     to_value=float(spec.max), step=0.0)]
+    return d
+
+
+def stamp_from_ns(stamp, ns: int) -> None:
+    stamp.sec = ns // _NS
+    stamp.nanosec = ns % _NS
+
+
+def fill_state(msg: TunnelState, r: TunnelStepResult, *, episode: int, stamp_ns: int,
+               frame_id: str, fail_safe: bool, commands_rejected: int) -> TunnelState:
+    stamp_from_ns(msg.header.stamp, stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.episode = int(episode)
+    msg.step = int(r.step)
+    msg.plant_time = float(r.plant_time_s)
+    msg.cell_position = r.cell_position_m.tolist()
+    msg.co = r.co_ppm.tolist()
+    msg.co_peak = float(r.co_peak_ppm)
+    msg.pollutant_source = r.pollutant_source_ppm_s.tolist()
+    msg.vehicle_class = list(r.vehicle_class)
+    # smooth traffic gives expected (fractional) counts; the message carries them rounded
+    msg.vehicle_count = [int(round(max(0.0, c))) for c in r.vehicle_count.tolist()]
+    msg.vehicle_speed = r.vehicle_speed_m_s.tolist()
+    msg.air_velocity = float(r.air_velocity_m_s)
+    msg.jet_fans_installed = int(r.fans_installed)
+    msg.jet_fans_commanded = int(r.fans_commanded)
+    msg.jet_fans_running = int(r.fans_running)
+    msg.jet_fans_started = int(r.fans_started)
+    msg.energy = float(r.energy_kwh)
+    msg.fail_safe = bool(fail_safe)
+    msg.commands_rejected = int(commands_rejected)
+    return msg
+
+
+class TunnelSimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("tunnel_sim", **kwargs)
+        self.specs = {s.name: s for s in all_param_specs()}
+        self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
+        try:
+            config = plant_config_from_values(self.values)
+        except ValueError as exc:
+            raise ConfigError(f"invalid plant parameters: {exc}") from exc
+        self.config = config
+        self.lockstep = bool(self.values["lockstep"])
+        self.frame_id = str(self.values["frame_id"])
+        self.step_ns = int(round(float(self.values["sim_seconds_per_step"]) * _NS))
+        self.plant = TunnelPlant(config, seed=int(self.values["seed"]))   # may raise (CSV)
+        self.last_result = self.plant.reset(int(self.values["seed"]))
+
+        qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.state_pub = self.create_publisher(TunnelState, self.values["state_topic"], qos)
+        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
+                          if self.values["publish_clock"] else None)
+        self.create_subscription(JetFanCommand, self.values["command_topic"], self._on_command,
+                                 qos)
+        self.create_service(ResetEpisode, "~/reset", self._on_reset)
+
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.sim_ns = 0                       # simulator time, never reset
+        self.episode = 0
+        self.commands_rejected = 0
+        self.armed = False                    # a valid command has been received (lockstep)
+        self.fail_safe = False
+        self.done = self._episode_over()      # max_steps reached in this episode
+        self.held: Optional[int] = None       # free-running: last valid command
+        self.last_command_ns: Optional[int] = None
+        self.episode_start_ns = self._now()
+        self.await_since_ns = self._now()
+        self.last_publish_ns = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.step_timer = None
+        if self.lockstep:
+            self.watchdog = self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog,
+                                              clock=self.steady)
+        else:
+            self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
+                                                clock=self.steady)
+        self._publish(self.last_result)
+        mode = "lockstep" if self.lockstep else f"free-running x{self.values['real_time_factor']}"
+        self.get_logger().info(
+            f"tunnel plant ({config.n_cells} cells, {config.fans_installed} fans, "
+            f"{config.traffic_mode} traffic, {config.plant_seconds_per_step:g} s per step), "
+            f"{mode}: {self.values['command_topic']} -> {self.values['state_topic']}"
+            f"{', /clock' if self.clock_pub else ''}")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self, spec: ParamSpec):
+        try:
+            value = self.declare_parameter(spec.name, spec.default, descriptor(spec)).value
+        except ParameterException as exc:
+            raise ConfigError(f"parameter '{spec.name}': {exc}") from exc
+        if isinstance(spec.default, float) and isinstance(value, int) \
+                and not isinstance(value, bool):
+            value = float(value)
+        try:
+            check_value(spec, value)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
+        return value
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        new = dict(self.values)
+        for p in params:
+            if p.name not in self.specs:
+                continue
+            if p.name not in RUNTIME_PARAMS:
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{p.name}' is read-only")
+            value = p.value
+            if isinstance(self.specs[p.name].default, float) and isinstance(value, int):
+                value = float(value)
+            try:
+                check_value(self.specs[p.name], value)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            new[p.name] = value
+        changed = [k for k in new if new[k] != self.values[k]]
+        self.values = new
+        if self.step_timer is not None and "real_time_factor" in changed:
+            self.step_timer.cancel()
+            self.destroy_timer(self.step_timer)
+            self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
+                                                clock=self.steady)
+        if "max_steps" in changed:
+            was_done, self.done = self.done, self._episode_over()
+            if was_done and not self.done:
+                self.await_since_ns = self._now()
+        for k in changed:
+            self.get_logger().info(f"{k} set to {new[k]}")
+        return SetParametersResult(successful=True)
+
+    def _free_period(self) -> float:
+        return float(self.values["sim_seconds_per_step"]) / float(self.values["real_time_factor"])
+
+    # ------------------------------------------------------------------ helpers
+    def _now(self) -> int:
+        return self.steady.now().nanoseconds
+
+    def _episode_over(self) -> bool:
+        m = int(self.values["max_steps"])
+        return m > 0 and self.plant.step_index >= m
+
+    def _publish(self, result: TunnelStepResult) -> None:
+        msg = fill_state(TunnelState(), result, episode=self.episode, stamp_ns=self.sim_ns,
+                         frame_id=self.frame_id, fail_safe=self.fail_safe,
+                         commands_rejected=self.commands_rejected)
+        if self.clock_pub is not None:
+            clock = ClockMsg()
+            stamp_from_ns(clock.clock, self.sim_ns)
+            self.clock_pub.publish(clock)
+        self.state_pub.publish(msg)
+        self.last_publish_ns = self._now()
+
+    def _advance(self, fan_count: Optional[int], fail_safe: bool) -> None:
+        """One plant step (fan_count None: the nominal count, fail-safe), then publish."""
+        if fail_safe and not self.fail_safe:
+            self.get_logger().warning(
+                f"no valid command for {self.values['command_timeout']} s at step "
+                f"{self.plant.step_index}: running the nominal {self.config.fans_nominal} fans "
+                "(fail-safe)")
+        elif self.fail_safe and not fail_safe:
+            self.get_logger().info(f"valid commands again at step {self.plant.step_index}: "
+                                   "fail-safe cleared")
+        self.fail_safe = fail_safe
+        n = self.config.fans_nominal if fan_count is None else fan_count
+        self.last_result = self.plant.step(n)
+        self.sim_ns += self.step_ns
+        self._publish(self.last_result)
+        self.await_since_ns = self.last_publish_ns
+        if self._episode_over() and not self.done:
+            self.done = True
+            self.get_logger().info(f"episode {self.episode}: max_steps = "
+                                   f"{self.values['max_steps']} reached; stepping stopped "
+                                   "until a reset")
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_command(self, msg: JetFanCommand) -> None:
+        try:
+            n = parse_fan_count(msg.fan_count, self.config.fans_installed)
+        except InvalidCommand as exc:
+            self.commands_rejected += 1
+            self.get_logger().warning(
+                f"rejected command for step {msg.step}: {exc} "
+                f"({self.commands_rejected} rejected so far)", throttle_duration_sec=5.0)
+            return
+        self.armed = True
+        if not self.lockstep:
+            self.held = n
+            self.last_command_ns = self._now()
+            return
+        if self.done or msg.step != self.plant.step_index:
+            self.get_logger().debug(f"ignored command for step {msg.step} "
+                                    f"(awaiting {self.plant.step_index})")
+            return
+        self._advance(n, fail_safe=False)
+
+    def _on_watchdog(self) -> None:
+        if self.done:
+            return
+        now = self._now()
+        timeout = float(self.values["command_timeout"])
+        if self.armed and timeout > 0.0 and now - self.await_since_ns > timeout * _NS:
+            self._advance(None, fail_safe=True)
+        elif now - self.last_publish_ns > float(self.values["republish_period"]) * _NS:
+            self._publish(self.last_result)
+
+    def _on_free_tick(self) -> None:
+        if self.done:
+            return
+        now = self._now()
+        timeout = float(self.values["command_timeout"])
+        since = self.last_command_ns if self.last_command_ns is not None \
+            else self.episode_start_ns
+        stale = timeout > 0.0 and now - since > timeout * _NS
+        self._advance(None if stale or self.held is None else self.held, fail_safe=stale)
+
+    def _on_reset(self, request, response):
+        seed = int(request.seed)
+        self.last_result = self.plant.reset(seed)
+        self.episode += 1
+        self.done = self._episode_over()
+        self.fail_safe = False
+        self.held = None
+        self.last_command_ns = None
+        self.episode_start_ns = self._now()
+        self._publish(self.last_result)
+        self.await_since_ns = self.last_publish_ns
+        response.success = True
+        response.episode = self.episode
+        response.message = (f"episode {self.episode} started with seed {seed} "
+                            f"(co_peak {self.last_result.co_peak_ppm:.2f} ppm)")
+        self.get_logger().info(response.message)
+        return response
+
+
+def main(args=None) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    try:
+        node = TunnelSimNode()
+    except (ConfigError, ValueError) as exc:
+        print(f"tunnel_sim: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    code = 0
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1
+        node.get_logger().error(f"tunnel_sim failed: {type(exc).__name__}: {exc}")
+        code = 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""Issue 4: the tunnel_sim node over real DDS (separate processes, own ROS_DOMAIN_ID each).
+
+Run through scripts/test.sh (it sources the built workspace); every process gets
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAIN_ID from tests/ros_helpers.py.
+"""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, spawn, stop, wait_for
+
+require_ros()
+
+import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from kac_msgs.msg import JetFanCommand, TunnelState  # noqa: E402
+
+from tunnel_sim import TunnelConfig, TunnelPlant  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def sim_cmd(*params: str, params_file: str | None = None) -> list:
+    args = []
+    if params_file:
+        args += ["--params-file", params_file]
+    for p in params:
+        args += ["-p", p]
+    return ros2_command() + ["run", "tunnel_sim", "tunnel_sim", "--ros-args", *args]
+
+
+def run_commander(domain, out, *args, timeout=90):
+    cmd = spawn([sys.executable, str(HERE / "tunnel_commander.py"), "--out", str(out), *args],
+                domain)
+    try:
+        cmd.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        cmd.kill()
+    text = cmd.stdout.read()
+    assert cmd.returncode == 0, text
+    return json.loads(Path(out).read_text())
+
+
+def test_lockstep_episode_with_scripted_commander(tmp_path):
+    """States equal the in-process plant step for step (realistic traffic, same seed), nothing
+    beyond max_steps, 4 invalid commands counted, /clock 1 s per step while plant_time advances
+    60 s, reset starts episode 1 from the new seed."""
+    fans = [15, 22, 30, 8, 0, 32, 17]
+    steps = 20
+    domain = new_domain_id()
+    sim = spawn(sim_cmd(f"max_steps:={steps}", "seed:=5", "traffic_mode:=realistic",
+                        "command_timeout:=0.0"), domain)
+    try:
+        data = run_commander(domain, tmp_path / "s.json", "--fans", ",".join(map(str, fans)),
+                             "--steps", str(steps), "--invalid-at", "3", "--reset-seed", "11")
+    finally:
+        sim_out = stop(sim)
+    assert "rejected command for step 3" in sim_out, sim_out
+    states = data["states"]
+    ep0 = [s for s in states if s["episode"] == 0]
+    ep1 = [s for s in states if s["episode"] == 1]
+    assert [s["step"] for s in ep0] == list(range(steps + 1))
+    assert "max_steps = 20 reached" in sim_out
+
+    cfg = TunnelConfig(traffic_mode="realistic")
+    plant = TunnelPlant(cfg, seed=5)
+    ref = [plant.reset(5)] + [plant.step(fans[k % len(fans)]) for k in range(steps)]
+    for s, r in zip(ep0, ref):
+        assert s["co"] == r.co_ppm.tolist()
+        assert s["co_peak"] == r.co_peak_ppm
+        assert s["pollutant_source"] == r.pollutant_source_ppm_s.tolist()
+        assert s["cell_position"] == r.cell_position_m.tolist()
+        assert s["air_velocity"] == r.air_velocity_m_s and s["energy"] == r.energy_kwh
+        assert s["vehicle_count"] == [int(round(c)) for c in r.vehicle_count]
+        assert s["vehicle_speed"] == r.vehicle_speed_m_s.tolist()
+        assert s["vehicle_class"] == ["car", "bus", "truck"]
+        assert (s["commanded"], s["running"], s["started"]) == \
+            (r.fans_commanded, r.fans_running, r.fans_started)
+        assert s["installed"] == 32 and not s["fail_safe"] and s["frame_id"] == "tunnel"
+        assert s["plant_time"] == 60.0 * s["step"] and s["stamp"] == float(s["step"])
+        assert s["commands_rejected"] == (0 if s["step"] <= 3 else 4)
+    clocks = data["clocks"]
+    assert clocks == sorted(clocks) and max(clocks) == float(steps)
+    assert data["reset_reply"]["success"] and data["reset_reply"]["episode"] == 1
+    assert ep1 and ep1[0]["step"] == 0 and ep1[0]["plant_time"] == 0.0
+    assert ep1[0]["stamp"] == float(steps)            # the clock does not go back
+    r0 = TunnelPlant(cfg, seed=0).reset(11)
+    assert ep1[0]["co"] == r0.co_ppm.tolist()
+
+
+def test_fail_safe_on_silent_commander(tmp_path):
+    """The commander answers steps 0..2 with 25 fans and falls silent: the node keeps stepping
+    at the timeout pace with the nominal 15 fans and flags fail_safe."""
+    domain = new_domain_id()
+    sim = spawn(sim_cmd("seed:=2", "command_timeout:=0.3"), domain)
+    try:
+        data = run_commander(domain, tmp_path / "f.json", "--fans", "25", "--steps", "100",
+                             "--silent-after", "2", "--listen", "2.5")
+    finally:
+        sim_out = stop(sim)
+    ep0 = [s for s in data["states"] if s["episode"] == 0]
+    normal = [s for s in ep0 if 1 <= s["step"] <= 3]
+    assert all(s["commanded"] == 25 and not s["fail_safe"] for s in normal)
+    safe = [s for s in ep0 if s["step"] > 3]
+    assert len(safe) >= 3, ep0
+    assert all(s["fail_safe"] and s["commanded"] == 15 for s in safe)
+    gaps = np.diff([s["wall"] for s in safe])
+    assert np.all(gaps > 0.2)                         # stepping at the timeout pace
+    assert "fail-safe" in sim_out
+
+
+@pytest.mark.parametrize("param,expect", [
+    ("command_timeout:=-1.0", "command_timeout"),
+    ("cfl:=1.5", "cfl"),
+    ("fans_nominal:=40", "fans_nominal"),
+    ("traffic_mode:=fast", "traffic_mode"),
+    ("max_steps:=-3", "max_steps"),
+    ("lockstep:=3", "lockstep"),
+])
+def test_bad_parameter_exits_1_naming_it(param, expect):
+    result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert expect in result.stderr, result.stderr
+
+
+def test_bad_params_file_and_bad_csv_exit_1(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tunnel_sim:\n  ros__parameters:\n    emission_multiplier: -2.0\n")
+    r = subprocess.run(sim_cmd(params_file=str(bad)), env=ros_env(new_domain_id()),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "emission_multiplier" in r.stderr, r.stderr
+    csv = tmp_path / "counts.csv"
+    csv.write_text("step,car,bus,truck\n0,1,2,3\n1,1,x,3\n")
+    r = subprocess.run(sim_cmd("traffic_mode:=csv", f"traffic_csv:={csv}"),
+                       env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "counts.csv:3:" in r.stderr, r.stderr
+
+
+def test_config_yaml_is_accepted_and_matches_defaults():
+    import yaml
+    from tunnel_sim.params import all_param_specs
+    path = HERE.parents[1] / "src" / "tunnel_sim" / "config" / "tunnel_sim.yaml"
+    values = yaml.safe_load(path.read_text())["tunnel_sim"]["ros__parameters"]
+    specs = {s.name: s for s in all_param_specs()}
+    assert set(values) == set(specs)
+    for k, v in values.items():
+        assert v == specs[k].default and type(v) is type(specs[k].default), k
+
+
+def test_free_running_holds_last_command():
+    domain = new_domain_id()
+    sim = spawn(sim_cmd("lockstep:=false", "real_time_factor:=20.0", "command_timeout:=0.0"),
+                domain)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node("tunnel_test_peer", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        states = []
+        node.create_subscription(TunnelState, "/tunnel/state", states.append, QOS)
+        pub = node.create_publisher(JetFanCommand, "/tunnel/jet_fan_command", QOS)
+        spin = lambda: ex.spin_once(timeout_sec=0.02)  # noqa: E731
+        wait_for(lambda: len(states) >= 3, 30, spin, "free-running states")
+        assert all(s.jet_fans_commanded == 15 for s in states)     # nominal before a command
+        wait_for(lambda: pub.get_subscription_count() > 0, 20, spin, "command subscriber")
+        pub.publish(JetFanCommand(step=0, fan_count=21.0))        # step ignored when free
+        n0 = len(states)
+        wait_for(lambda: len(states) > n0 + 5 and states[-1].jet_fans_commanded == 21, 30,
+                 spin, "held command")
+        steps = [s.step for s in states]
+        assert steps == sorted(steps) and not any(s.fail_safe for s in states)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        out = stop(sim)
+    assert "free-running" in out
