@@ -233,6 +233,9 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node("kac_orchestrator", context=context)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
     previous_sigint = signal.getsignal(signal.SIGINT)
     interrupted = threading.Event()
 
@@ -273,23 +276,28 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
             future = client.call_async(ResetEpisode.Request(seed=seed))
             while not future.done():
                 check_children()
-                rclpy.spin_once(node, timeout_sec=0.05)
+                executor.spin_once(timeout_sec=0.05)
                 if time.monotonic() > deadline:
                     raise RunFailed(f"{what} reset did not answer within 60 s")
             reply = future.result()
             if not reply.success:
                 raise RunFailed(f"{what} refused the reset: {reply.message}")
 
-        # Lockstep needs the agent and the recorder matched before the first state is published.
+        # Nothing may be lost: the recorder's subscriptions must be matched (DDS level) with the
+        # plant's and the agent's publishers before the first state of an episode is published.
+        # (Plant <-> agent need no such wait: the plant republishes an unanswered state.)
         deadline = time.monotonic() + 60
-        while not (node.count_subscribers(plant["state_topic"]) >= 2
-                   and node.count_publishers(plant["command_topic"]) >= 1
-                   and node.count_subscribers(STATUS_TOPIC) >= 1):
+        must = (plant["state_topic"], plant["command_topic"], STATUS_TOPIC, "/clock")
+        while True:
             check_children()
-            rclpy.spin_once(node, timeout_sec=0.1)
+            recorder.send("matched")
+            counts = _counts(recorder.expect("matched", 30))
+            if all(counts.get(t, 0) >= 1 for t in must):
+                break
             if time.monotonic() > deadline:
-                raise RunFailed("nodes did not discover each other within 60 s "
-                                f"(ROS_DOMAIN_ID {domain}); see {out / 'logs'}")
+                raise RunFailed(f"nodes did not discover each other within 60 s (ROS_DOMAIN_ID "
+                                f"{domain}; recorder matched {counts}); see {out / 'logs'}")
+            time.sleep(0.1)
 
         label = spec.run_name()
         bar = Progress(label, spec.episodes * spec.steps) if progress else None
@@ -329,7 +337,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                 if time.monotonic() - last_progress > spec.step_timeout_s:
                     raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
                                     f"(recorded {last_states} of {want} states); logs in {out / 'logs'}")
-                rclpy.spin_once(node, timeout_sec=0)
+                executor.spin_once(timeout_sec=0)
             recorder.send("close")
             recorder.expect("closed", 60)
             bags.append(bag_dir)
@@ -347,6 +355,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                 pass
         for c in reversed(children):
             c.stop()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         signal.signal(signal.SIGINT, previous_sigint)

@@ -6,7 +6,8 @@ It subscribes at start (so nothing published after its subscriptions match is mi
 into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
 
     open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
-    close                          -> "closed COUNT"          (messages written in that bag)
+    close                          -> "closed COUNT dropped=N" (messages written in that bag)
+    matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
 
@@ -54,7 +55,7 @@ class Recorder(Node):
         self._lock = threading.Lock()
         self._bag: BagWriter | None = None
         self._types: dict[str, str] = {}
-        self._subs = []
+        self._subs = {}
         self.dropped = 0
         self.counts: dict[str, int] = {}
         for topic, type_name in topics.items():
@@ -67,8 +68,8 @@ class Recorder(Node):
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
         self._types[topic] = type_name
-        self._subs.append(self.create_subscription(
-            _message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True))
+        self._subs[topic] = self.create_subscription(
+            _message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
 
     def _discover(self):
         for topic, types in self.get_topic_names_and_types():
@@ -119,6 +120,10 @@ class Recorder(Node):
             self._bag = None
             return count
 
+    def matched(self) -> str:
+        """Publishers matched (at DDS level) per subscribed topic."""
+        return " ".join(f"{t}={sub.get_publisher_count()}" for t, sub in sorted(self._subs.items()))
+
     def progress(self) -> str:
         with self._lock:
             return " ".join(f"{t}={c}" for t, c in sorted(self.counts.items()))
@@ -140,6 +145,8 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
             elif words[0] == "close":
                 dropped = rec.dropped
                 say(f"closed {rec.close()} dropped={dropped}")
+            elif words[0] == "matched":
+                say(f"matched {rec.matched()}")
             elif words[0] == "progress":
                 say(f"progress {rec.progress()}")
             elif words[0] == "quit":

@@ -123,7 +123,10 @@ class CrawlerSimNode(Node):
         else:
             self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
                                                 clock=self.steady)
-        self._publish(self.plant.last_result)
+        if self.values["autostart"]:
+            self._publish(self.plant.last_result)
+        else:
+            self.done = True                  # idle until the first reset
         mode = "lockstep" if self.lockstep else f"free-running x{self.values['real_time_factor']}"
         self.get_logger().info(
             f"crawler plant ({config.arm_levels}x{config.hand_levels} joint lattice), {mode}: "

@@ -211,7 +211,10 @@ class AgentNode(Node):
                 return  # a state of the previous episode, still in flight after a reset
             self._wait_for_episode_start = False
         if key == self._last:
-            return  # a duplicate: the command for it was sent already
+            # the plant republished a state it got no command for (one was lost): answer again
+            if self._last_action is not None:
+                self._publish_command(msg, self._last_action)
+            return
         try:
             obs, reward = self.profile.observe(msg)
         except InvalidState as exc:
