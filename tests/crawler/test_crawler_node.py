@@ -14,21 +14,29 @@ import pytest
 
 from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, spawn, stop, wait_for
 
-require_ros()
+try:  # the ROS imports fail only outside scripts/test.sh; then every test here fails (no skip)
+    import rclpy
+    import rclpy.executors
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rcl_interfaces.srv import DescribeParameters, SetParameters  # noqa: E402
+    from kac_msgs.msg import CrawlerState, MotorCommand
+    from kac_msgs.srv import ResetEpisode
 
-from kac_msgs.msg import CrawlerState, MotorCommand  # noqa: E402
-from kac_msgs.srv import ResetEpisode  # noqa: E402
+    QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+except ImportError:
+    rclpy = None
 
 from crawler_sim import ACTIONS, CrawlerConfig, CrawlerPlant, optimal_gait  # noqa: E402
 
+
+@pytest.fixture(autouse=True)
+def _ros_environment():
+    require_ros()       # a missing ROS environment is a failure, never a silent skip
+
+
 HERE = Path(__file__).resolve().parent
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def sim_cmd(*params: str) -> list:
