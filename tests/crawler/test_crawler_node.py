@@ -280,3 +280,22 @@ def test_lockstep_present_but_silent_commander_triggers_fail_safe(sim_and_peer):
     s1 = [s for s in peer.states if s.step == 1][0]
     assert s1.fail_safe and s1.displacement == 0.0 and list(s1.joint_angle) == [0.0, 0.0]
     assert "fail-safe" in stop(sim)
+
+
+@pytest.mark.parametrize("sim_and_peer", [["autostart:=false", "command_timeout:=0.5"]],
+                         indirect=True)
+def test_autostart_false_idles_until_reset(sim_and_peer):
+    sim, peer = sim_and_peer
+    client = peer.node.create_client(ResetEpisode, "/crawler_sim/reset")
+    assert client.wait_for_service(timeout_sec=30)
+    peer.pub = peer.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 1.0:           # a commander is present, yet nothing happens
+        peer.spin()
+    assert peer.states == []
+    reply = peer.call(client, ResetEpisode.Request(seed=2))
+    assert reply.success and reply.episode == 1
+    peer.wait(lambda: any(s.episode == 1 and s.step == 0 for s in peer.states), 10, "step 0")
+    peer.send(0, ACTIONS[2])
+    peer.wait(lambda: any(s.episode == 1 and s.step == 1 and not s.fail_safe
+                          for s in peer.states), 10, "step 1")

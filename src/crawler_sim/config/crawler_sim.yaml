@@ -11,6 +11,8 @@ crawler_sim:
     real_time_factor: 1.0
     # wall time without a valid command after which the motors are held still and states are flagged fail_safe; 0 = never [s] [runtime]
     command_timeout: 10.0
+    # start the first episode at startup; false: publish nothing and wait for the reset service (an orchestrator's recorder is ready first)
+    autostart: true
     # steps per episode after which the node stops stepping until a reset; 0 = unlimited [runtime]
     max_steps: 0
     # lockstep: wall period at which the current state is published again while its command is awaited (late subscribers) [s]

@@ -25,7 +25,8 @@ A thin shell around ``crawler_sim.plant.CrawlerPlant`` (all physics lives there)
   and a commander that dies mid-episode does trigger the fail-safe. In free-running mode the
   timeout is counted from the last valid command (or from the episode start). 0 disables it;
 - ``~/reset`` (kac_msgs/srv/ResetEpisode): new episode with the given seed (episode counter + 1),
-  the step-0 state is published at once;
+  the step-0 state is published at once; with ``autostart: false`` the node publishes nothing
+  and stays idle until the first reset (so an orchestrator's recorder can be ready first);
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset;
 - invalid commands (size != 2, values other than +-1) are rejected, counted (state field
   ``commands_rejected``) and logged (throttled).
@@ -123,7 +124,8 @@ class CrawlerSimNode(Node):
         else:
             self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
                                                 clock=self.steady)
-        if self.values["autostart"]:
+        self.started = bool(self.values["autostart"])
+        if self.started:
             self._publish(self.plant.last_result)
         else:
             self.done = True                  # idle until the first reset
@@ -176,7 +178,7 @@ class CrawlerSimNode(Node):
             self.destroy_timer(self.step_timer)
             self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
                                                 clock=self.steady)
-        if "max_steps" in changed:
+        if "max_steps" in changed and self.started:
             was_done, self.done = self.done, self._episode_over()
             if was_done and not self.done:
                 self.await_since_ns = self._now()        # resume: a fresh wait for the command
@@ -278,6 +280,7 @@ class CrawlerSimNode(Node):
         seed = int(request.seed)
         result = self.plant.reset(seed)
         self.episode += 1
+        self.started = True
         self.done = self._episode_over()
         self.fail_safe = False
         self.held = None
