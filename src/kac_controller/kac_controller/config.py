@@ -244,10 +244,10 @@ class NACConfig(_Validated):
     """Controller 1 of Table 1: RLS-based natural actor-critic (LSTD-Q(lambda), Peters &
     Schaal 2008, recursive form; see docs/learning_core.md)."""
 
-    alpha: float = param(0.05, "actor step size on the natural gradient w [-]", 0.0, None)
+    alpha: float = param(0.01, "actor step size on the natural gradient w [-]", 0.0, None)
     gamma: float = param(0.5, "discount rate gamma [-]", 0.0, 1.0, max_exclusive=True)
     lam: float = param(0.0, "eligibility-trace decay lambda [-]", 0.0, 1.0)
-    mu: float = param(0.999, "RLS forgetting factor mu [-]", 0.0, 1.0, min_exclusive=True)
+    mu: float = param(0.99, "RLS forgetting factor mu [-]", 0.0, 1.0, min_exclusive=True)
     p0: float = param(100.0, "initial RLS inverse P_0 = p0 * I [-]", 0.0, None,
                       min_exclusive=True)
     update_every: int = param(1, "apply theta += alpha w every this many steps [steps]", 1,

@@ -127,6 +127,7 @@ class SlidingWindowCritic:
         self._rebuild_every = int(c.rebuild_every)
         self._eps = float(c.epsilon)
         self._one_plus_c = 1.0 + float(c.inverse_reg)
+        self._half_c = 0.5 * float(c.inverse_reg)
         self._scale = self.beta != 1.0
         # W2[k] = beta^(2((N-1-k) mod N)); the row weights beta^(2 age) are a view of it.
         k = np.arange(2 * N)
@@ -181,6 +182,7 @@ class SlidingWindowCritic:
         self.admitted_ = False
         self.steps_ = 0
         self._solve_time = 0.0
+        self.recoveries_ = 0    # alternative: direct re-inversions after a recursion breakdown
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -468,17 +470,19 @@ class SlidingWindowCritic:
         bs[o] = 0.0
         qv = np.matmul(Kinv, bs, out=self._tmpS)
         denom = self._one_plus_c - float(bs @ qv)
-        if not denom > 1e-300:
-            self.solve_failed_ = True
-            denom = self.config.inverse_reg
-        g = 1.0 / denom
-        _ger(g, qv, qv, a=Kinv.T, overwrite_a=1)
-        np.multiply(qv, -g, out=Kinv[o])
-        Kinv[:, o] = Kinv[o]
-        Kinv[o, o] = g
+        # For SPD K + cI the Schur complement is >= c; below c/2 the recursion has lost
+        # accuracy (tiny c with repeated states): recompute the inverse directly instead.
+        breakdown = not denom >= self._half_c
+        if not breakdown:
+            g = 1.0 / denom
+            _ger(g, qv, qv, a=Kinv.T, overwrite_a=1)
+            np.multiply(qv, -g, out=Kinv[o])
+            Kinv[:, o] = Kinv[o]
+            Kinv[o, o] = g
         self._admit_common(s_next, r, o, q, full_states)
-        if self._rebuild_every and self._slides >= self._rebuild_every:
+        if breakdown or (self._rebuild_every and self._slides >= self._rebuild_every):
             self.rebuild()
+            self.recoveries_ += int(breakdown)
         if self._wait and self.n_transitions < self.N:
             return
         # Y = (DH)^+ D R (Eq. 32) in slot order, then A = (K + cI)^-1 Y (Eq. 29)
@@ -521,7 +525,7 @@ class SlidingWindowCritic:
             self._L[:] = Phi.T @ (w[:, None] * U)
 
     # ------------------------------------------------------------------ persistence
-    _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_")
+    _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_")
 
     def state_dict(self) -> Dict[str, object]:
         d: Dict[str, object] = {}
