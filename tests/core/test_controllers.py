@@ -158,3 +158,13 @@ def test_exploration_off_and_learning_off():
     info = ctl.observe(-1.0, obs)
     assert not info.learning and np.array_equal(ctl.theta_, theta)
     assert ctl.critic.n_transitions == 0
+
+
+def test_fast_constructors_make_ordinary_equal_instances():
+    from kac_controller.controller_base import fast_action, fast_step_info
+    info = fast_step_info(td_error=0.5, value=1.0, window_fill=3, window_size=7, learning=True)
+    assert info == StepInfo(td_error=0.5, value=1.0, window_fill=3, window_size=7,
+                            learning=True)
+    assert type(info) is StepInfo and info.solve_failed is False
+    a = fast_action(np.array([1.0]), np.array([1.2]))
+    assert type(a) is Action and a.applied[0] == 1.0 and a.sample[0] == 1.2

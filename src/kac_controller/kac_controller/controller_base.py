@@ -8,7 +8,26 @@ from typing import Dict, Optional
 import numpy as np
 
 from .actors import GaussianActor, GibbsActor
-from .interface import Action, Observation
+from .interface import Action, Observation, StepInfo
+
+_STEPINFO_DEFAULTS = {f: getattr(StepInfo(), f) for f in StepInfo.__dataclass_fields__}
+
+
+def fast_step_info(**fields) -> StepInfo:
+    """StepInfo(**fields) without the frozen-dataclass __init__ overhead (~2 us per step at
+    these sizes). The result is an ordinary, equal StepInfo instance."""
+    info = object.__new__(StepInfo)
+    d = dict(_STEPINFO_DEFAULTS)
+    d.update(fields)
+    info.__dict__.update(d)
+    return info
+
+
+def fast_action(applied: np.ndarray, sample: np.ndarray) -> Action:
+    """Action(applied, sample) without the frozen-dataclass __init__ overhead."""
+    a = object.__new__(Action)
+    a.__dict__.update(applied=applied, sample=sample)
+    return a
 
 
 def make_rng(seed: Optional[int]) -> np.random.Generator:
@@ -35,6 +54,7 @@ class PolicyControllerBase:
 
     def _init_policy(self, actor, features, seed: Optional[int]) -> None:
         self.actor = actor
+        self._gibbs = isinstance(actor, GibbsActor)
         self.features = features
         self.seed = seed
         self.rng = make_rng(seed)
@@ -54,7 +74,9 @@ class PolicyControllerBase:
         return self.actor.theta_
 
     def _policy_act(self, observation: Observation) -> Action:
-        s = np.array(observation.state, dtype=float).reshape(-1)
+        s = np.array(observation.state, dtype=float)
+        if s.ndim != 1:
+            s = s.reshape(-1)
         self._obs_state_ref = observation.state
         phi = self.features(s)
         self._phi_t[:] = phi
@@ -66,9 +88,9 @@ class PolicyControllerBase:
         self._s_t = s
         self._a_t = a
         self._pending = True
-        if isinstance(actor, GibbsActor):
-            return Action(applied=actor.applied(a), sample=np.array([a], dtype=np.int64))
-        return Action(applied=actor.applied(a), sample=np.array([a], dtype=float))
+        if self._gibbs:
+            return fast_action(actor.applied(a), np.array([a], dtype=np.int64))
+        return fast_action(actor.applied(a), np.array([a], dtype=float))
 
     def greedy_action(self, observation: Observation) -> Action:
         """The action without exploration (mean / argmax); changes no state."""

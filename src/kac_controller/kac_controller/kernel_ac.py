@@ -21,7 +21,7 @@ import numpy as np
 
 from .actors import make_actor
 from .config import KernelACConfig, validate
-from .controller_base import PolicyControllerBase, make_rng
+from .controller_base import PolicyControllerBase, fast_step_info
 from .critic import SlidingWindowCritic
 from .features import FeatureMap, RBFFeatures
 from .interface import Action, Observation, StepInfo
@@ -66,8 +66,10 @@ class KernelActorCritic(PolicyControllerBase):
     def observe(self, reward: float, next_observation: Observation) -> StepInfo:
         self._require_pending()
         c = self.critic
-        s_next = np.array(next_observation.state, dtype=float).reshape(-1)
-        self._next_state_ref = next_observation.state
+        s_next = next_observation.state
+        self._next_state_ref = s_next
+        if s_next.__class__ is not np.ndarray or s_next.ndim != 1:
+            s_next = np.asarray(s_next, dtype=float).reshape(-1)
         self._pending = False
         self.steps_ += 1
         if not self.learning_enabled:
@@ -77,12 +79,13 @@ class KernelActorCritic(PolicyControllerBase):
                             window_size=c.N, learning=False)
         td = c.push(self._s_t, reward, s_next)
         learning = c.ready
-        if learning and np.isfinite(td):
+        if learning and td == td:
             score = self.actor.score(self._phi_t, self._a_t)
             self.actor.update(td, score)
-        return StepInfo(td_error=td, value=c.last_value_, critic_solve_time_s=c._solve_time
-                        if c.admitted_ else 0.0, window_fill=c.n_transitions,
-                        window_size=c.N, solve_failed=c.solve_failed_, learning=learning)
+        return fast_step_info(td_error=td, value=c.last_value_,
+                              critic_solve_time_s=c._solve_time, window_fill=c.n_transitions,
+                              window_size=c.N, solve_failed=c.solve_failed_,
+                              learning=learning)
 
     def reset(self, seed: Optional[int] = None) -> None:
         """Forget everything learned (theta = theta_0, empty window); reseed if ``seed`` given,

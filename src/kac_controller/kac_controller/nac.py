@@ -22,7 +22,7 @@ from scipy.linalg import get_blas_funcs
 
 from .actors import make_actor
 from .config import NACConfig, validate
-from .controller_base import PolicyControllerBase
+from .controller_base import PolicyControllerBase, fast_step_info
 from .features import FeatureMap, RBFFeatures
 from .interface import Action, Observation, StepInfo
 
@@ -117,7 +117,7 @@ class RLSNaturalActorCritic(PolicyControllerBase):
         if learning and not failed and self.steps_ % cfg.update_every == 0:
             self.actor.theta_ += cfg.alpha * self.natural_gradient_.reshape(
                 self.actor.theta_.shape)
-        return StepInfo(td_error=td, value=v_next, solve_failed=failed, learning=learning)
+        return fast_step_info(td_error=td, value=v_next, solve_failed=failed, learning=learning)
 
     def reset(self, seed: Optional[int] = None) -> None:
         """Forget everything learned; reseed if given, otherwise the RNG stream continues."""
