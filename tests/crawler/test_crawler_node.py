@@ -127,6 +127,14 @@ def test_config_yaml_is_accepted_and_matches_defaults():
     assert set(values) == set(specs)
     for k, v in values.items():
         assert v == specs[k].default, k
+    # the node accepts the file as it is
+    cmd = ros2_command() + ["run", "crawler_sim", "crawler_sim", "--ros-args",
+                            "--params-file", str(path)]
+    proc = spawn(cmd, new_domain_id())
+    time.sleep(3.0)                              # a bad file would have made it exit by now
+    assert proc.poll() is None, proc.stdout.read()
+    out = stop(proc)
+    assert "crawler plant (9x13 joint lattice), lockstep" in out, out
 
 
 class _Peer:
