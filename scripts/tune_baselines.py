@@ -13,7 +13,8 @@ Method (docs/tunnel_plant.md, "Baseline tuning"):
 * Stage 2: the best few of each family run full 5000-step episodes on 10 seeds (1..10), which
   is the reported result.
 
-Usage: python scripts/tune_baselines.py [--grid 1|2|quick] [--seeds 4] [--top 3] [--mode smooth]
+Usage: python scripts/tune_baselines.py [--grid 1|2|realistic|quick] [--seeds 4] [--top 3]
+                                       [--mode smooth|realistic]
 """
 from __future__ import annotations
 
@@ -117,6 +118,11 @@ def grids(name: str):
                      k_ff=[20.0, 30.0, 45.0, 60.0], q_hyst=[0.3]),
                 dict(co_high=[24.5, 24.75, 25.0], band=[0.25, 0.5, 1.0], step_up=[1, 2, 3],
                      dwell_up=[1, 2, 3], dwell_down=[1, 2, 3]))
+    if name == "realistic":     # for --mode realistic: noisy CO and source, lower gains, filter
+        return (dict(setpoint=[24.0, 24.5, 24.75], kp=[1.0, 2.0, 3.0], ki=[0.05, 0.1, 0.2],
+                     k_ff=[0.0, 15.0, 30.0], ff_filter_steps=[5.0], q_hyst=[0.3, 0.6]),
+                dict(co_high=[24.5, 25.0], band=[0.5, 1.0, 2.0], step_up=[1, 2],
+                     dwell_up=[2, 3, 5], dwell_down=[2, 3, 5]))
     raise SystemExit(f"unknown grid {name!r}")
 
 
@@ -137,7 +143,7 @@ def main():
     ap.add_argument("--top", type=int, default=3)
     ap.add_argument("--final-seeds", type=int, default=10)
     ap.add_argument("--mode", default="smooth")
-    ap.add_argument("--grid", default="2", choices=["quick", "1", "2"])
+    ap.add_argument("--grid", default="2", choices=["quick", "1", "2", "realistic"])
     ap.add_argument("--out", default="")
     a = ap.parse_args()
     cfg = TunnelConfig(traffic_mode=a.mode)

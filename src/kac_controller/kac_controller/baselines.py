@@ -79,12 +79,15 @@ class ThresholdController:
     If CO > co_high the count rises by ``step_up`` (at most once per ``dwell_up`` steps); if
     CO < co_low it falls by ``step_down`` (at most once per ``dwell_down`` steps); in between
     (the hysteresis band) it holds. Clipped to [n_min, n_max]; starts at ``n_init``.
+
+    Defaults: tuned on the default (smooth) plant by scripts/tune_baselines.py (grid round 2,
+    docs/tunnel_plant.md): 25.09 / 1.08 / 28.25 / 22.65 ppm, 3491 kWh (seeds 1..10).
     """
 
     name = "threshold"
 
-    def __init__(self, co_high: float = 23.5, co_low: float = 21.5, step_up: int = 2,
-                 step_down: int = 1, dwell_up: int = 3, dwell_down: int = 5, n_min: int = 0,
+    def __init__(self, co_high: float = 25.0, co_low: float = 24.5, step_up: int = 2,
+                 step_down: int = 1, dwell_up: int = 3, dwell_down: int = 1, n_min: int = 0,
                  n_max: int = 32, n_init: int = 15):
         _check_range("co_high", co_high, -1e9, 1e9)
         _check_range("co_low", co_low, -1e9, co_high)
@@ -137,15 +140,21 @@ class PIController:
       [n_min, n_max], with a quantisation hysteresis ``q_hyst`` (the count changes only when
       ``|v - n_prev| > 0.5 + q_hyst``) and at most ``max_delta`` fans change per step.
     * Feed-forward: S is ``pollutant_source_total_ppm_s``; ``source_ref`` is its value at the
-      traffic for which ``n_bias`` fans are right (default: the default plant at mean traffic).
+      traffic for which ``n_bias`` fans are right (default 2.635 ppm/s: the default plant, 66
+      cells, at the weekly mean traffic of 1000 veh/h). ``ff_filter_steps`` > 0 low-passes S
+      first (time constant in steps) — useful with Poisson traffic (realistic mode).
+
+    Defaults: tuned on the default (smooth) plant by scripts/tune_baselines.py (grid round 2,
+    docs/tunnel_plant.md): 24.88 / 0.48 / 26.76 / 23.89 ppm (mean/std/max/min), 3669 kWh over
+    the last 500 of 5000 steps, seeds 1..10.
     """
 
     name = "pi"
 
-    def __init__(self, setpoint: float = 24.75, kp: float = 3.0, ki: float = 0.2,
-                 k_ff: float = 20.0, source_ref: float = 2.635, n_bias: float = 15.0,
+    def __init__(self, setpoint: float = 24.75, kp: float = 4.5, ki: float = 0.35,
+                 k_ff: float = 30.0, source_ref: float = 2.635, n_bias: float = 15.0,
                  n_min: int = 0, n_max: int = 32, q_hyst: float = 0.3,
-                 max_delta: int | None = None):
+                 max_delta: int | None = None, ff_filter_steps: float = 0.0):
         if max_delta is None:
             max_delta = max(1, n_max)
         _check_range("setpoint", setpoint, 0.0, 1e6)
@@ -162,12 +171,15 @@ class PIController:
         self.source_ref, self.n_bias = float(source_ref), float(n_bias)
         self.n_min, self.n_max = int(n_min), int(n_max)
         self.q_hyst, self.max_delta = float(q_hyst), int(max_delta)
+        _check_range("ff_filter_steps", ff_filter_steps, 0.0, 1e6)
+        self.ff_alpha = 1.0 / (1.0 + float(ff_filter_steps))
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
         self.integral = 0.0
         self.n = int(round(self.n_bias))
         self.v = float(self.n_bias)
+        self.s_filt = None
 
     @property
     def integral_bounds(self) -> tuple[float, float]:
@@ -182,7 +194,11 @@ class PIController:
         if self.k_ff != 0.0:
             s = _signal(observation, SOURCE_KEY)
             if math.isfinite(s):
-                ff = self.k_ff * (s / self.source_ref - 1.0)
+                # first-order low-pass (ff_filter_steps = 0: none); Poisson counts make the
+                # raw source noisy and the feed-forward would pass that noise to the fans
+                self.s_filt = s if self.s_filt is None else \
+                    self.s_filt + self.ff_alpha * (s - self.s_filt)
+                ff = self.k_ff * (self.s_filt / self.source_ref - 1.0)
         # was the last count actually applied? (allocator locks may hold it elsewhere)
         running = observation.signals.get(RUNNING_KEY, None)
         held_low = running is not None and float(running) < self.n
