@@ -29,8 +29,17 @@ def explicit_pi(agent, x):
 
 def perturb(agent, seed=0, scale=0.3):
     rng = np.random.default_rng(seed)
-    for net in (agent.actor, agent.q1, agent.q2, agent.q1_target, agent.q2_target):
+    for net in (agent.actor, agent.critic, agent.critic_target):
         net.params += scale * rng.standard_normal(net.n_params)
+
+
+def member(net, k):
+    """Weights of ensemble member k as plain lists (for explicit_q)."""
+    return [W[k] for W in net.W], [b[k, 0] for b in net.b]
+
+
+def explicit_qmin(critic, x):
+    return np.minimum(explicit_q(*member(critic, 0), x), explicit_q(*member(critic, 1), x))
 
 
 def test_protocol_and_sampling_follows_policy():
@@ -83,22 +92,20 @@ def test_td_target_stepinfo_match_explicit_formulas():
     r = rng.standard_normal(6)
     disc = np.array([0.8, 0.8, 0.0, 0.8, 0.512, 0.8])
 
-    def soft_v(x, qa, qb):
+    def soft_v(x, critic):
         p = explicit_pi(agent, x)
-        qmin = np.minimum(explicit_q(qa.W, qa.b, x), explicit_q(qb.W, qb.b, x))
-        return np.sum(p * (qmin - 0.2 * np.log(p)), axis=1)
+        return np.sum(p * (explicit_qmin(critic, x) - 0.2 * np.log(p)), axis=1)
 
-    expect = r + disc * soft_v(s2, agent.q1_target, agent.q2_target)
+    expect = r + disc * soft_v(s2, agent.critic_target)
     np.testing.assert_allclose(agent.td_target(r, s2, disc), expect, rtol=1e-10)
 
     s, s_next = np.array([0.1, 0.4]), np.array([0.6, 0.3])
     a = int(agent.act(Observation(s)).sample[0])
-    qmin_s = np.minimum(explicit_q(agent.q1.W, agent.q1.b, s[None]),
-                        explicit_q(agent.q2.W, agent.q2.b, s[None]))[0]
-    td = 3.0 * 0.5 + 0.8 * soft_v(s_next[None], agent.q1_target, agent.q2_target)[0] - qmin_s[a]
+    qmin_s = explicit_qmin(agent.critic, s[None])[0]
+    td = 3.0 * 0.5 + 0.8 * soft_v(s_next[None], agent.critic_target)[0] - qmin_s[a]
     info = agent.observe(0.5, Observation(s_next))            # step 1 < learning_starts
     assert info.td_error == pytest.approx(td, rel=1e-10)
-    assert info.value == pytest.approx(soft_v(s_next[None], agent.q1, agent.q2)[0], rel=1e-10)
+    assert info.value == pytest.approx(soft_v(s_next[None], agent.critic)[0], rel=1e-10)
 
 
 def test_one_update_critic_actor_temperature_and_targets():
@@ -121,27 +128,25 @@ def test_one_update_critic_actor_temperature_and_targets():
     for k in agent._NETS:
         getattr(scratch, k).params[...] = before[k]
     y = scratch.td_target(r, s2, d)
-    for name in ("q1", "q2"):
-        net = getattr(scratch, name)
-        p0 = before[name]
+    crit = scratch.critic
+    p0 = before["critic"]
 
-        def loss(p):
-            net.params[...] = p
-            q = explicit_q(net.W, net.b, s)
-            return np.mean(huber(q[rows, a] - y, 0.7)[0])
+    def loss(p):     # sum over the two critics of each one's batch-mean Huber loss
+        crit.params[...] = p
+        return sum(np.mean(huber(explicit_q(*member(crit, k), s)[rows, a] - y, 0.7)[0])
+                   for k in (0, 1))
 
-        h = 1e-6
-        g = np.array([(loss(p0 + h * e) - loss(p0 - h * e)) / (2 * h) for e in np.eye(len(p0))])
-        p1 = p0 - cfg.critic_lr * g / (np.abs(g) + cfg.adam_eps)      # Adam step 1
-        m = np.abs(g) > 1e-6
-        np.testing.assert_allclose(getattr(agent, name).params[m], p1[m], atol=1e-9)
-        net.params[...] = p0
-        np.testing.assert_allclose(getattr(agent, name + "_target").params,
-                                   0.8 * before[name] + 0.2 * getattr(agent, name).params,
-                                   rtol=1e-12)
+    h = 1e-6
+    g = np.array([(loss(p0 + h * e) - loss(p0 - h * e)) / (2 * h) for e in np.eye(len(p0))])
+    p1 = p0 - cfg.critic_lr * g / (np.abs(g) + cfg.adam_eps)          # Adam step 1
+    m = np.abs(g) > 1e-6
+    assert m.sum() > 0.3 * len(p0)
+    np.testing.assert_allclose(agent.critic.params[m], p1[m], atol=1e-9)
+    crit.params[...] = p0
+    np.testing.assert_allclose(agent.critic_target.params,
+                               0.8 * before["critic"] + 0.2 * agent.critic.params, rtol=1e-12)
     # actor: Adam step 1 along the gradient at the pre-update critics
-    qmin = np.minimum(scratch.q1.forward(s), scratch.q2.forward(s))
-    _, g, H = scratch.actor_loss_grad(s, qmin)
+    _, g, H = scratch.actor_loss_grad(s, explicit_qmin(scratch.critic, s))
     p1 = before["actor"] - cfg.actor_lr * g / (np.abs(g) + cfg.adam_eps)
     np.testing.assert_allclose(agent.actor.params, p1, atol=1e-12)
     # temperature: log alpha moves by alpha_lr against sign(H - H_target)

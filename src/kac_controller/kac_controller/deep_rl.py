@@ -80,23 +80,32 @@ class MLP:
     ``W[i]`` of shape ``(sizes[i], sizes[i+1])`` and ``b[i]`` of shape ``(sizes[i+1],)``, both
     views into ``params``); :meth:`backward` writes into the matching flat ``grad`` vector.
 
-    Init: biases zero; weights He-normal (std ``sqrt(2/fan_in)``) for ReLU, Glorot-uniform
-    (limit ``sqrt(6/(fan_in+fan_out))``) for tanh. The output layer uses Glorot-uniform scaled
-    by ``out_scale`` so initial Q-values are small.
+    ``ensemble=K > 1`` holds K independent networks of the same shape evaluated together
+    (e.g. SAC's twin critics): ``W[i]`` is ``(K, sizes[i], sizes[i+1])``, ``b[i]`` is
+    ``(K, 1, sizes[i+1])``, and ``forward(x)`` of a ``(B, sizes[0])`` batch returns
+    ``(K, B, sizes[-1])``. Member ``k`` alone is ``W[i][k], b[i][k, 0]``.
+
+    Init (per member): biases zero; weights He-normal (std ``sqrt(2/fan_in)``) for ReLU,
+    Glorot-uniform (limit ``sqrt(6/(fan_in+fan_out))``) for tanh. The output layer uses
+    Glorot-uniform scaled by ``out_scale`` so initial outputs are small.
     """
 
     ACTIVATIONS = ("relu", "tanh")
 
     def __init__(self, sizes: Sequence[int], activation: str = "relu",
-                 rng: np.random.Generator | None = None, out_scale: float = 1.0):
+                 rng: np.random.Generator | None = None, out_scale: float = 1.0,
+                 ensemble: int = 1):
         sizes = tuple(int(s) for s in sizes)
         if len(sizes) < 2 or any(s < 1 for s in sizes):
             raise ValueError(f"sizes={sizes!r} is invalid; need >= 2 layer sizes, each >= 1")
         if activation not in self.ACTIVATIONS:
             raise ValueError(f"activation={activation!r} is invalid; valid: {self.ACTIVATIONS}")
+        if int(ensemble) != ensemble or ensemble < 1:
+            raise ValueError(f"ensemble={ensemble!r} is invalid; valid range: integer >= 1")
         self.sizes = sizes
         self.activation = activation
-        n = sum(sizes[i] * sizes[i + 1] + sizes[i + 1] for i in range(len(sizes) - 1))
+        self.ensemble = K = int(ensemble)
+        n = K * sum(sizes[i] * sizes[i + 1] + sizes[i + 1] for i in range(len(sizes) - 1))
         self.n_params = n
         self.params = np.zeros(n)
         self.grad = np.zeros(n)
@@ -106,20 +115,26 @@ class MLP:
             self.init(rng, out_scale)
 
     def _views(self, flat: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        Ws, bs, k = [], [], 0
+        Ws, bs, k, K = [], [], 0, self.ensemble
         for i in range(len(self.sizes) - 1):
             fi, fo = self.sizes[i], self.sizes[i + 1]
-            Ws.append(flat[k:k + fi * fo].reshape(fi, fo))
-            k += fi * fo
-            bs.append(flat[k:k + fo])
-            k += fo
+            if K == 1:
+                Ws.append(flat[k:k + fi * fo].reshape(fi, fo))
+                k += fi * fo
+                bs.append(flat[k:k + fo])
+                k += fo
+            else:
+                Ws.append(flat[k:k + K * fi * fo].reshape(K, fi, fo))
+                k += K * fi * fo
+                bs.append(flat[k:k + K * fo].reshape(K, 1, fo))
+                k += K * fo
         return Ws, bs
 
     def init(self, rng: np.random.Generator, out_scale: float = 1.0) -> None:
         """(Re)initialise the weights in place from ``rng``; biases are set to zero."""
         last = len(self.W) - 1
         for i, (W, b) in enumerate(zip(self.W, self.b)):
-            fi, fo = W.shape
+            fi, fo = W.shape[-2:]
             if i == last or self.activation == "tanh":
                 lim = math.sqrt(6.0 / (fi + fo)) * (out_scale if i == last else 1.0)
                 W[...] = rng.uniform(-lim, lim, size=W.shape)
@@ -128,13 +143,14 @@ class MLP:
             b[...] = 0.0
 
     def clone(self) -> "MLP":
-        """A copy with its own parameter storage (used for the target network)."""
-        other = MLP(self.sizes, self.activation)
+        """A copy with its own parameter storage (used for target networks)."""
+        other = MLP(self.sizes, self.activation, ensemble=self.ensemble)
         other.params[...] = self.params
         return other
 
     def forward(self, x: np.ndarray, keep: bool = False):
-        """Output for a batch ``x`` of shape ``(B, sizes[0])``.
+        """Output for a batch ``x`` of shape ``(B, sizes[0])``: ``(B, sizes[-1])``, or
+        ``(K, B, sizes[-1])`` for an ensemble.
 
         With ``keep=True`` returns ``(out, cache)`` for :meth:`backward`, else just ``out``.
         """
@@ -143,7 +159,7 @@ class MLP:
         last = len(self.W) - 1
         relu = self.activation == "relu"
         for i in range(last + 1):
-            z = h @ self.W[i]
+            z = np.matmul(h, self.W[i])
             z += self.b[i]
             if i < last:
                 if relu:
@@ -161,13 +177,18 @@ class MLP:
         ``cache`` is from ``forward(x, keep=True)``; returns ``self.grad`` (the flat vector).
         """
         relu = self.activation == "relu"
+        ens = self.ensemble > 1
         d = dout
         for i in range(len(self.W) - 1, -1, -1):
             h_in = cache[i]
-            np.matmul(h_in.T, d, out=self.gW[i])
-            np.sum(d, axis=0, out=self.gb[i])
+            hT = h_in.T if h_in.ndim == 2 else h_in.transpose(0, 2, 1)
+            np.matmul(hT, d, out=self.gW[i])
+            if ens:
+                np.sum(d, axis=1, keepdims=True, out=self.gb[i])
+            else:
+                np.sum(d, axis=0, out=self.gb[i])
             if i > 0:
-                d = d @ self.W[i].T
+                d = np.matmul(d, self.W[i].transpose(0, 2, 1) if ens else self.W[i].T)
                 if relu:
                     d *= h_in > 0.0
                 else:
@@ -488,7 +509,9 @@ def _polyak(target: MLP, online: MLP, tau: float) -> None:
 
 def _clip_(g: np.ndarray, max_norm: float) -> float:
     """Scale ``g`` in place to global L2 norm <= ``max_norm`` (0 = off); returns the norm before."""
-    gn = float(np.sqrt(g @ g))
+    # einsum, not g @ g: BLAS ddot goes multi-threaded above ~10k elements, and on a loaded
+    # machine its thread hand-off cost milliseconds per call (measured: 3.4 ms for 13k)
+    gn = math.sqrt(float(np.einsum("i,i->", g, g)))
     if max_norm > 0.0 and gn > max_norm:
         g *= max_norm / gn
     return gn
@@ -861,8 +884,9 @@ class DQNAgent(_ReplayAgent):
 class SACDiscreteAgent(_ReplayAgent):
     """Soft actor-critic for discrete actions (Christodoulou 2019, arXiv:1910.07207).
 
-    Actor: softmax policy ``pi(.|s)`` from an MLP of logits. Two critics ``Q1, Q2`` with Polyak
-    targets. Per update (minibatch from replay, n-step returns as in :class:`DQNAgent`):
+    Actor: softmax policy ``pi(.|s)`` from an MLP of logits. Two critics ``Q1, Q2`` (one
+    2-member :class:`MLP` ensemble ``critic``, one Adam, gradient clipped on the joint norm)
+    with a Polyak target ``critic_target``. Per update (minibatch from replay, n-step returns as in :class:`DQNAgent`):
 
     * critic target  ``y = R + disc * sum_a' pi(a'|s') [min_i Q_i,target(s', a') - alpha log pi(a'|s')]``;
       each critic minimises the Huber loss of ``Q_i(s, a) - y`` (``huber_delta``; large = MSE);
@@ -890,18 +914,18 @@ class SACDiscreteAgent(_ReplayAgent):
         c = self.config
         sizes = (self.state_dim, *c.hidden, self.n_actions)
         self.actor = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
-        self.q1 = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
-        self.q2 = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale)
-        self.q1_target, self.q2_target = self.q1.clone(), self.q2.clone()
+        # the twin critics Q1, Q2 as one 2-member ensemble (evaluated together; member k is
+        # critic.W[i][k], critic.b[i][k, 0]); forward gives (2, B, n_actions)
+        self.critic = MLP(sizes, c.activation, rng, out_scale=c.out_init_scale, ensemble=2)
+        self.critic_target = self.critic.clone()
         ab = (c.adam_beta1, c.adam_beta2, c.adam_eps)
         self.actor_opt = Adam(self.actor.n_params, c.actor_lr, *ab)
-        self.q1_opt = Adam(self.q1.n_params, c.critic_lr, *ab)
-        self.q2_opt = Adam(self.q2.n_params, c.critic_lr, *ab)
+        self.critic_opt = Adam(self.critic.n_params, c.critic_lr, *ab)
         self.log_alpha = np.array([math.log(c.init_alpha)])
         self.alpha_opt = Adam(1, c.alpha_lr, *ab)
         self.target_entropy = c.target_entropy_ratio * math.log(self.n_actions)
         self.last_entropy = float("nan")
-        self._dq = np.zeros((c.batch_size, self.n_actions))
+        self._dq = np.zeros((2, c.batch_size, self.n_actions))
 
     @property
     def alpha(self) -> float:
@@ -919,7 +943,7 @@ class SACDiscreteAgent(_ReplayAgent):
     def q_values(self, observation: Observation | np.ndarray) -> np.ndarray:
         """``min(Q1, Q2)(s, .)`` of one state."""
         s = self._state(observation)[None, :]
-        return np.minimum(self.q1.forward(s), self.q2.forward(s))[0]
+        return self.critic.forward(s).min(axis=0)[0]
 
     def _choose(self, s: np.ndarray) -> int:
         p = np.exp(_log_softmax(self.actor.forward(s[None, :])[0]))
@@ -930,14 +954,14 @@ class SACDiscreteAgent(_ReplayAgent):
                        self.n_actions - 1))
 
     # -- learning ------------------------------------------------------------------------
-    def _soft_value(self, s2: np.ndarray, qa: MLP, qb: MLP) -> np.ndarray:
+    def _soft_value(self, s2: np.ndarray, critic: MLP) -> np.ndarray:
         logp = _log_softmax(self.actor.forward(s2))
-        qmin = np.minimum(qa.forward(s2), qb.forward(s2))
+        qmin = critic.forward(s2).min(axis=0)
         return np.sum(np.exp(logp) * (qmin - self.alpha * logp), axis=1)
 
     def td_target(self, r: np.ndarray, s2: np.ndarray, disc: np.ndarray) -> np.ndarray:
         """Critic target ``y = r + disc * V_target(s2)`` for a batch (rewards already scaled)."""
-        return r + disc * self._soft_value(s2, self.q1_target, self.q2_target)
+        return r + disc * self._soft_value(s2, self.critic_target)
 
     def _td_error(self, s, a, r, s2, terminal) -> float:
         disc = 0.0 if terminal else self.config.gamma
@@ -945,7 +969,7 @@ class SACDiscreteAgent(_ReplayAgent):
         return float(y - self.q_values(s)[a])
 
     def _value(self, s2: np.ndarray) -> float:
-        return float(self._soft_value(s2[None, :], self.q1, self.q2)[0])
+        return float(self._soft_value(s2[None, :], self.critic)[0])
 
     def actor_loss_grad(self, s: np.ndarray, qmin: np.ndarray | None = None
                         ) -> tuple[float, np.ndarray, float]:
@@ -955,7 +979,7 @@ class SACDiscreteAgent(_ReplayAgent):
         logp = _log_softmax(z)
         p = np.exp(logp)
         if qmin is None:
-            qmin = np.minimum(self.q1.forward(s), self.q2.forward(s))
+            qmin = self.critic.forward(s).min(axis=0)
         h = self.alpha * logp - qmin
         loss = float(np.mean(np.sum(p * h, axis=1)))
         dz = p * (h - np.sum(p * h, axis=1, keepdims=True))
@@ -970,22 +994,20 @@ class SACDiscreteAgent(_ReplayAgent):
         s, a, r, s2, disc = self.replay.sample(self.rng, B)
         y = self.td_target(r, s2, disc)
         rows = self._rows
-        qs = []
-        for net, opt in ((self.q1, self.q1_opt), (self.q2, self.q2_opt)):
-            q, cache = net.forward(s, keep=True)
-            qs.append(q.copy())
-            err = q[rows, a] - y
-            np.clip(err, -c.huber_delta, c.huber_delta, out=err)
-            dq = self._dq
-            dq.fill(0.0)
-            dq[rows, a] = err / B
-            g = net.backward(cache, dq)
-            _clip_(g, c.grad_clip_norm)
-            _set_adam(opt, c.critic_lr, c)
-            opt.step(net.params, g)
+        # both critics in one pass; loss = sum over the two critics of the batch-mean Huber
+        q, cache = self.critic.forward(s, keep=True)           # (2, B, A)
+        err = q[:, rows, a] - y                                 # (2, B)
+        np.clip(err, -c.huber_delta, c.huber_delta, out=err)
+        dq = self._dq
+        dq.fill(0.0)
+        dq[:, rows, a] = err / B
+        g = self.critic.backward(cache, dq)
+        _clip_(g, c.grad_clip_norm)                             # global norm over both critics
+        _set_adam(self.critic_opt, c.critic_lr, c)
+        self.critic_opt.step(self.critic.params, g)
         # actor and temperature losses use the same batch and the critics as they were before
-        # this update's critic steps (as in the usual simultaneous SAC update)
-        _, g, entropy = self.actor_loss_grad(s, np.minimum(qs[0], qs[1]))
+        # this update's critic step (as in the usual simultaneous SAC update)
+        _, g, entropy = self.actor_loss_grad(s, q.min(axis=0))
         self.last_grad_norm = _clip_(g, c.grad_clip_norm)
         _set_adam(self.actor_opt, c.actor_lr, c)
         self.actor_opt.step(self.actor.params, g)
@@ -997,12 +1019,11 @@ class SACDiscreteAgent(_ReplayAgent):
             # dJ/dlog a = H - H_target: alpha falls while the policy is more random than wanted
             self.alpha_opt.step(self.log_alpha, np.array([entropy - self.target_entropy]))
         if (self.updates + 1) % c.target_period == 0:
-            _polyak(self.q1_target, self.q1, c.target_tau)
-            _polyak(self.q2_target, self.q2, c.target_tau)
+            _polyak(self.critic_target, self.critic, c.target_tau)
 
     # -- persistence ---------------------------------------------------------------------
-    _NETS = ("actor", "q1", "q2", "q1_target", "q2_target")
-    _OPTS = ("actor_opt", "q1_opt", "q2_opt", "alpha_opt")
+    _NETS = ("actor", "critic", "critic_target")
+    _OPTS = ("actor_opt", "critic_opt", "alpha_opt")
 
     def _nets_state(self) -> dict:
         d = {k: getattr(self, k).params.copy() for k in self._NETS}
