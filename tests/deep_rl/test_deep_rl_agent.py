@@ -58,6 +58,12 @@ def test_bad_inputs_raise():
         agent.observe(0.0, Observation(np.zeros(2)))
     with pytest.raises(ValueError, match="state_dim=2"):
         agent.act(Observation(np.zeros(3)))
+    with pytest.raises(ValueError, match="finite"):
+        agent.act(Observation(np.array([0.1, np.nan])))
+    agent.act(Observation(np.zeros(2)))
+    with pytest.raises(ValueError, match="reward"):
+        agent.observe(float("inf"), Observation(np.zeros(2)))
+    assert len(agent.replay) == 0                         # nothing stored from a bad step
     with pytest.raises(ValueError, match="actions"):
         DQNAgent(2, [])
     with pytest.raises(ValueError, match="state_dim"):

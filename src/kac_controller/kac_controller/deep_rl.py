@@ -606,6 +606,8 @@ class _ReplayAgent:
         if s.shape[0] != self.state_dim:
             raise ValueError(f"observation state has {s.shape[0]} dims; the agent expects "
                              f"state_dim={self.state_dim}")
+        if not np.all(np.isfinite(s)):
+            raise ValueError(f"observation state {s!r} is invalid; must be finite")
         return s
 
     # -- Controller protocol -----------------------------------------------------------
