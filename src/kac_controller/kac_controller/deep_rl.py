@@ -18,8 +18,15 @@ Pieces (each usable and tested on its own):
 * :class:`DQNAgent`      Double DQN (van Hasselt et al. 2016) with a target network (soft
                          Polyak or periodic hard update), Huber loss, global-norm gradient
                          clipping, epsilon-greedy with a linear decay over the online steps,
-                         learning after a warm-up; ``state_dict`` / ``load_state_dict`` so a
-                         restarted agent continues bit-for-bit.
+                         learning after a warm-up, optional n-step returns;
+                         ``state_dict`` / ``load_state_dict`` so a restarted agent continues
+                         bit-for-bit (plain arrays only: the project's .npz persistence works).
+* :class:`SACDiscreteAgent` discrete soft actor-critic (Christodoulou 2019): softmax actor,
+                         twin critics (a 2-member MLP ensemble) with Polyak target, automatic
+                         temperature; same plumbing and persistence (:class:`SACDiscreteConfig`).
+
+Both are built as ``Agent(state_dim, actions, config)`` where ``actions[i]`` is the ``applied``
+vector of action index ``i``: ``tunnel_actions()`` (fan counts 0..32) or ``CRAWLER_ACTIONS``.
 
 No rclpy, no torch: numpy only.
 """
