@@ -167,7 +167,11 @@ class TunnelSimNode(Node):
         else:
             self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
                                                 clock=self.steady)
-        self._publish(self.last_result)
+        self.started = bool(self.values["autostart"])   # false: idle until the first reset
+        if self.started:
+            self._publish(self.last_result)
+        else:
+            self.done = True
         mode = "lockstep" if self.lockstep else f"free-running x{self.values['real_time_factor']}"
         self.get_logger().info(
             f"tunnel plant ({config.n_cells} cells, {config.fans_installed} fans, "
@@ -214,7 +218,7 @@ class TunnelSimNode(Node):
             self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
                                                 clock=self.steady)
         if "max_steps" in changed:
-            was_done, self.done = self.done, self._episode_over()
+            was_done, self.done = self.done, self._episode_over() or not self.started
             if was_done and not self.done:
                 self.await_since_ns = self._now()
         for k in changed:
@@ -310,6 +314,7 @@ class TunnelSimNode(Node):
         seed = int(request.seed)
         self.last_result = self.plant.reset(seed)
         self.episode += 1
+        self.started = True
         self.done = self._episode_over()
         self.fail_safe = False
         self.held = None

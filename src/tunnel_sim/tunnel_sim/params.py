@@ -40,6 +40,8 @@ NODE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("command_timeout", 10.0, "wall time without a valid command after which the "
               "nominal fan count runs and states are flagged fail_safe; 0 = never [s]",
               0.0, 86400.0, read_only=False),
+    ParamSpec("autostart", True, "start the first episode at startup; false: publish nothing "
+              "and wait for the reset service (an orchestrator's recorder is ready first)"),
     ParamSpec("max_steps", 0, "steps per episode after which the node stops stepping until a "
               "reset; 0 = unlimited", 0, INT64_MAX, read_only=False),
     ParamSpec("republish_period", 1.0, "lockstep: wall period at which the current state is "
