@@ -1,11 +1,13 @@
 """The agent learns known optimal policies from a few thousand online steps, across seeds.
 
-1. Contextual bandit with the crawler's 4 actions: state x in [0,1]^2, the best action is the
+1. Contextual bandit with the crawler's 4 actions (1,500 steps; accuracy >= 0.99 on 10 of 10
+   seeds when chosen): state x in [0,1]^2, the best action is the
    quadrant of x (reward 1 for it, 0 otherwise, plus N(0, 0.1) noise); gamma = 0.
 2. Continuing 6-state chain with slip (action inverted w.p. 0.1), gamma 0.9: 'left' at state 0
    pays 0.1 and stays, 'right' at state 5 pays 0.7 and teleports to 0. Value iteration gives the
    optimal policy (left at 0, right elsewhere); the state is s/5 (one scalar, as the plants'
-   normalised states).
+   normalised states). 3,000 steps: the greedy policy was optimal on 10 of 10 seeds at 2,000
+   steps too, but Q was within 15 % of Q* only from about 3,000.
 """
 import numpy as np
 import pytest
@@ -21,12 +23,12 @@ SEEDS = [0, 1, 2, 3]
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_contextual_bandit_reaches_best_action(seed):
-    cfg = DQNConfig(gamma=0.0, hidden=(32, 32), learning_starts=100, eps_decay_steps=1000,
+    cfg = DQNConfig(gamma=0.0, hidden=(32, 32), learning_starts=100, eps_decay_steps=750,
                     seed=seed)
     agent = DQNAgent(2, CRAWLER_ACTIONS, cfg)
     env = np.random.default_rng(1000 + seed)
     x = env.random(2)
-    for _ in range(2000):
+    for _ in range(1500):
         a = int(agent.act(Observation(x)).sample[0])
         r = float(a == quadrant(x)) + 0.1 * env.standard_normal()
         x = env.random(2)

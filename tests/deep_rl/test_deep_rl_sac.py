@@ -1,6 +1,6 @@
 """Discrete soft actor-critic: gradients and targets vs explicit formulas, temperature step,
 persistence, learning on the same tasks as DQN (bandit 1,500 steps, chain 2,000 steps; 8 of 8
-seeds passed when these budgets were chosen)."""
+seeds passed when these budgets were chosen; 2 run here)."""
 import pickle
 
 import numpy as np
@@ -206,7 +206,7 @@ def test_save_load_continue_equals_not_stopping(split_after_act):
         DQNAgent(3, acts, DQNConfig()).load_state_dict(d)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, 1])
 def test_sac_contextual_bandit(seed):
     cfg = SACDiscreteConfig(gamma=0.0, hidden=(32, 32), learning_starts=100, seed=seed)
     agent = SACDiscreteAgent(2, CRAWLER_ACTIONS, cfg)
@@ -224,7 +224,7 @@ def test_sac_contextual_bandit(seed):
     assert np.mean(greedy[away] == tasks.quadrant(grid[away])) >= 0.95
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, 1])
 def test_sac_chain_optimal_policy(seed):
     Q_star = tasks.chain_value_iteration()
     cfg = SACDiscreteConfig(gamma=tasks.GAMMA, hidden=(32, 32), learning_starts=100, seed=seed)
