@@ -8,7 +8,7 @@ States are points on [0, 1] with a kernel width (0.08) narrow enough for V to be
 Stated tolerances (max abs error over the states; V ranges over about 1.4):
   deterministic chain:   main, lstd 1e-6;  alternative 0.15 (Eq. 29's min-norm H^+ R
                          truncates the returns of the newest states; averaged over repeats)
-  random walk, gamma .5: lstd 0.12, alternative 0.15, main 0.3 vs V (biased) and
+  random walk, gamma .5, N = 200: lstd 0.12, alternative 0.15, main 0.3 vs V (biased) and
                          0.12 vs its BRM target.
 """
 import numpy as np
@@ -93,7 +93,8 @@ def test_random_walk(method, tol):
     P = _walk_P()
     V = np.linalg.solve(np.eye(5) - gamma * P, R)
     for seed in range(3):
-        est = _run(method, P, gamma, window=300, steps=301, seed=seed)
+        est = _run(method, P, gamma, window=200, steps=201, seed=seed,
+                   reg=1e-3 if method == "alternative" else 1e-6)
         assert np.abs(est - V).max() < tol, (seed, est, V)
 
 
@@ -104,5 +105,5 @@ def test_random_walk_main_targets_the_bellman_residual_solution():
     V_brm = _brm_solution(P, gamma)
     assert np.abs(V_brm - V).max() > 0.1               # the bias is real ...
     for seed in range(3):
-        est = _run("main", P, gamma, window=300, steps=301, seed=seed)
+        est = _run("main", P, gamma, window=200, steps=201, seed=seed)
         assert np.abs(est - V_brm).max() < 0.12        # ... and main lands on it

@@ -36,4 +36,4 @@ def test_rbf_features_grid_and_values():
                                            normalize=True))
     assert fn.n_features == 9
     assert abs(fn(s).sum() - 1.0) < 1e-12
-    assert np.all(f(f.centers[4]) <= 1.0)
+    assert np.all(f(f.centers[4]) <= 1.0 + 1e-12)

@@ -118,6 +118,8 @@ class SlidingWindowCritic:
         self.beta2 = self.beta * self.beta
         self._inv2s2 = 0.5 / (c.sigma * c.sigma)
         self._neg_inv2s2 = -self._inv2s2
+        self._two_inv2s2 = 2.0 * self._inv2s2
+        self._hs_next = 0.0
         # hot-path flags
         self._alt = self.method == "alternative"
         self._lstd = self.method == "lstd"
@@ -317,11 +319,13 @@ class SlidingWindowCritic:
         full_states = self.n_states == S
         # kernel column k(slot states, s_next) (Eq. 24); slot o still holds the oldest state
         # -||x - s'||^2/(2 sigma^2) = x.s'/sigma^2 - |x|^2/(2 sigma^2) - |s'|^2/(2 sigma^2)
+        # (rounding can give k = 1 + 1e-16 for a repeated state; K[o, o] is set to exactly 1)
         bs = self._bS
         np.matmul(self._Xs, s_next, out=bs)
         bs -= self._hx
-        bs -= self._inv2s2 * float(s_next @ s_next)
-        np.minimum(bs, 0.0, out=bs)
+        hs = self._inv2s2 * float(s_next @ s_next)
+        self._hs_next = hs
+        bs -= hs
         np.exp(bs, out=bs)
         if not full_states:
             bs[self.n_states:] = 0.0    # during filling the used slots are 0..n_states-1
@@ -356,8 +360,8 @@ class SlidingWindowCritic:
         """Slot/row bookkeeping shared by all methods (Eq. 24 in slot order)."""
         b = self._bS
         self._X[o] = s_next
-        np.multiply(s_next, 2.0 * self._inv2s2, out=self._Xs[o])
-        self._hx[o] = self._inv2s2 * float(s_next @ s_next)
+        np.multiply(s_next, self._two_inv2s2, out=self._Xs[o])
+        self._hx[o] = self._hs_next
         b[o] = 1.0
         K = self._K
         K[o] = b
@@ -463,7 +467,7 @@ class SlidingWindowCritic:
         if full_states:
             # Eqs. 33-35: remove the oldest state (slot o): B^-1 = F - f f^T / e
             f = self._tmpS2
-            f[:] = Kinv[o]
+            np.copyto(f, Kinv[o])
             _ger(-1.0 / f[o], f, f, a=Kinv.T, overwrite_a=1)
             # row/column o are now ~0; they are overwritten below and b[o] = 0 ignores them
         # Eqs. 36-38 (regularised): q = B^-1 k, g = 1 / (1 + c - k^T q)

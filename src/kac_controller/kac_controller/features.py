@@ -63,8 +63,7 @@ class RBFFeatures:
         np.matmul(self._cs, s, out=rbf)
         rbf += self._hc
         rbf -= self._k * float(s @ s)
-        np.minimum(rbf, 0.0, out=rbf)
-        np.exp(rbf, out=rbf)
+        np.exp(rbf, out=rbf)            # (rounding may give 1 + 1e-16 at a centre)
         if self.normalize:
             tot = rbf.sum()
             if tot > 0:
