@@ -108,3 +108,14 @@ def test_tuned_baselines_beat_fixed_fans_on_the_plant():
     assert p["co_std"] < 0.5 * f["co_std"] and p["co_max"] < f["co_max"] - 1.0
     assert t["co_std"] < f["co_std"] and t["co_max"] < f["co_max"]
     assert 24.0 < p["co_mean"] < 25.5
+
+
+def test_pi_feed_forward_direction_and_filter():
+    raw = PIController(setpoint=24.0, kp=0.0, ki=0.0, k_ff=10.0, source_ref=2.0, q_hyst=0.0)
+    filt = PIController(setpoint=24.0, kp=0.0, ki=0.0, k_ff=10.0, source_ref=2.0, q_hyst=0.0,
+                        ff_filter_steps=4.0)
+    for c in (raw, filt):
+        assert c.act(obs(24.0, src=2.0)).applied[0] == 15
+    assert raw.act(obs(24.0, src=3.0)).applied[0] == 20        # +50 % source -> +5 fans
+    n = [filt.act(obs(24.0, src=3.0)).applied[0] for _ in range(40)]
+    assert n[0] == 16 and n == sorted(n) and n[-1] == 20        # first-order approach
