@@ -39,14 +39,19 @@ def bench_one(ctl, n_warm: int, n_steps: int, state_dim: int, seed: int = 0):
         ctl.act(obs[i])
         ctl.observe(rewards[i], obs[i + 1])
     times = np.empty(n_steps)
+    cpu = np.empty(n_steps)
     pc = time.perf_counter
+    tt = time.thread_time
     for k in range(n_steps):
         i = n_warm + k
+        c0 = tt()
         t0 = pc()
         ctl.act(obs[i])
         ctl.observe(rewards[i], obs[i + 1])
         times[k] = pc() - t0
-    return float(np.median(times)) * 1e6, float(np.percentile(times, 90)) * 1e6
+        cpu[k] = tt() - c0
+    return (float(np.median(times)) * 1e6, float(np.percentile(times, 90)) * 1e6,
+            float(np.median(cpu)) * 1e6)
 
 
 def main(argv=None) -> int:
@@ -63,7 +68,11 @@ def main(argv=None) -> int:
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}, "
           f"state_dim={args.state_dim}")
     print()
-    print("| N | " + " | ".join(f"{m} median [us] (p90)" for m in args.methods) + " |")
+    print("Cells: wall-clock median [us] (p90) / median CPU time of this thread [us]. The CPU"
+          " time excludes waiting for a core on a shared machine (multi-threaded BLAS work in"
+          " other threads is not counted).")
+    print()
+    print("| N | " + " | ".join(f"{m}" for m in args.methods) + " |")
     print("|---|" + "---|" * len(args.methods))
     for n in args.sizes:
         cells = []
@@ -71,15 +80,17 @@ def main(argv=None) -> int:
             steps = args.steps if n < 250 else min(args.steps, args.max_steps_large)
             cfg = KernelACConfig(critic=CriticConfig(method=m, window=n),
                                  features=RBFConfig(state_dim=args.state_dim), seed=1)
-            med, p90 = bench_one(KernelActorCritic(cfg), n + 50, steps, args.state_dim)
-            cells.append(f"{med:.1f} ({p90:.1f})")
+            med, p90, cpu = bench_one(KernelActorCritic(cfg), n + 50, steps, args.state_dim)
+            cells.append(f"{med:.1f} ({p90:.1f}) / {cpu:.1f}")
         print(f"| {n} | " + " | ".join(cells) + " |", flush=True)
     cfg = NACConfig(features=RBFConfig(state_dim=args.state_dim),
                     critic_features=RBFConfig(state_dim=args.state_dim), seed=1)
-    med, p90 = bench_one(RLSNaturalActorCritic(cfg), 50, args.steps, args.state_dim)
+    med, p90, cpu = bench_one(RLSNaturalActorCritic(cfg), 50, args.steps, args.state_dim)
     print()
     print(f"controller 1 (nac_rls, {5 ** args.state_dim + 1} + {5 ** args.state_dim + 1} "
-          f"features): median {med:.1f} us (p90 {p90:.1f})")
+          f"features): median {med:.1f} us (p90 {p90:.1f}) / CPU {cpu:.1f} us")
+    print()
+    print(f"load average at the end: {os.getloadavg()}")
     return 0
 
 

@@ -88,3 +88,13 @@ def test_describe_table_has_description_and_bounds_for_every_field():
             assert "min" in md and "max" in md and "default" in md
     assert describe(CriticConfig)["window"]["min"] == 2
     assert describe(CriticConfig)["beta"]["min_exclusive"] is True
+
+
+def test_presets_are_valid_and_match_the_paper():
+    from kac_controller.config import crawler_config, tunnel_paper_config
+    t = tunnel_paper_config(state_dim=3, seed=1)
+    assert (t.critic.window, t.critic.gamma, t.critic.sigma, t.critic.beta) == (60, 0.5, 0.3, 0.999)
+    assert (t.actor.alpha, t.actor.sigma_a, t.actor.theta0, t.actor.offset) == (0.3, 2.5, 0.0, 0.0)
+    c = crawler_config(method="alternative")
+    assert c.critic.method == "alternative" and c.critic.skip_repeats
+    assert len(c.actor.actions) == 4 and c.features.state_dim == 2

@@ -168,3 +168,20 @@ def test_fast_constructors_make_ordinary_equal_instances():
     assert type(info) is StepInfo and info.solve_failed is False
     a = fast_action(np.array([1.0]), np.array([1.2]))
     assert type(a) is Action and a.applied[0] == 1.0 and a.sample[0] == 1.2
+
+
+@pytest.mark.parametrize("method", ["main", "alternative", "lstd"])
+def test_presets_run(method):
+    from kac_controller.config import crawler_config, tunnel_paper_config
+    tun = KernelActorCritic(tunnel_paper_config(state_dim=3, seed=0, method=method))
+    cra = KernelActorCritic(crawler_config(seed=0, method=method))
+    rng = np.random.default_rng(0)
+    for ctl, d in ((tun, 3), (cra, 2)):
+        obs = Observation(state=rng.random(d))
+        for _ in range(5):
+            a = ctl.act(obs)
+            obs = Observation(state=rng.random(d))
+            info = ctl.observe(-1.0, obs)
+            assert np.isfinite(info.td_error)
+    assert tun.actor.applied(tun._a_t)[0] in range(0, 33)
+    assert cra.theta_.shape == (4, 50)

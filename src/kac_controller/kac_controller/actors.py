@@ -49,11 +49,12 @@ class GaussianActor:
         return self.theta_.size
 
     def mean(self, phi: np.ndarray) -> float:
-        return self._offset + float(self.theta_ @ phi)
+        return self._offset + float(self.theta_.dot(phi))
 
     def sample(self, phi: np.ndarray, rng: np.random.Generator) -> float:
         """Raw sample a ~ N(mu, sigma_a^2) (Eq. 45)."""
-        return self._offset + float(self.theta_ @ phi) + self._sigma_a * rng.standard_normal()
+        return (self._offset + float(self.theta_.dot(phi))
+                + self._sigma_a * rng.standard_normal())
 
     def applied(self, a: float) -> np.ndarray:
         """Plant command for a raw sample: clip(round(a), low, high) (or without rounding).
@@ -114,7 +115,7 @@ class GibbsActor:
 
     def probs(self, phi: np.ndarray) -> np.ndarray:
         """pi(.|s) (reused buffer)."""
-        z = np.matmul(self.theta_, phi, out=self._pi)
+        z = self.theta_.dot(phi, out=self._pi)
         if self.config.temperature != 1.0:
             z /= self.config.temperature
         z -= z.max()

@@ -262,3 +262,31 @@ class NACConfig(_Validated):
         if not isinstance(self.actor, (GaussianActorConfig, GibbsActorConfig)):
             raise ValueError(f"NACConfig.actor = {self.actor!r}: must be a "
                              "GaussianActorConfig or GibbsActorConfig")
+
+
+def tunnel_paper_config(state_dim: int = 3, seed: Optional[int] = None,
+                        method: str = "main", **critic_overrides) -> KernelACConfig:
+    """The paper's tunnel settings (section 3): alpha 0.3, gamma 0.5, sigma 0.3, N 60,
+    beta 0.999, theta_0 = 0, Gaussian policy over the fan count with sigma_a 2.5, fans in
+    [0, 32], offset 0 (mean 0 fans at the start, as theta_0 = 0 implies)."""
+    return KernelACConfig(
+        critic=CriticConfig(method=method, window=60, gamma=0.5, beta=0.999, sigma=0.3,
+                            **critic_overrides),
+        actor=GaussianActorConfig(alpha=0.3, sigma_a=2.5, offset=0.0, low=0.0, high=32.0,
+                                  integer=True, theta0=0.0),
+        features=RBFConfig(state_dim=state_dim, per_dim=5, width=0.25),
+        seed=seed)
+
+
+def crawler_config(seed: Optional[int] = None, method: str = "main", window: int = 40,
+                   **critic_overrides) -> KernelACConfig:
+    """Crawler settings that learned in the exploratory model of the notes (beyond the
+    paper): Gibbs policy over the 4 motor-direction pairs, 7 x 7 RBF bumps (width 1/6) + bias
+    on the 2 normalised joint angles, alpha 0.005, gamma 0.95, N 40, corner-trap remedy on."""
+    critic_overrides.setdefault("skip_repeats", True)
+    return KernelACConfig(
+        critic=CriticConfig(method=method, window=window, gamma=0.95, beta=0.999, sigma=0.3,
+                            **critic_overrides),
+        actor=GibbsActorConfig(alpha=0.005, actions=CRAWLER_ACTIONS),
+        features=RBFConfig(state_dim=2, per_dim=7, width=1.0 / 6.0),
+        seed=seed)

@@ -321,9 +321,9 @@ class SlidingWindowCritic:
         # -||x - s'||^2/(2 sigma^2) = x.s'/sigma^2 - |x|^2/(2 sigma^2) - |s'|^2/(2 sigma^2)
         # (rounding can give k = 1 + 1e-16 for a repeated state; K[o, o] is set to exactly 1)
         bs = self._bS
-        np.matmul(self._Xs, s_next, out=bs)
+        self._Xs.dot(s_next, out=bs)
         bs -= self._hx
-        hs = self._inv2s2 * float(s_next @ s_next)
+        hs = self._inv2s2 * float(s_next.dot(s_next))
         self._hs_next = hs
         bs -= hs
         np.exp(bs, out=bs)
@@ -331,8 +331,8 @@ class SlidingWindowCritic:
             bs[self.n_states:] = 0.0    # during filling the used slots are 0..n_states-1
         pre = self._pre_update
         if pre:
-            v_old_next = float(bs @ self._A)
-            v_old_cur = float(self._K[p] @ self._A)
+            v_old_next = float(bs.dot(self._A))
+            v_old_cur = float(self._K[p].dot(self._A))
         t0 = perf_counter()
         A_prev = self._A
         if self._alt:
@@ -343,11 +343,11 @@ class SlidingWindowCritic:
         # TD error, Eq. 44
         A = self._A
         K = self._K
-        v_next = float(K[o] @ A)
+        v_next = float(K[o].dot(A))
         if pre:
             td = r + self.gamma * v_old_next - v_old_cur
         else:
-            td = r + self.gamma * v_next - float(K[p] @ A)
+            td = r + self.gamma * v_next - float(K[p].dot(A))
         if not (td == td and abs(td) < 1e300):        # non-finite: keep the last good fit
             self.solve_failed_ = True
             self._A = A_prev if A_prev is not A else np.zeros(S)
@@ -435,7 +435,7 @@ class SlidingWindowCritic:
             np.matmul(Ut, ft, out=M[o])
         else:
             _ger(1.0, unew, unew, a=M.T, overwrite_a=1)
-            col = np.matmul(Ut, wu, out=self._tmpS)
+            col = Ut.dot(wu, out=self._tmpS)
             M[o] = col
             M[:, o] = col
         if self._rebuild_every and self._slides >= self._rebuild_every:
@@ -444,7 +444,7 @@ class SlidingWindowCritic:
             return
         # rhs = K H^T D^2 R (main) or Phi^T D^2 R (LSTD), then solve
         wr = np.multiply(w, self._R2[: self.N], out=self._tmpN)
-        rhs = np.matmul(self._Phit if lstd else Ut, wr, out=self._rhs)
+        rhs = (self._Phit if lstd else Ut).dot(wr, out=self._rhs)
         work = self._work
         np.copyto(work, M)
         self._work_diag += self._eps
@@ -472,8 +472,8 @@ class SlidingWindowCritic:
             # row/column o are now ~0; they are overwritten below and b[o] = 0 ignores them
         # Eqs. 36-38 (regularised): q = B^-1 k, g = 1 / (1 + c - k^T q)
         bs[o] = 0.0
-        qv = np.matmul(Kinv, bs, out=self._tmpS)
-        denom = self._one_plus_c - float(bs @ qv)
+        qv = Kinv.dot(bs, out=self._tmpS)
+        denom = self._one_plus_c - float(bs.dot(qv))
         # For SPD K + cI the Schur complement is >= c; below c/2 the recursion has lost
         # accuracy (tiny c with repeated states): recompute the inverse directly instead.
         breakdown = not denom >= self._half_c
@@ -492,15 +492,14 @@ class SlidingWindowCritic:
         # Y = (DH)^+ D R (Eq. 32) in slot order, then A = (K + cI)^-1 Y (Eq. 29)
         if self.n_transitions == self.N:
             j0 = self._j % self.S         # slot of the oldest state
-            Y = np.matmul(self._P2[self.S - j0: 2 * self.S - j0], self._time_rewards(),
-                          out=self._rhs)
+            Y = self._P2[self.S - j0: 2 * self.S - j0].dot(self._time_rewards(), out=self._rhs)
         else:
             n = self.n_transitions
             Y = self._rhs
             Y[:] = 0.0
             Y[: n + 1] = min_norm_bellman_solution(self.rewards_, self.gamma)
         A = self._A_buf if self._A is not self._A_buf else self._A_buf2
-        self._A = np.matmul(Kinv, Y, out=A)
+        self._A = Kinv.dot(Y, out=A)
 
     def rebuild(self) -> None:
         """Recompute K, U, G/L and (K + cI)^-1 from the stored states (removes drift)."""

@@ -60,9 +60,9 @@ class RBFFeatures:
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         rbf = self._out[: self.n_rbf]
-        np.matmul(self._cs, s, out=rbf)
+        self._cs.dot(s, out=rbf)
         rbf += self._hc
-        rbf -= self._k * float(s @ s)
+        rbf -= self._k * s.dot(s)
         np.exp(rbf, out=rbf)            # (rounding may give 1 + 1e-16 at a centre)
         if self.normalize:
             tot = rbf.sum()
