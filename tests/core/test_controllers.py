@@ -185,3 +185,22 @@ def test_presets_run(method):
             assert np.isfinite(info.td_error)
     assert tun.actor.applied(tun._a_t)[0] in range(0, 33)
     assert cra.theta_.shape == (4, 50)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_state_dict_survives_np_savez(kind, tmp_path):
+    ref = _make(kind, "gibbs")
+    plant = Plant(4)
+    obs = _rollout(ref, plant, Observation(state=plant.s.copy()), 20, [])
+    np.savez(tmp_path / "agent.npz", **ref.state_dict())
+    with np.load(tmp_path / "agent.npz", allow_pickle=False) as z:
+        loaded = {k: z[k] for k in z.files}
+    other = _make(kind, "gibbs", seed=123)
+    other.load_state_dict(loaded)
+    plant2 = Plant(4)
+    plant2.rng.bit_generator.state = plant.rng.bit_generator.state
+    plant2.s = plant.s.copy()
+    rec_a, rec_b = [], []
+    _rollout(ref, plant, obs, 15, rec_a)
+    _rollout(other, plant2, obs, 15, rec_b)
+    assert all(np.array_equal(x[1], y[1]) and x[2] == y[2] for x, y in zip(rec_a, rec_b))
