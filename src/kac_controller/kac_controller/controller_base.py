@@ -10,17 +10,26 @@ import numpy as np
 from .actors import GaussianActor, GibbsActor
 from .interface import Action, Observation, StepInfo
 
-_STEPINFO_DEFAULTS = {f: getattr(StepInfo(), f) for f in StepInfo.__dataclass_fields__}
+_STEPINFO_FIELDS = ("td_error", "value", "critic_solve_time_s", "window_fill", "window_size",
+                    "solve_failed", "learning")
 
 
-def fast_step_info(**fields) -> StepInfo:
-    """StepInfo(**fields) without the frozen-dataclass __init__ overhead (~2 us per step at
-    these sizes). The result is an ordinary, equal StepInfo instance."""
+def fast_step_info(td_error: float = float("nan"), value: float = float("nan"),
+                   critic_solve_time_s: float = 0.0, window_fill: int = 0,
+                   window_size: int = 0, solve_failed: bool = False,
+                   learning: bool = False) -> StepInfo:
+    """StepInfo(...) without the frozen-dataclass __init__ overhead (~2 us per step at these
+    sizes). The result is an ordinary, equal StepInfo instance."""
     info = object.__new__(StepInfo)
-    d = dict(_STEPINFO_DEFAULTS)
-    d.update(fields)
-    info.__dict__.update(d)
+    info.__dict__.update(td_error=td_error, value=value,
+                         critic_solve_time_s=critic_solve_time_s, window_fill=window_fill,
+                         window_size=window_size, solve_failed=solve_failed,
+                         learning=learning)
     return info
+
+
+if tuple(StepInfo.__dataclass_fields__) != _STEPINFO_FIELDS:   # interface changed: be safe
+    fast_step_info = StepInfo  # noqa: F811
 
 
 def fast_action(applied: np.ndarray, sample: np.ndarray) -> Action:
@@ -79,7 +88,7 @@ class PolicyControllerBase:
             s = s.reshape(-1)
         self._obs_state_ref = observation.state
         phi = self.features(s)
-        self._phi_t[:] = phi
+        np.copyto(self._phi_t, phi)
         actor = self.actor
         if self.explore:
             a = actor.sample(self._phi_t, self.rng)
