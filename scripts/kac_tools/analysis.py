@@ -41,26 +41,29 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True) -> dict:
     bag_dir = Path(bag_dir)
     meta_bag = read_bag(bag_dir, topics=[])  # metadata only
     states, statuses = {}, {}
-    task = None
     for m in iter_bag(bag_dir):
-        if m.type == "kac_msgs/msg/TunnelState":
-            task = "tunnel"
-            states[m.message.step] = m.message
-        elif m.type == "kac_msgs/msg/CrawlerState":
-            task = "crawler"
-            states[m.message.step] = m.message
+        if m.type in ("kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState"):
+            states.setdefault(m.message.step, m.message)
         elif m.type == "kac_msgs/msg/LearnerStatus":
-            statuses[m.message.step] = m.message
+            statuses.setdefault(m.message.step, m.message)
     if not states:
         raise ValueError(f"{bag_dir}: no plant states recorded")
+    ep = episode_arrays(states, statuses, with_profiles)
+    ep.update(meta=dict(meta_bag.custom_data), truncated=meta_bag.truncated, path=str(bag_dir))
+    return ep
+
+
+def episode_arrays(states: Mapping[int, object], statuses: Mapping[int, object],
+                   with_profiles: bool = True) -> dict:
+    """Arrays from plant states and learner statuses keyed by step (messages or look-alikes)."""
     steps = np.array(sorted(states))
-    ep: dict = {"task": task, "meta": dict(meta_bag.custom_data), "step": steps,
-                "truncated": meta_bag.truncated, "path": str(bag_dir)}
+    first = states[steps[0]]
+    task = "tunnel" if hasattr(first, "co_peak") else "crawler"
+    ep: dict = {"task": task, "step": steps, "meta": {}}
     fields = TUNNEL_FIELDS if task == "tunnel" else CRAWLER_FIELDS
     for name, attr in fields.items():
         ep[name] = np.array([getattr(states[s], attr) for s in steps], dtype=float)
     if task == "tunnel":
-        first = states[steps[0]]
         ep["source_total"] = np.array([float(np.sum(states[s].pollutant_source)) for s in steps])
         ep["vehicle_count"] = np.array([list(states[s].vehicle_count) for s in steps], dtype=float)
         if with_profiles:
@@ -71,10 +74,9 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True) -> dict:
     nan = math.nan
     for name in STATUS_FIELDS:
         ep[name] = np.array([float(getattr(statuses[s], name)) if s in statuses else nan for s in steps])
-    ep["action_applied"] = np.array([float(statuses[s].action_applied[0]) if s in statuses and
-                                     len(statuses[s].action_applied) else nan for s in steps])
-    ep["action_sample"] = np.array([float(statuses[s].action_sample[0]) if s in statuses and
-                                    len(statuses[s].action_sample) else nan for s in steps])
+    for name in ("action_applied", "action_sample"):
+        ep[name] = np.array([float(getattr(statuses[s], name)[0]) if s in statuses and
+                             len(getattr(statuses[s], name)) else nan for s in steps])
     ep["status_count"] = len(statuses)
     return ep
 

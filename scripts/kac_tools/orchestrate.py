@@ -267,21 +267,25 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                     raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
                                     f"(log: {c.log_path}):\n{c.tail()}")
 
-        def call(client, seed: int, what: str):
+        def call(client, seed: int, what: str, retry: bool = False):
             deadline = time.monotonic() + 60
             while not client.wait_for_service(timeout_sec=0.2):
                 check_children()
                 if time.monotonic() > deadline:
                     raise RunFailed(f"{what} service {client.srv_name} not available after 60 s")
-            future = client.call_async(ResetEpisode.Request(seed=seed))
-            while not future.done():
-                check_children()
-                executor.spin_once(timeout_sec=0.05)
-                if time.monotonic() > deadline:
-                    raise RunFailed(f"{what} reset did not answer within 60 s")
-            reply = future.result()
-            if not reply.success:
-                raise RunFailed(f"{what} refused the reset: {reply.message}")
+            while True:
+                future = client.call_async(ResetEpisode.Request(seed=seed))
+                while not future.done():
+                    check_children()
+                    executor.spin_once(timeout_sec=0.05)
+                    if time.monotonic() > deadline:
+                        raise RunFailed(f"{what} reset did not answer within 60 s")
+                reply = future.result()
+                if reply.success:
+                    return
+                if not retry or time.monotonic() > deadline:
+                    raise RunFailed(f"{what} refused the reset: {reply.message}")
+                time.sleep(0.1)  # e.g. the agent is not matched with the plant yet
 
         # Nothing may be lost: the recorder's subscriptions must be matched (DDS level) with the
         # plant's and the agent's publishers before the first state of an episode is published.
@@ -312,7 +316,9 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                     "plant_params": json.dumps(spec.plant_params, sort_keys=True)}
             recorder.send("open " + " ".join([str(bag_dir)] + [f"{k}={v}" for k, v in meta.items()]))
             recorder.expect("opened", 30)
-            call(agent_reset, seed, "agent")
+            call(agent_reset, seed, "agent", retry=True)
+            if episode == 0:
+                time.sleep(0.3)  # matched on one side may precede the other side by a moment
             call(plant_reset, seed, "plant")
             want = spec.steps + 1
             last_progress, last_states = time.monotonic(), -1
@@ -332,7 +338,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                         last_states, last_progress = states, time.monotonic()
                     if bar:
                         bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
-                    if states >= want and statuses >= want:
+                    if statuses >= want and states >= want:
+                        time.sleep(0.2)  # the last messages of other topics may be in flight
                         break
                 if time.monotonic() - last_progress > spec.step_timeout_s:
                     raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "

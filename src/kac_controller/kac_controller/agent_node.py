@@ -48,6 +48,7 @@ from kac_controller import factory
 from kac_controller.interface import Action
 from kac_controller.persistence import load_controller_state, save_controller_state
 from kac_controller.profiles import InvalidState
+from kac_controller.status import fill_status
 
 TASK_IO = {
     "tunnel": (TunnelState, JetFanCommand, "/tunnel/state", "/tunnel/jet_fan_command"),
@@ -119,7 +120,7 @@ class AgentNode(Node):
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.command_pub = self.create_publisher(command_type, command_topic, qos)
         self.status_pub = self.create_publisher(LearnerStatus, status_topic, qos)
-        self.create_subscription(state_type, state_topic, self._on_state, qos)
+        self.state_sub = self.create_subscription(state_type, state_topic, self._on_state, qos)
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
         self.create_service(SaveState, "~/save_state", self._on_save)
 
@@ -176,6 +177,12 @@ class AgentNode(Node):
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):
+        # Refuse (the caller retries) until the plant link is matched at DDS level both ways,
+        # so the first state of the episode reaches us and our first command reaches the plant.
+        if self.state_sub.get_publisher_count() < 1 or self.command_pub.get_subscription_count() < 1:
+            response.success = False
+            response.message = "not connected to the plant yet (state or command topic unmatched)"
+            return response
         self.controller.reset(int(request.seed))
         self._set_learning(self.learning)
         self._chain = False
@@ -255,24 +262,9 @@ class AgentNode(Node):
         self.command_pub.publish(cmd)
 
     def _publish_status(self, state_msg, obs, reward, info, action: Action, elapsed: float) -> None:
-        s = LearnerStatus()
-        s.header.stamp = state_msg.header.stamp
-        s.episode, s.step, s.controller = state_msg.episode, state_msg.step, self.kind
-        s.reward = float(reward)
-        s.state = [float(x) for x in obs.state]
-        s.action_sample = [float(x) for x in np.asarray(action.sample, dtype=float).ravel()]
-        s.action_applied = [float(x) for x in np.asarray(action.applied, dtype=float).ravel()]
-        if info is not None:
-            s.td_error, s.value = float(info.td_error), float(info.value)
-            s.critic_solve_time = float(info.critic_solve_time_s) or elapsed
-            s.window_fill, s.window_size = int(info.window_fill), int(info.window_size)
-            s.learning = bool(info.learning)
-        else:
-            s.td_error = s.value = math.nan
-            s.critic_solve_time = 0.0
-            s.learning = False
-        s.states_rejected, s.solve_failures = self.states_rejected, self.solve_failures
-        self.status_pub.publish(s)
+        self.status_pub.publish(fill_status(
+            LearnerStatus(), state_msg, self.kind, obs, reward, info, action, elapsed,
+            states_rejected=self.states_rejected, solve_failures=self.solve_failures))
 
 
 def main(args=None) -> int:

@@ -70,7 +70,7 @@ class TunnelProfileConfig(_Validated):
     co_low: float = param(15.0, "peak CO mapped to state 0 [ppm]", 0.0, 1000.0)
     co_high: float = param(35.0, "peak CO mapped to state 1 [ppm]", 0.0, 1000.0)
     use_source: bool = param(True, "put the total traffic CO source in the state")
-    source_high: float = param(0.05, "total CO source mapped to state 1 [ppm/s]", 0.0, 1e6,
+    source_high: float = param(5.0, "total CO source (sum over cells) mapped to state 1 [ppm/s]", 0.0, 1e6,
                                min_exclusive=True)
     use_fans: bool = param(False, "put the fans running in the state")
     jet_fans_installed: int = param(32, "number of jet fans (action upper bound) [-]", 1, 255)

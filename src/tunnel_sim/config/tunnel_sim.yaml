@@ -10,6 +10,7 @@ tunnel_sim:
     sim_seconds_per_step: 1.0
     real_time_factor: 1.0
     command_timeout: 10.0
+    autostart: true          # false: idle until the first reset (orchestrated runs)
     max_steps: 0
     republish_period: 1.0
     publish_clock: true

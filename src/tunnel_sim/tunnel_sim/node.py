@@ -64,6 +64,7 @@ from kac_msgs.srv import ResetEpisode
 from .params import (RUNTIME_PARAMS, InvalidCommand, ParamSpec, all_param_specs, check_value,
                      parse_fan_count, plant_config_from_values)
 from .plant import TunnelPlant, TunnelStepResult
+from .ros_conversions import fill_state, stamp_from_ns
 
 _NS = 1_000_000_000
 _WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
@@ -89,35 +90,6 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return d
 
 
-def stamp_from_ns(stamp, ns: int) -> None:
-    stamp.sec = ns // _NS
-    stamp.nanosec = ns % _NS
-
-
-def fill_state(msg: TunnelState, r: TunnelStepResult, *, episode: int, stamp_ns: int,
-               frame_id: str, fail_safe: bool, commands_rejected: int) -> TunnelState:
-    stamp_from_ns(msg.header.stamp, stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.episode = int(episode)
-    msg.step = int(r.step)
-    msg.plant_time = float(r.plant_time_s)
-    msg.cell_position = r.cell_position_m.tolist()
-    msg.co = r.co_ppm.tolist()
-    msg.co_peak = float(r.co_peak_ppm)
-    msg.pollutant_source = r.pollutant_source_ppm_s.tolist()
-    msg.vehicle_class = list(r.vehicle_class)
-    # smooth traffic gives expected (fractional) counts; the message carries them rounded
-    msg.vehicle_count = [int(round(max(0.0, c))) for c in r.vehicle_count.tolist()]
-    msg.vehicle_speed = r.vehicle_speed_m_s.tolist()
-    msg.air_velocity = float(r.air_velocity_m_s)
-    msg.jet_fans_installed = int(r.fans_installed)
-    msg.jet_fans_commanded = int(r.fans_commanded)
-    msg.jet_fans_running = int(r.fans_running)
-    msg.jet_fans_started = int(r.fans_started)
-    msg.energy = float(r.energy_kwh)
-    msg.fail_safe = bool(fail_safe)
-    msg.commands_rejected = int(commands_rejected)
-    return msg
 
 
 class TunnelSimNode(Node):
