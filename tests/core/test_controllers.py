@@ -158,6 +158,18 @@ def test_exploration_off_and_learning_off():
     info = ctl.observe(-1.0, obs)
     assert not info.learning and np.array_equal(ctl.theta_, theta)
     assert ctl.critic.n_transitions == 0
+    # the window did not advance while learning was off: re-enabling starts a new chain
+    ctl.learning_enabled = True
+    ctl.act(Observation(state=np.array([0.3, 0.3])))
+    ctl.observe(-1.0, Observation(state=np.array([0.35, 0.3])))
+    ctl.act(Observation(state=np.array([0.5, 0.5])))     # a jump while learning is off ...
+    ctl.learning_enabled = False
+    nxt = Observation(state=np.array([0.6, 0.5]))
+    ctl.observe(-1.0, nxt)
+    ctl.learning_enabled = True
+    ctl.act(nxt)                                         # ... is not taken as consecutive
+    ctl.observe(-1.0, Observation(state=np.array([0.7, 0.5])))
+    assert np.array_equal(ctl.window_, [[0.6, 0.5], [0.7, 0.5]])
 
 
 def test_fast_constructors_make_ordinary_equal_instances():

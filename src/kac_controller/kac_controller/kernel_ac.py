@@ -73,6 +73,7 @@ class KernelActorCritic(PolicyControllerBase):
         self._pending = False
         self.steps_ += 1
         if not self.learning_enabled:
+            self._next_state_ref = None     # the window did not advance: next act() re-checks
             v = c.value(s_next)
             td = float(reward) + c.gamma * v - c.value(self._s_t)
             return StepInfo(td_error=td, value=v, window_fill=c.n_transitions,
