@@ -453,9 +453,9 @@ class SlidingWindowCritic:
             if info == 0:
                 x, info = _getrs(lu, piv, rhs, trans=1)
         else:
-            c, info = _potrf(work.T, lower=0, overwrite_a=1, clean=0)
+            c, info = _potrf(work.T, lower=1, overwrite_a=1, clean=0)
             if info == 0:
-                x, info = _potrs(c, rhs)
+                x, info = _potrs(c, rhs, lower=1)
         if info != 0:
             self.solve_failed_ = True
             return
