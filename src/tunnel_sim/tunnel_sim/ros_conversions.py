@@ -5,9 +5,16 @@ attributes, as the in-process runner uses) they are given, so this imports witho
 """
 from __future__ import annotations
 
+from array import array
+
 from .plant import TunnelStepResult
 
 _NS = 1_000_000_000
+
+
+def _doubles(values) -> array:
+    """float64[] field value: array('d') passes rosidl's setter without a per-element check."""
+    return array("d", values.astype(float, copy=False).tobytes())
 
 
 def stamp_from_ns(stamp, ns: int) -> None:
@@ -23,14 +30,14 @@ def fill_state(msg, r: TunnelStepResult, *, episode: int, stamp_ns: int,
     msg.episode = int(episode)
     msg.step = int(r.step)
     msg.plant_time = float(r.plant_time_s)
-    msg.cell_position = r.cell_position_m.tolist()
-    msg.co = r.co_ppm.tolist()
+    msg.cell_position = _doubles(r.cell_position_m)
+    msg.co = _doubles(r.co_ppm)
     msg.co_peak = float(r.co_peak_ppm)
-    msg.pollutant_source = r.pollutant_source_ppm_s.tolist()
+    msg.pollutant_source = _doubles(r.pollutant_source_ppm_s)
     msg.vehicle_class = list(r.vehicle_class)
     # smooth traffic gives expected (fractional) counts; the message carries them rounded
     msg.vehicle_count = [int(round(max(0.0, c))) for c in r.vehicle_count.tolist()]
-    msg.vehicle_speed = r.vehicle_speed_m_s.tolist()
+    msg.vehicle_speed = _doubles(r.vehicle_speed_m_s)
     msg.air_velocity = float(r.air_velocity_m_s)
     msg.jet_fans_installed = int(r.fans_installed)
     msg.jet_fans_commanded = int(r.fans_commanded)
