@@ -123,8 +123,8 @@ def test_recursive_inverse_matches_direct_inverse_over_10000_slides():
             direct = np.linalg.inv(gaussian_kernel_matrix(X, sigma=cfg.sigma)
                                    + c_reg * np.eye(len(X)))
             worst = max(worst, np.abs(Kinv - direct).max() / np.abs(direct).max())
-    assert c._slides == n_slides          # never rebuilt
-    assert worst < 1e-6
+    assert c._slides == n_slides and c.recoveries_ == 0   # the recursion alone, no rebuilds
+    assert worst < 1e-8                                    # measured ~3e-10
 
 
 def test_alternative_pseudo_inverse_is_independent_of_beta():
