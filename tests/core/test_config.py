@@ -95,6 +95,8 @@ def test_presets_are_valid_and_match_the_paper():
     t = tunnel_paper_config(state_dim=3, seed=1)
     assert (t.critic.window, t.critic.gamma, t.critic.sigma, t.critic.beta) == (60, 0.5, 0.3, 0.999)
     assert (t.actor.alpha, t.actor.sigma_a, t.actor.theta0, t.actor.offset) == (0.3, 2.5, 0.0, 0.0)
+    assert tunnel_paper_config(window=25, gamma=0.9).critic.window == 25
+    assert not crawler_config(skip_repeats=False).critic.skip_repeats
     c = crawler_config(method="alternative")
     assert c.critic.method == "alternative" and c.critic.skip_repeats
     assert len(c.actor.actions) == 4 and c.features.state_dim == 2

@@ -266,12 +266,15 @@ class NACConfig(_Validated):
 
 def tunnel_paper_config(state_dim: int = 3, seed: Optional[int] = None,
                         method: str = "main", **critic_overrides) -> KernelACConfig:
-    """The paper's tunnel settings (section 3): alpha 0.3, gamma 0.5, sigma 0.3, N 60,
+    """``critic_overrides`` replace CriticConfig fields (e.g. window=25, td_error=...).
+
+    The paper's tunnel settings (section 3): alpha 0.3, gamma 0.5, sigma 0.3, N 60,
     beta 0.999, theta_0 = 0, Gaussian policy over the fan count with sigma_a 2.5, fans in
     [0, 32], offset 0 (mean 0 fans at the start, as theta_0 = 0 implies)."""
+    critic = dict(method=method, window=60, gamma=0.5, beta=0.999, sigma=0.3)
+    critic.update(critic_overrides)
     return KernelACConfig(
-        critic=CriticConfig(method=method, window=60, gamma=0.5, beta=0.999, sigma=0.3,
-                            **critic_overrides),
+        critic=CriticConfig(**critic),
         actor=GaussianActorConfig(alpha=0.3, sigma_a=2.5, offset=0.0, low=0.0, high=32.0,
                                   integer=True, theta0=0.0),
         features=RBFConfig(state_dim=state_dim, per_dim=5, width=0.25),
@@ -283,10 +286,11 @@ def crawler_config(seed: Optional[int] = None, method: str = "main", window: int
     """Crawler settings that learned in the exploratory model of the notes (beyond the
     paper): Gibbs policy over the 4 motor-direction pairs, 7 x 7 RBF bumps (width 1/6) + bias
     on the 2 normalised joint angles, alpha 0.005, gamma 0.95, N 40, corner-trap remedy on."""
-    critic_overrides.setdefault("skip_repeats", True)
+    critic = dict(method=method, window=window, gamma=0.95, beta=0.999, sigma=0.3,
+                  skip_repeats=True)
+    critic.update(critic_overrides)
     return KernelACConfig(
-        critic=CriticConfig(method=method, window=window, gamma=0.95, beta=0.999, sigma=0.3,
-                            **critic_overrides),
+        critic=CriticConfig(**critic),
         actor=GibbsActorConfig(alpha=0.005, actions=CRAWLER_ACTIONS),
         features=RBFConfig(state_dim=2, per_dim=7, width=1.0 / 6.0),
         seed=seed)
