@@ -95,3 +95,16 @@ def test_update_is_eq_43():
     sc = g.score(np.array([1.0, 2.0]), 3).copy()
     g.update(2.0, sc)
     assert np.allclose(g.theta_, 0.2 * sc)
+
+
+def test_gaussian_one_call_step_equals_eq_43():
+    rng = np.random.default_rng(5)
+    a1 = GaussianActor(GaussianActorConfig(alpha=0.3, offset=2.0), 7)
+    a2 = GaussianActor(GaussianActorConfig(alpha=0.3, offset=2.0), 7)
+    for _ in range(10):
+        phi = rng.random(7)
+        a = a1.sample(phi, rng)
+        td = rng.normal()
+        a1.update(td, a1.score(phi, a).copy())
+        a2.step(phi, a, a2.mean(phi), td)
+        assert np.allclose(a1.theta_, a2.theta_, rtol=1e-13, atol=1e-15)

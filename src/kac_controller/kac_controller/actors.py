@@ -82,6 +82,13 @@ class GaussianActor:
         """The mean action mu(s) (raw, before rounding/clipping)."""
         return self.mean(phi)
 
+    def step(self, phi: np.ndarray, a: float, mu: float, td: float) -> None:
+        """Eq. 43 in one BLAS call: theta += alpha TD (a - mu) / sigma_a^2 phi, where ``mu`` is
+        mu(s) at the current theta (the controller caches it from act())."""
+        coef = self.config.alpha * td * (a - mu) * self._inv_var
+        if coef != 0.0:
+            _axpy(phi, self.theta_, a=coef)
+
     def state_dict(self) -> dict:
         return {"theta": self.theta_.copy()}
 

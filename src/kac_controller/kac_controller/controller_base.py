@@ -72,6 +72,7 @@ class PolicyControllerBase:
         self._phi_t = np.zeros(features.n_features)
         self._s_t: Optional[np.ndarray] = None
         self._a_t = 0.0
+        self._mu_t = 0.0
         self._pending = False
         self._obs_state_ref = None
         self._next_state_ref = None
@@ -90,10 +91,13 @@ class PolicyControllerBase:
         phi = self.features(s)
         np.copyto(self._phi_t, phi)
         actor = self.actor
-        if self.explore:
-            a = actor.sample(self._phi_t, self.rng)
+        if self._gibbs:
+            a = actor.sample(self._phi_t, self.rng) if self.explore else \
+                actor.greedy(self._phi_t)
         else:
-            a = actor.greedy(self._phi_t)
+            mu = actor.mean(self._phi_t)           # cached for the Eq. 43 step in observe
+            self._mu_t = mu
+            a = mu + actor._sigma_a * self.rng.standard_normal() if self.explore else mu
         self._s_t = s
         self._a_t = a
         self._pending = True
@@ -122,6 +126,7 @@ class PolicyControllerBase:
             "pending": bool(self._pending),
             "pending_phi": self._phi_t.copy(),
             "pending_a": np.asarray(self._a_t, dtype=float),
+            "pending_mu": np.asarray(self._mu_t, dtype=float),
             "explore": bool(self.explore),
             "learning_enabled": bool(self.learning_enabled),
         }
@@ -137,6 +142,7 @@ class PolicyControllerBase:
         self._phi_t[:] = np.asarray(d["pending_phi"])
         a = float(np.asarray(d["pending_a"]))
         self._a_t = int(a) if isinstance(self.actor, GibbsActor) else a
+        self._mu_t = float(np.asarray(d["pending_mu"]))
         ps = np.asarray(d["pending_s"], dtype=float)
         self._s_t = ps.copy() if ps.size else None
         self.explore = bool(d["explore"])

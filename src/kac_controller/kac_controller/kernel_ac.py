@@ -81,8 +81,10 @@ class KernelActorCritic(PolicyControllerBase):
         td = c.push(self._s_t, reward, s_next)
         learning = c.ready
         if learning and td == td:
-            score = self.actor.score(self._phi_t, self._a_t)
-            self.actor.update(td, score)
+            if self._gibbs:
+                self.actor.update(td, self.actor.score(self._phi_t, self._a_t))
+            else:                                     # same Eq. 43 step, one BLAS call
+                self.actor.step(self._phi_t, self._a_t, self._mu_t, td)
         return fast_step_info(td_error=td, value=c.last_value_,
                               critic_solve_time_s=c._solve_time, window_fill=c.n_transitions,
                               window_size=c.N, solve_failed=c.solve_failed_,
