@@ -224,3 +224,25 @@ def test_state_dict_round_trip_continues_identically(method):
     with pytest.raises(ValueError):
         SlidingWindowCritic(CriticConfig(method=method, window=5), 2).load_state_dict(
             a.state_dict())
+
+
+@pytest.mark.parametrize("method", ["main", "lstd"])
+def test_lazy_ageing_scale_renormalises_without_loss(method):
+    """beta = 0.8: the stored scale beta^(2t) underflows past 1e-150 several times in 1200
+    slides and is folded back into the matrix; the solution still matches the dense one."""
+    rng = np.random.default_rng(9)
+    cfg = CriticConfig(method=method, window=10, gamma=0.7, beta=0.8, epsilon=1e-2,
+                       rebuild_every=0)
+    c = SlidingWindowCritic(cfg, 2)
+    states = _stream(rng, 1200)
+    rewards = rng.normal(size=1200)
+    c.start(states[0])
+    scales = []
+    for t in range(1200):
+        c.push(states[t], rewards[t], states[t + 1])
+        scales.append(c._gscale)
+        if t in (300, 1199):
+            X = np.array(states[t + 1 - 10: t + 2])
+            A = _reference(method, X, rewards[t + 1 - 10: t + 1], cfg)
+            assert np.abs(c.alpha_ - A).max() / (1 + np.abs(A).max()) < 1e-7
+    assert max(np.diff(np.log(scales))) > 100          # at least one renormalisation happened

@@ -185,6 +185,7 @@ class SlidingWindowCritic:
         self.steps_ = 0
         self._solve_time = 0.0
         self.recoveries_ = 0    # alternative: direct re-inversions after a recursion breakdown
+        self._gscale = 1.0      # main/LSTD: the true G (L) is _gscale * _G (_L)
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -391,16 +392,24 @@ class SlidingWindowCritic:
         Ut = self._Ut                    # U^T: column i = u_i = k(s_i, .) - gamma k(s_{i+1}, .)
         lstd = self._lstd
         M = self._L if lstd else self._G
+        # M is stored with a lazy scale: the true G (or L) is sc * M, so the beta^2 ageing of
+        # all transitions is one scalar multiply instead of an O(N^2) pass
+        sc = self._gscale
         if self.n_transitions == self.N:
-            # remove the oldest transition (row q) with weight beta^(2(N-1)), before scaling
+            # remove the oldest transition (row q) with weight beta^(2(N-1)), before ageing
             if lstd:
-                _ger(-self._w_oldest, Ut[:, q], self._Phit[:, q], a=M.T, overwrite_a=1)
+                _ger(-self._w_oldest / sc, Ut[:, q], self._Phit[:, q], a=M.T, overwrite_a=1)
             else:
                 u = self._tmpS
-                u[:] = Ut[:, q]
-                _ger(-self._w_oldest, u, u, a=M.T, overwrite_a=1)
+                np.copyto(u, Ut[:, q])
+                _ger(-self._w_oldest / sc, u, u, a=M.T, overwrite_a=1)
         if self._scale:
-            M *= self.beta2
+            sc *= self.beta2
+            if sc < 1e-150:
+                M *= sc
+                sc = 1.0
+            self._gscale = sc
+        inv = 1.0 / sc
         self._admit_common(s_next, r, o, q, full_states)
         b = self._b
         K = self._K
@@ -429,13 +438,17 @@ class SlidingWindowCritic:
             Phit[o] = ft
             Phit[o, q] = K[p, o]
             Phit[:, q] = K[p]
-            _ger(1.0, unew, K[p], a=M.T, overwrite_a=1)
-            np.matmul(Phit, wu, out=M[:, o])
+            _ger(inv, unew, K[p], a=M.T, overwrite_a=1)
+            col = Phit.dot(wu, out=self._tmpS2)
+            col *= inv
+            M[:, o] = col
             np.multiply(w, Phit[o], out=ft)
-            np.matmul(Ut, ft, out=M[o])
+            row = Ut.dot(ft, out=M[o])
+            row *= inv
         else:
-            _ger(1.0, unew, unew, a=M.T, overwrite_a=1)
+            _ger(inv, unew, unew, a=M.T, overwrite_a=1)
             col = Ut.dot(wu, out=self._tmpS)
+            col *= inv
             M[o] = col
             M[:, o] = col
         if self._rebuild_every and self._slides >= self._rebuild_every:
@@ -443,11 +456,14 @@ class SlidingWindowCritic:
         if self._wait and self.n_transitions < self.N:
             return
         # rhs = K H^T D^2 R (main) or Phi^T D^2 R (LSTD), then solve
+        # (sc M + eps I) x = rhs  <=>  (M + eps/sc I) x = rhs / sc
         wr = np.multiply(w, self._R2[: self.N], out=self._tmpN)
+        if sc != 1.0:
+            wr *= 1.0 / sc
         rhs = (self._Phit if lstd else Ut).dot(wr, out=self._rhs)
         work = self._work
         np.copyto(work, M)
-        self._work_diag += self._eps
+        self._work_diag += self._eps / sc
         if lstd:
             lu, piv, info = _getrf(work.T, overwrite_a=1)
             if info == 0:
@@ -519,6 +535,7 @@ class SlidingWindowCritic:
         U = Kz[self._from] - self.gamma * Kz[self._to]
         self._Ut[:] = U.T
         w = self._row_weights()
+        self._gscale = 1.0
         if self.method == "main":
             G = U.T @ (w[:, None] * U)
             self._G[:] = 0.5 * (G + G.T)
@@ -529,6 +546,7 @@ class SlidingWindowCritic:
 
     # ------------------------------------------------------------------ persistence
     _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_")
+    _FLOATS = ("_gscale",)
 
     def state_dict(self) -> Dict[str, object]:
         d: Dict[str, object] = {}
@@ -537,6 +555,8 @@ class SlidingWindowCritic:
                 d[name] = val.copy()
         for name in self._SCALARS:
             d[name] = int(getattr(self, name))
+        for name in self._FLOATS:
+            d[name] = float(getattr(self, name))
         d["method"] = self.method
         return d
 
@@ -549,6 +569,9 @@ class SlidingWindowCritic:
                 continue
             if name in self._SCALARS:
                 setattr(self, name, int(val))
+                continue
+            if name in self._FLOATS:
+                setattr(self, name, float(val))
                 continue
             cur = getattr(self, name)
             val = np.asarray(val)
