@@ -69,6 +69,7 @@ def main(argv=None) -> int:
                    help="plant node parameter override, e.g. traffic_mode=realistic")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the first run (default: picked)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-summary", action="store_true", help="skip the summary table at the end")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.steps < 1:
         p.error("--episodes and --steps must be >= 1")
@@ -96,10 +97,9 @@ def main(argv=None) -> int:
         print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} "
               f"({steps} steps in {seconds:.1f} s, {steps / seconds:,.0f} steps/s)", file=sys.stderr)
         results[controller] = bags
-    try:
-        from kac_tools import analysis
-    except ImportError:
+    if args.no_summary:
         return 0
+    from kac_tools import analysis
     table = analysis.summarize_runs(args.task, results)
     print(table)
     (args.out / f"summary_{args.task}.md").write_text(table + "\n")

@@ -1,0 +1,199 @@
+#!/usr/bin/env python3
+"""The tunnel reproduction: Table 1 and Figs. 2-5 of the paper, plus stronger baselines.
+
+    python scripts/experiment_tunnel.py                     # 10 episodes x 5000 steps, all cases
+    python scripts/experiment_tunnel.py --episodes 2 --steps 600 --out /tmp/t   # a quick look
+    python scripts/experiment_tunnel.py --analyze-only      # tables and figures from existing bags
+
+Cases (each one run of E episodes; episode e uses seed + e, so every case sees the same traffic):
+uncontrolled (15 fixed fans), threshold, PI, controller 1 (RLS natural actor-critic), controller 2
+(kernel actor-critic, alternative Eq. 29), controller 3 (main Eq. 27), and DQN (deep RL).
+``--backend ros`` (default) runs each case through real ROS 2 nodes with MCAP recording
+(scripts/run_experiment.py, up to --jobs cases at a time, each on its own ROS_DOMAIN_ID);
+``--backend inprocess`` runs the same loop without ROS (no bags) for quick studies.
+Outputs in OUT (default results/tunnel): bags/<case>/episode_NNN, table1.md, table1.csv,
+summary.json, fig*.png.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from kac_tools import analysis, figures  # noqa: E402
+from kac_tools.orchestrate import ROOT, pick_domain_id  # noqa: E402
+
+CASES = {  # case name -> controller kind
+    "uncontrolled": "fixed",
+    "threshold": "threshold",
+    "pi": "pi",
+    "controller1_nac": "nac_rls",
+    "controller2_alternative": "kernel_ac_alternative",
+    "controller3_main": "kernel_ac_main",
+    "dqn": "dqn",
+}
+PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
+    "uncontrolled": dict(co_mean=24.48, co_std=2.23, co_max=29.71, co_min=19.78, energy_kwh=3750),
+    "controller1_nac": dict(co_mean=24.34, co_std=0.95, co_max=27.42, co_min=21.87, energy_kwh=3617),
+    "controller2_alternative": dict(co_mean=24.99, co_std=0.73, co_max=27.15, co_min=22.42, energy_kwh=3445),
+    "controller3_main": dict(co_mean=25.03, co_std=0.59, co_max=25.45, co_min=23.54, energy_kwh=3428),
+}
+
+
+def _recorded_steps(run_dir: Path, steps: int) -> int:
+    """Steps done so far in a running case, from its recorder's log (closed bags + progress)."""
+    log = run_dir / "logs" / "recorder.log"
+    if not log.exists():
+        return 0
+    done, current = 0, 0
+    for line in log.read_text(errors="replace").splitlines():
+        if line.startswith("closed"):
+            done, current = done + 1, 0
+        elif line.startswith("progress"):
+            for item in line.split()[1:]:
+                if item.startswith("/tunnel/state="):
+                    current = int(item.split("=")[1])
+    return done * steps + min(current, steps)
+
+
+def run_ros(cases, args) -> None:
+    base_domain = args.domain_id if args.domain_id is not None else pick_domain_id()
+    pending = list(cases.items())
+    running: dict[str, subprocess.Popen] = {}
+    total = len(cases) * args.episodes * args.steps
+    t0 = time.monotonic()
+    failures = []
+    index = 0
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            name, kind = pending.pop(0)
+            cmd = [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--task", "tunnel",
+                   "--controller", kind, "--episodes", str(args.episodes), "--steps", str(args.steps),
+                   "--seed", str(args.seed), "--out", str(args.out / "bags"), "--no-progress",
+                   "--domain-id", str((base_domain + index) % 230), "--no-summary"]
+            for item in args.set:
+                cmd += ["--set", item]
+            index += 1
+            log = open(args.out / f"run_{name}.log", "w")
+            running[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        time.sleep(1.0)
+        for name, proc in list(running.items()):
+            if proc.poll() is not None:
+                del running[name]
+                if proc.returncode != 0:
+                    failures.append(name)
+                    print(f"\n{name} failed (exit {proc.returncode}); see {args.out / f'run_{name}.log'}",
+                          file=sys.stderr)
+        done = sum(_recorded_steps(args.out / "bags" / f"tunnel_{k}", args.steps) for k in cases.values())
+        rate = done / max(1e-9, time.monotonic() - t0)
+        sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, "
+                         f"running: {', '.join(running) or '-'}".ljust(110))
+        sys.stderr.flush()
+    sys.stderr.write("\n")
+    if failures:
+        raise SystemExit(f"experiment_tunnel: cases failed: {', '.join(failures)}")
+
+
+def _inprocess_job(job):
+    from kac_tools.inprocess import run_episode
+    kind, steps, seed, values = job
+    ep = run_episode("tunnel", kind, steps, seed, values=values, with_profiles=True)
+    ep.pop("controller", None)
+    return ep
+
+
+def run_inprocess(cases, args) -> dict:
+    from run_experiment import _pairs
+    values = _pairs(args.set, "--set")
+    jobs = [(name, (kind, args.steps, args.seed + e, values)) for name, kind in cases.items()
+            for e in range(args.episodes)]
+    out: dict = {name: [] for name in cases}
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for i, ((name, _), ep) in enumerate(zip(jobs, pool.map(_inprocess_job, [j for _, j in jobs]))):
+            out[name].append(ep)
+            sys.stderr.write(f"\r[tunnel in-process] {i + 1}/{len(jobs)} episodes")
+    sys.stderr.write("\n")
+    return out
+
+
+def analyze(runs: dict, args) -> dict:
+    rows = {name: analysis.aggregate(analysis.tunnel_metrics(ep) for ep in eps) for name, eps in runs.items()}
+    table = analysis.markdown_table(rows)
+    (args.out / "table1.md").write_text(table + "\n")
+    (args.out / "table1.csv").write_text(analysis.csv_table(rows))
+    paper = {k: dict(v, episodes=10) for k, v in PAPER_TABLE1.items()}
+    paper_table = analysis.markdown_table(
+        {f"paper: {k}": {**v, "starts_per_min": float("nan"), "over_limit": float("nan")} for k, v in paper.items()},
+        spread=False)
+    (args.out / "table1_paper.md").write_text(paper_table + "\n")
+    ratios = {}
+    if "uncontrolled" in rows:
+        u = rows["uncontrolled"]
+        for name, r in rows.items():
+            ratios[name] = {"std_ratio": u["co_std"] / r["co_std"], "max_vs_limit": r["co_max"] / 25.0 - 1.0,
+                            "energy_change": r["energy_kwh"] / u["energy_kwh"] - 1.0}
+    summary = {"rows": rows, "ratios": ratios, "paper": PAPER_TABLE1,
+               "paper_ratios": {"std_ratio": 2.23 / 0.59, "max_vs_limit": 25.45 / 25 - 1, "energy_change": 3428 / 3750 - 1},
+               "episodes": args.episodes, "steps": args.steps, "seed": args.seed}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    # figures
+    main = next((n for n in ("controller3_main", *runs) if n in runs), None)
+    figures.fig_peak_co(runs[main][0], args.out / "fig3_peak_co_main.png",
+                        title=f"{main}, episode 0: peak CO and fans (paper Fig. 3)")
+    if "pi" in runs:
+        figures.fig_peak_co(runs["pi"][0], args.out / "fig3_peak_co_pi.png", title="PI, episode 0")
+    surface = {n: runs[n][0] for n in ("uncontrolled", main) if n in runs and "co" in runs[n][0]}
+    if surface:
+        figures.fig_co_surface(surface, args.out / "fig2_fig4_co_profile.png")
+    figures.fig_block_std(runs, args.out / "fig5_block_std.png")
+    figures.fig_learning({n: runs[n][0] for n in runs if CASES.get(n) in ("kernel_ac_main", "kernel_ac_alternative",
+                                                                       "nac_rls", "dqn")},
+                         args.out / "fig_learning_curves.png")
+    print(table)
+    print("\nratios against our uncontrolled case (paper, main: std / 3.78, max +1.8 %, energy -8.6 %):")
+    for name, r in ratios.items():
+        print(f"  {name:26s} std / {r['std_ratio']:.2f}, max {100 * r['max_vs_limit']:+.1f} % vs 25 ppm, "
+              f"energy {100 * r['energy_change']:+.1f} %")
+    return summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "tunnel")
+    p.add_argument("--backend", choices=("ros", "inprocess"), default="ros")
+    p.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2 + 1),
+                   help="cases (ros) or episodes (inprocess) at a time")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="agent parameter override for every case")
+    p.add_argument("--domain-id", type=int)
+    p.add_argument("--analyze-only", action="store_true")
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    cases = {name: CASES[name] for name in args.cases}
+    t0 = time.monotonic()
+    if args.backend == "inprocess":
+        runs = run_inprocess(cases, args)
+    else:
+        if not args.analyze_only:
+            run_ros(cases, args)
+        runs = {name: analysis.load_run(args.out / "bags" / f"tunnel_{kind}") for name, kind in cases.items()}
+    print(f"runs finished in {time.monotonic() - t0:.0f} s", file=sys.stderr)
+    analyze(runs, args)
+    print(f"tables and figures in {args.out} ({time.monotonic() - t0:.0f} s in all)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

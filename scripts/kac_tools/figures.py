@@ -1,0 +1,150 @@
+"""The figures of the paper (and a few more) from episode arrays (analysis.load_episode or the
+in-process runner). Every function writes one PNG and returns its path. matplotlib, Agg backend.
+
+- fig_peak_co:        peak CO over an episode with the 25 ppm limit and the fan count (Fig. 3)
+- fig_co_surface:     CO along the tube over the last 50 steps, heatmaps side by side (Figs. 2, 4)
+- fig_block_std:      std of peak CO per 500-step block, mean over episodes, per controller (Fig. 5)
+- fig_crawler_window: crawler speed vs window size, main vs alternative, optimum and random (Fig. 1)
+- fig_learning:       reward and TD error over an episode (moving averages)
+- fig_settling:       where the learned peak CO settles under different E_JF units
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from kac_tools.analysis import block_std  # noqa: E402
+
+DPI = 110
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    x = np.where(np.isfinite(x), x, np.nan)
+    if len(x) < n:
+        return x
+    valid = np.isfinite(x).astype(float)
+    c = np.convolve(np.nan_to_num(x), np.ones(n), "valid")
+    w = np.convolve(valid, np.ones(n), "valid")
+    return np.concatenate([np.full(n - 1, np.nan), np.divide(c, w, out=np.full_like(c, np.nan), where=w > 0)])
+
+
+def fig_peak_co(ep: Mapping, path, title: str = "", co_ref: float = 25.0) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 4))
+    t = np.asarray(ep["step"])
+    ax.plot(t, ep["co_peak"], lw=0.6, color="tab:red", label="peak CO")
+    ax.axhline(co_ref, color="k", ls="--", lw=1, label=f"limit {co_ref:g} ppm")
+    ax.set_xlabel("control step [min]")
+    ax.set_ylabel("peak CO along the tube [ppm]")
+    ax2 = ax.twinx()
+    ax2.step(t, ep["fans_running"], where="post", lw=0.5, color="tab:blue", alpha=0.6, label="fans running")
+    ax2.set_ylabel("jet fans running [-]", color="tab:blue")
+    ax2.set_ylim(0, 33)
+    lines = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(lines, [line.get_label() for line in lines], loc="upper right", fontsize=8)
+    ax.set_title(title or "Peak CO and fan count over the episode (paper Fig. 3)")
+    return _save(fig, path)
+
+
+def fig_co_surface(cases: Mapping[str, Mapping], path, last: int = 50) -> Path:
+    """One heatmap per case: CO over (time, position) for the last ``last`` steps."""
+    n = len(cases)
+    fig, axes = plt.subplots(1, n, figsize=(5 * n, 4), squeeze=False)
+    vmax = max(float(np.max(ep["co"][-last:])) for ep in cases.values())
+    for ax, (name, ep) in zip(axes[0], cases.items()):
+        co = np.asarray(ep["co"])[-last:]
+        steps = np.asarray(ep["step"])[-last:]
+        x = np.asarray(ep["cell_position"])
+        im = ax.pcolormesh(x, steps, co, shading="nearest", cmap="magma", vmin=0, vmax=vmax)
+        ax.set_xlabel("distance along the tube [m]")
+        ax.set_ylabel("control step [min]")
+        ax.set_title(f"{name}: CO over the last {last} steps")
+        fig.colorbar(im, ax=ax, label="CO [ppm]")
+    return _save(fig, path)
+
+
+def fig_block_std(runs: Mapping[str, Sequence[Mapping]], path, block: int = 500) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, episodes in runs.items():
+        stds = np.array([block_std(ep, block) for ep in episodes])
+        mean = stds.mean(axis=0)
+        x = (np.arange(len(mean)) + 1) * block
+        ax.plot(x, mean, marker="o", label=name)
+        if len(episodes) > 1:
+            sd = stds.std(axis=0, ddof=1)
+            ax.fill_between(x, mean - sd, mean + sd, alpha=0.15)
+    ax.set_xlabel("control step [min] (end of each 500-step block)")
+    ax.set_ylabel("std of peak CO in the block [ppm]")
+    ax.set_title("Std of peak CO per 500 steps, mean over episodes (± sd) (paper Fig. 5)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_crawler_window(results: Mapping[str, Mapping[int, Sequence[float]]], path,
+                       optimum: float, random_speed: float, unit: str = "mm/step",
+                       scale: float = 1000.0) -> Path:
+    """``results[method][N]`` = the speeds of the trials [m/step]."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, (method, by_n) in enumerate(results.items()):
+        ns = sorted(by_n)
+        vals = [np.asarray(by_n[n]) * scale for n in ns]
+        mean = np.array([v.mean() for v in vals])
+        lo = np.array([np.percentile(v, 25) for v in vals])
+        hi = np.array([np.percentile(v, 75) for v in vals])
+        off = (i - 0.5) * 0.6
+        ax.errorbar(np.array(ns) + off, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3,
+                    label=f"{method} (mean, IQR over trials)")
+        for n, v in zip(ns, vals):
+            ax.scatter(np.full(len(v), n + off), v, s=6, alpha=0.3)
+    ax.axhline(optimum * scale, color="k", ls="--", lw=1, label="exact optimum of the model")
+    ax.axhline(random_speed * scale, color="gray", ls=":", lw=1, label="uniformly random policy")
+    ax.set_xlabel("window size N")
+    ax.set_ylabel(f"average speed [{unit}]")
+    ax.set_title("Crawler: average speed vs window size (paper Fig. 1)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_learning(episodes: Mapping[str, Mapping], path, window: int = 100) -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for name, ep in episodes.items():
+        a1.plot(ep["step"], moving_average(ep["reward"], window), lw=1, label=name)
+        a2.plot(ep["step"], moving_average(np.abs(ep["td_error"]), window), lw=1, label=name)
+    a1.set_ylabel(f"reward ({window}-step mean)")
+    a2.set_ylabel(f"|TD error| ({window}-step mean)")
+    a2.set_xlabel("control step")
+    a1.legend(fontsize=8)
+    a1.set_title("Learning curves from the learner status")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_settling(rows: Mapping[str, Sequence[float]], path, co_ref: float = 25.0) -> Path:
+    """Peak CO (last 500 steps, per episode) under each reading of Eq. 47's energy unit."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    names = list(rows)
+    ax.boxplot([rows[n] for n in names], showmeans=True)
+    ax.set_xticks(range(1, len(names) + 1), names, fontsize=8)
+    ax.axhline(co_ref, color="k", ls="--", lw=1)
+    ax.set_ylabel("mean peak CO, last 500 steps [ppm]")
+    ax.set_title("Where the learned CO settles vs the unit of E_JF in Eq. 47")
+    return _save(fig, path)
