@@ -418,10 +418,10 @@ class SlidingWindowCritic:
         fr[q] = self.S                   # the replaced transition is rebuilt below
         to[q] = self.S
         urow = Ut[o]
-        np.take(b, to, out=urow)
+        b.take(to, out=urow)
         urow *= -gamma
         ft = self._tmpN
-        np.take(b, fr, out=ft)
+        b.take(fr, out=ft)
         urow += ft
         # the new transition s_t -> s_{t+1} (row q): u = K[p] - gamma K[o]
         unew = self._tmpS
