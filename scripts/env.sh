@@ -20,6 +20,8 @@ COLCON_CURRENT_PREFIX="$_kac_root/ros2_ws/install" . "$_kac_root/ros2_ws/install
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 ))}"
 export RCUTILS_COLORIZED_OUTPUT="${RCUTILS_COLORIZED_OUTPUT:-0}"
+# small matrices in several processes on two cores: threaded BLAS only adds contention
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 # Our `ros2 run` only where no real ros2cli exists: never shadow the real one.
 if ! command -v ros2 >/dev/null 2>&1; then
   export PATH="$_kac_root/scripts/bin:$PATH"

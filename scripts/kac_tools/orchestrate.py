@@ -202,7 +202,9 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     domain = spec.domain_id if spec.domain_id is not None else pick_domain_id()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
+               # three processes share two cores: threaded BLAS only adds contention here
+               OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "scripts"), env.get("PYTHONPATH", "")])
     ros2 = ros2_executable()
     params_file = spec.agent_params_file or ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"

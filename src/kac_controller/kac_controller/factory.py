@@ -7,7 +7,7 @@ functions with a plain dict, so both paths build identical controllers. No rclpy
 
 Parameter names: ``profile.*`` (task profile), then by controller kind
 ``critic.* actor.* features.*`` (kernel actor-critic), ``nac.* actor.* features.*
-critic_features.*`` (controller 1), ``dqn.*`` (deep RL), ``baseline.*`` (classical).
+critic_features.*`` (controller 1), ``dqn.*`` / ``sac.*`` (deep RL), ``baseline.*`` (classical).
 ``features.state_dim`` is not a parameter: the profile decides it.
 """
 from __future__ import annotations
@@ -24,7 +24,9 @@ KERNEL_KINDS = {"kernel_ac_main": "main", "kernel_ac_alternative": "alternative"
                 "kernel_ac_lstd": "lstd"}
 BASELINES = {"fixed": baselines.FixedFans, "threshold": baselines.ThresholdController,
              "pi": baselines.PIController}
-CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls", "dqn") + tuple(BASELINES)
+DEEP_KINDS = {"dqn": ("dqn", "DQNConfig", "DQNAgent"),
+              "sac_discrete": ("sac", "SACDiscreteConfig", "SACDiscreteAgent")}
+CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES)
 TASKS = tuple(PROFILES)
 # Parameters a user may change while the agent runs (validated by the node's on-set callback).
 RUNTIME = {"actor.alpha", "actor.sigma_a", "actor.temperature", "nac.alpha", "dqn.lr",
@@ -71,7 +73,7 @@ def _baseline_specs(kind: str) -> list[ParamSpec]:
 
 
 def actor_config_cls(kind: str, task: str):
-    if kind == "dqn" or kind in BASELINES:
+    if kind in DEEP_KINDS or kind in BASELINES:
         return None
     return cfg.GibbsActorConfig if task == "crawler" else cfg.GaussianActorConfig
 
@@ -91,11 +93,12 @@ def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
     if actor_config_cls(kind, task) is not None:
         specs += _specs_of("actor", actor_config_cls(kind, task), skip=("actions",))
         specs += _specs_of("features", cfg.RBFConfig, skip=("state_dim",))
-    if kind == "dqn":
-        from kac_controller.deep_rl import DQNConfig
-        specs += _specs_of("dqn", DQNConfig, skip=("hidden", "seed"))
-        specs.append(ParamSpec("dqn.hidden", [64, 64], "hidden layer widths of the Q-network", 1, 1024))
-        specs.append(ParamSpec("dqn.action_step", 1, "tunnel: fan counts 0, step, 2 step, ... "
+    if kind in DEEP_KINDS:
+        from kac_controller import deep_rl
+        prefix, config_name, _ = DEEP_KINDS[kind]
+        specs += _specs_of(prefix, getattr(deep_rl, config_name), skip=("hidden", "seed"))
+        specs.append(ParamSpec(f"{prefix}.hidden", [64, 64], "hidden layer widths of the network(s)", 1, 1024))
+        specs.append(ParamSpec(f"{prefix}.action_step", 1, "tunnel: fan counts 0, step, 2 step, ... "
                                "up to the number installed [fans]", 1, 32))
     if kind in BASELINES:
         specs += _baseline_specs(kind)
@@ -135,17 +138,19 @@ def make_controller(kind: str, task: str, values: Mapping[str, Any] | None = Non
     profile = profile or make_profile(task, values)
     if kind in BASELINES:
         return BASELINES[kind](**_sub(values, "baseline"))
-    if kind == "dqn":
-        from kac_controller.deep_rl import DQNConfig, DQNAgent, tunnel_actions
-        d = _sub(values, "dqn")
+    if kind in DEEP_KINDS:
+        from kac_controller import deep_rl
+        prefix, config_name, agent_name = DEEP_KINDS[kind]
+        config_cls = getattr(deep_rl, config_name)
+        d = _sub(values, prefix)
         step = int(d.pop("action_step", 1))
         hidden = tuple(int(h) for h in d.pop("hidden", (64, 64)))
-        conf = DQNConfig(hidden=hidden, seed=int(seed or 0), **_coerce(DQNConfig, d))
+        conf = config_cls(hidden=hidden, seed=int(seed or 0), **_coerce(config_cls, d))
         if task == "crawler":
             actions = cfg.CRAWLER_ACTIONS
         else:
-            actions = tunnel_actions(profile.config.jet_fans_installed, step)
-        return DQNAgent(profile.state_dim, actions, conf)
+            actions = deep_rl.tunnel_actions(profile.config.jet_fans_installed, step)
+        return getattr(deep_rl, agent_name)(profile.state_dim, actions, conf)
     features = cfg.RBFConfig(state_dim=profile.state_dim,
                              **_coerce(cfg.RBFConfig, _sub(values, "features")))
     actor_cls = actor_config_cls(kind, task)
@@ -174,7 +179,7 @@ def _runtime_target(controller, name: str):
         return controller.actor, field_name
     if group == "nac" and hasattr(controller, "config"):
         return controller, field_name
-    if group == "dqn" and hasattr(controller, "config"):
+    if group in ("dqn", "sac") and hasattr(controller, "config"):
         return controller, field_name
     raise ValueError(f"parameter '{name}' cannot change on a '{getattr(controller, 'name', '?')}' controller")
 
