@@ -1,0 +1,101 @@
+"""scripts/experiment_crawler.py end to end on tiny configurations (paper Fig. 1 command).
+
+In-process: the table, CSV, JSON and PNGs appear with the expected content and pixel sizes, and a
+second call reuses the stored trials. ROS: one run through real nodes records one decodable bag
+per trial, and each bag reproduces the in-process trial with the same seed step for step.
+Run via `bash scripts/test.sh tests/crawler_experiment` (the ROS test needs the sourced env).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scripts" / "experiment_crawler.py"
+sys.path.insert(0, str(ROOT / "tests"))
+
+from ros_helpers import new_domain_id, require_ros, ros_env  # noqa: E402
+
+
+def _run(args, env=None, timeout=300):
+    result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+                            timeout=timeout, env=env)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path.name} is not a PNG"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def test_inprocess_tiny_configuration_end_to_end(tmp_path):
+    out = tmp_path / "crawler"
+    args = ["--trials", "2", "--windows", "5", "15", "--steps", "300", "--out", str(out),
+            "--jobs", "2", "--seed", "3"]
+    result = _run(args)
+    assert "trials planned" in result.stderr  # progress is shown
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trials"] == 2 and summary["steps"] == 300 and summary["seeds"] == [3, 4]
+    assert summary["references"]["optimum_m_per_step"] == pytest.approx(0.0123631, abs=1e-7)
+    assert abs(summary["references"]["random_m_per_step"]) < 1e-12
+    rows = {(r["method"], r["window"]): r for r in summary["rows"]}
+    assert set(rows) == {(m, n) for m in ("main", "alternative") for n in (5, 15)}
+    for (m, n), r in rows.items():
+        assert r["trials"] == 2 and r["seeds"] == [3, 4]
+        assert -1.0 <= r["mean"] <= 1.0 + 1e-9
+        assert r["mean"] == pytest.approx(np.mean(r["fractions"]))
+        params = summary["agent_params"][f"{m}_N{n}"]
+        assert params["critic.window"] == n and params["critic.gamma"] == 0.95  # YAML + window
+        assert params["features.per_dim"] == 7
+    # the same seeds in every setting: trial JSONs exist per setting and seed
+    for m in ("main", "alternative"):
+        for n in (5, 15):
+            for s in (3, 4):
+                rec = json.loads((out / "trials" / "inprocess" / f"{m}_N{n}" / f"seed_{s:04d}.json").read_text())
+                assert rec["seed"] == s and rec["steps"] == 300 and len(rec["block_speed"]) == 3
+    table = (out / "table.md").read_text()
+    assert "| main | 5 | 2 |" in table and "| alternative | 15 | 2 |" in table
+    with open(out / "table.csv") as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert len(csv_rows) == 4 and {r["window"] for r in csv_rows} == {"5", "15"}
+    assert _png_size(out / "fig1_speed_vs_window.png") == (880, 495)  # 8 x 4.5 in at 110 dpi
+    assert _png_size(out / "fig_learning_curves.png")[0] > 500
+    for name in ("fig1_speed_vs_window.png", "fig_learning_curves.png"):
+        assert (out / name).stat().st_size > 10_000, name
+    # a second call runs nothing new (stored trials are reused) and gives the same table
+    again = _run(args + ["--analyze-only"])
+    assert (out / "table.md").read_text() == table
+    assert "note:" not in again.stderr
+
+
+def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
+    require_ros()
+    from kac_tools import analysis
+    from kac_tools.inprocess import run_episode
+
+    out = tmp_path / "crawler_ros"
+    domain = new_domain_id()
+    _run(["--backend", "ros", "--trials", "2", "--windows", "10", "--steps", "100", "--out", str(out),
+          "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain), timeout=180)
+    bags = sorted((out / "bags" / "main_N10").glob("episode_*"))
+    alt = sorted((out / "bags" / "alternative_N10").glob("episode_*"))
+    assert len(bags) == 2 and len(alt) == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["backend"] == "ros" and {r["trials"] for r in summary["rows"]} == {2}
+    params = summary["agent_params"]["main_N10"]
+    for i, bag in enumerate(bags):
+        ep = analysis.load_episode(bag, with_profiles=False)
+        assert len(ep["step"]) == 101 and ep["status_count"] == 101
+        assert ep["meta"]["seed"] == str(1 + i)
+        # the ROS run is the in-process loop: identical trajectory for the same seed and params
+        ref = run_episode("crawler", "kernel_ac_main", 100, 1 + i, values=params)
+        assert np.array_equal(ep["displacement"], ref["displacement"])
+    assert _png_size(out / "fig1_speed_vs_window.png") == (880, 495)
