@@ -1,0 +1,332 @@
+#!/usr/bin/env python3
+"""Measure and tune the learning controllers on the tunnel (docs/tuning.md).
+
+Every run is one 5000-step episode of the in-process loop (kac_tools.inprocess.run_episode,
+the exact control loop of the ROS system), scored over the last 500 steps
+(analysis.tunnel_metrics). A *case* is a controller kind, flat parameter overrides on top of a
+parameter file, and optionally the decision-period / exploration-schedule wrapper of
+kac_controller.decision_period.
+
+Stages (run in this order; results are cached per (case, seed) in --cache, so a rerun only
+computes what is missing):
+
+    baseline  every controller with config/tunnel.yaml (paper settings), seeds 1-10
+    ejf       kernel_ac_main, E_JF unit 16 vs 1 kWh, paper settings and tuned, seeds 1-10
+    sweep     one-factor-at-a-time screens on the tuning seeds 101-110 (never 1-10)
+    final     config/tunnel_tuned.yaml for every learner (+ the wrapper), seeds 1-10
+    table     print the Markdown tables from the cache
+
+Usage:
+    nice -n 10 python scripts/tune_learners.py --stage baseline [--jobs 2]
+    python scripts/tune_learners.py --stage sweep --only kac     # a subset of the sweep
+    python scripts/tune_learners.py --stage table
+
+At most 2 worker processes (the machine is shared), each at nice 10 with OPENBLAS threads 1.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT / "src" / "kac_controller", ROOT / "src" / "tunnel_sim", ROOT / "scripts"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+PAPER_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml"
+TUNED_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel_tuned.yaml"
+EVAL_SEEDS = list(range(1, 11))
+TUNE_SEEDS = list(range(101, 111))
+STEPS = 5000
+LEARNERS = ("nac_rls", "kernel_ac_alternative", "kernel_ac_main", "kernel_ac_lstd", "dqn")
+ALL = ("fixed", "threshold", "pi") + LEARNERS
+METRICS = ("co_mean", "co_std", "co_max", "co_min", "energy_kwh", "starts_per_min",
+           "fans_mean", "over_limit", "reward_mean")
+
+
+# ----------------------------------------------------------------------------- parameters
+def flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def load_params(path: Path) -> tuple[dict, dict]:
+    """(flat controller parameters, wrapper settings) of a kac_agent parameter file. The
+    wrapper settings are the ``decision_period.*`` entries (empty in tunnel.yaml)."""
+    doc = yaml.safe_load(Path(path).read_text())
+    flat = flatten(doc["kac_agent"]["ros__parameters"])
+    for k in ("task", "controller", "seed"):
+        flat.pop(k, None)
+    wrap = {k.split(".", 1)[1]: v for k, v in flat.items() if k.startswith("decision_period.")}
+    flat = {k: v for k, v in flat.items() if not k.startswith("decision_period.")}
+    return flat, wrap
+
+
+def values_for(kind: str, flat: dict) -> dict:
+    """Only the parameters ``kind`` declares (the node ignores the rest in the same way)."""
+    from kac_controller import factory
+    names = {s.name for s in factory.parameter_specs(kind, "tunnel")}
+    return {k: v for k, v in flat.items() if k in names}
+
+
+def case(name: str, kind: str, base: str = "paper", over: dict | None = None,
+         wrap: dict | None = None, inherit_wrap: bool = True) -> dict:
+    """A case: ``base`` parameter file ('paper' or 'tuned') + overrides + wrapper settings.
+    The wrapper settings of a 'tuned' base are used unless ``inherit_wrap`` is False."""
+    flat, fwrap = load_params(PAPER_YAML if base == "paper" else TUNED_YAML)
+    flat.update(over or {})
+    w = dict(fwrap) if (inherit_wrap and kind in LEARNERS) else {}
+    # per-kind wrapper overrides in the file: decision_period.<kind>.<key>
+    w = {k: v for k, v in w.items() if "." not in k} | \
+        {k.split(".", 1)[1]: v for k, v in w.items() if k.startswith(kind + ".")}
+    w.update(wrap or {})
+    if w.get("period", 1) == 1 and not any(k for k in w if k != "period"):
+        w = {}
+    return {"name": name, "kind": kind, "values": values_for(kind, flat), "wrap": w}
+
+
+def case_key(c: dict, seed: int) -> str:
+    blob = json.dumps({"kind": c["kind"], "values": c["values"], "wrap": c["wrap"],
+                       "seed": seed, "steps": STEPS}, sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- one episode
+def _init_worker():
+    try:
+        os.nice(10)
+    except OSError:
+        pass
+
+
+def run_one(c: dict, seed: int) -> dict:
+    from kac_controller import factory
+    from kac_tools.analysis import tunnel_metrics
+    from kac_tools.inprocess import run_episode
+    profile = factory.make_profile("tunnel", c["values"])
+    ctl = factory.make_controller(c["kind"], "tunnel", c["values"], seed=seed, profile=profile)
+    if c["wrap"]:
+        from kac_controller.decision_period import wrap_controller
+        ctl = wrap_controller(ctl, **c["wrap"])
+    t0 = time.time()
+    ep = run_episode("tunnel", c["kind"], STEPS, seed, c["values"], controller=ctl)
+    m = tunnel_metrics(ep)
+    r = np.asarray(ep["reward"])[-500:]
+    m["reward_mean"] = float(np.nanmean(r))
+    m["co_mean_all"] = float(np.mean(ep["co_peak"][1:]))
+    # peak CO per 500-step block (learning curve) and the share of the budget above 25 ppm
+    co = np.asarray(ep["co_peak"])[1:]
+    m["block_mean"] = [float(x) for x in co.reshape(10, 500).mean(axis=1)]
+    m["block_std"] = [float(x) for x in co.reshape(10, 500).std(axis=1)]
+    m["wall_s"] = time.time() - t0
+    return m
+
+
+# ----------------------------------------------------------------------------- runner
+class Cache:
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.data = {}
+        if self.path.exists():
+            for line in self.path.read_text().splitlines():
+                if line.strip():
+                    row = json.loads(line)
+                    self.data[row["key"]] = row
+
+    def add(self, row: dict) -> None:
+        self.data[row["key"]] = row
+        with self.path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    def get(self, c: dict, seed: int):
+        row = self.data.get(case_key(c, seed))
+        return None if row is None else row["metrics"]
+
+
+def run_cases(cases: list[dict], seeds: list[int], cache: Cache, jobs: int = 2) -> None:
+    todo = [(c, s) for c in cases for s in seeds if cache.get(c, s) is None]
+    print(f"{len(todo)} episodes to run ({len(cases)} cases x {len(seeds)} seeds, "
+          f"{len(cases) * len(seeds) - len(todo)} cached), {jobs} workers", flush=True)
+    if not todo:
+        return
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=min(jobs, 2), initializer=_init_worker) as ex:
+        futs = {ex.submit(run_one, c, s): (c, s) for c, s in todo}
+        for i, fut in enumerate(as_completed(futs), 1):
+            c, s = futs[fut]
+            try:
+                m = fut.result()
+            except Exception as exc:  # report and go on
+                print(f"  FAILED {c['name']} seed {s}: {exc!r}", flush=True)
+                continue
+            cache.add({"key": case_key(c, s), "name": c["name"], "kind": c["kind"],
+                       "seed": s, "values": c["values"], "wrap": c["wrap"], "metrics": m})
+            el = time.time() - t0
+            print(f"  [{i}/{len(todo)}] {c['name']:<40s} seed {s:>3d}: CO {m['co_mean']:.2f} "
+                  f"std {m['co_std']:.2f} max {m['co_max']:.2f} E {m['energy_kwh']:.0f} "
+                  f"starts {m['starts_per_min']:.2f} r {m['reward_mean']:.3f} "
+                  f"({el:.0f} s, eta {el / i * (len(todo) - i):.0f} s)", flush=True)
+
+
+def summary(c: dict, seeds: list[int], cache: Cache) -> dict | None:
+    rows = [cache.get(c, s) for s in seeds]
+    rows = [r for r in rows if r is not None]
+    if not rows:
+        return None
+    out = {"n": len(rows)}
+    for k in METRICS:
+        v = np.array([r[k] for r in rows], float)
+        out[k] = float(v.mean())
+        out[k + "_sd"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+    # tuning score: reward (Eq. 47, energy in 16 kWh units) is what the learners optimise;
+    # the J of scripts/tune_baselines.py is what the PI/threshold were tuned on
+    j = [r["co_std"] + 2 * max(0.0, r["co_max"] - 25) + 10 * (r["energy_kwh"] / 3750 - 1)
+         for r in rows]
+    out["J"], out["J_sd"] = float(np.mean(j)), float(np.std(j, ddof=1)) if len(j) > 1 else 0.0
+    return out
+
+
+def table(cases: list[dict], seeds: list[int], cache: Cache, title: str = "") -> str:
+    cols = [("co_mean", "CO mean", 2), ("co_std", "CO std", 2), ("co_max", "CO max", 2),
+            ("co_min", "CO min", 2), ("energy_kwh", "kWh", 0), ("starts_per_min", "starts/min", 2),
+            ("over_limit", ">25 ppm", 2), ("reward_mean", "reward", 3), ("J", "J", 2)]
+    lines = []
+    if title:
+        lines.append(f"\n{title}\n")
+    lines.append("| case | n | " + " | ".join(t for _, t, _ in cols) + " |")
+    lines.append("|---|---|" + "---|" * len(cols))
+    for c in cases:
+        s = summary(c, seeds, cache)
+        if s is None:
+            continue
+        cells = [f"{s[k]:.{d}f} ± {s[k + '_sd']:.{d}f}" for k, _, d in cols]
+        lines.append(f"| {c['name']} | {s['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- stages
+def baseline_cases() -> list[dict]:
+    return [case(f"{k} (paper)", k, "paper") for k in ALL]
+
+
+def ejf_cases() -> list[dict]:
+    out = []
+    for unit in (16.0, 1.0):
+        out.append(case(f"kernel_ac_main paper E_JF/{unit:g}kWh", "kernel_ac_main", "paper",
+                        {"profile.energy_unit_kwh": unit}))
+        if TUNED_YAML.exists():
+            out.append(case(f"kernel_ac_main tuned E_JF/{unit:g}kWh", "kernel_ac_main", "tuned",
+                            {"profile.energy_unit_kwh": unit}))
+    return out
+
+
+def final_cases() -> list[dict]:
+    out = [case(f"{k} (paper)", k, "paper") for k in ALL]
+    out += [case(f"{k} (tuned)", k, "tuned") for k in LEARNERS]
+    return out
+
+
+def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
+    """The screens that were run (docs/tuning.md), on the tuning seeds. Groups by name."""
+    K = "kernel_ac_main"
+    g: dict[str, list[dict]] = {}
+    # --- round 1: one factor at a time around the paper settings (kernel_ac_main)
+    g["kac_r1"] = [case("main paper", K)]
+    for k in (2, 3, 5, 10):
+        g["kac_r1"].append(case(f"main period {k}", K, wrap={"period": k}))
+    for pd, w in ((7, 0.25), (7, 1 / 6), (9, 0.125), (3, 0.5)):
+        g["kac_r1"].append(case(f"main per_dim {pd} width {w:.3g}", K,
+                                over={"features.per_dim": pd, "features.width": w}))
+    for sa in (1.0, 1.5):
+        g["kac_r1"].append(case(f"main sigma_a {sa}", K, over={"actor.sigma_a": sa}))
+    for al in (0.1, 1.0):
+        g["kac_r1"].append(case(f"main alpha {al}", K, over={"actor.alpha": al}))
+    g["kac_r1"].append(case("main sigma_a 2.5->0.5 decay", K,
+                            wrap={"sigma_schedule": [2.5, 0.5, 4000]}))
+    g["kac_r1"].append(case("main greedy last 500", K, wrap={"explore_off_after": 4500}))
+    g["kac_r1"].append(case("main td pre_update", K, over={"critic.td_error": "pre_update"}))
+    for gm in (0.8, 0.9):
+        g["kac_r1"].append(case(f"main gamma {gm}", K, over={"critic.gamma": gm}))
+    g["kac_r1"].append(case("main no source", K, over={"profile.use_source": False}))
+    g["kac_r1"].append(case("main co 20-30", K, over={"profile.co_low": 20.0,
+                                                      "profile.co_high": 30.0}))
+    g["kac_r1"].append(case("main window 120", K, over={"critic.window": 120}))
+    g["kac_r1"].append(case("main sigma 0.15", K, over={"critic.sigma": 0.15}))
+    # --- DQN round 1
+    D = "dqn"
+    g["dqn_r1"] = [case("dqn paper", D)]
+    g["dqn_r1"].append(case("dqn eps_end 0.01", D, over={"dqn.eps_end": 0.01}))
+    g["dqn_r1"].append(case("dqn action_step 2", D, over={"dqn.action_step": 2}))
+    g["dqn_r1"].append(case("dqn n_step 3", D, over={"dqn.n_step": 3}))
+    g["dqn_r1"].append(case("dqn gamma 0.5", D, over={"dqn.gamma": 0.5}))
+    g["dqn_r1"].append(case("dqn reward_scale 3", D, over={"dqn.reward_scale": 3.0}))
+    g["dqn_r1"].append(case("dqn lr 3e-4", D, over={"dqn.lr": 3e-4}))
+    g["dqn_r1"].append(case("dqn period 3", D, wrap={"period": 3}))
+    g["dqn_r1"].append(case("dqn greedy last 500", D, wrap={"explore_off_after": 4500}))
+    if only:
+        g = {k: v for k, v in g.items() if k.startswith(only)}
+    return g
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stage", choices=("baseline", "ejf", "sweep", "final", "table"),
+                    required=True)
+    ap.add_argument("--only", default=None, help="sweep: only groups starting with this")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=None, help="use only the first N seeds")
+    ap.add_argument("--cache", default="/tmp/tuning/results.jsonl")
+    args = ap.parse_args()
+    cache = Cache(Path(args.cache))
+    ev = EVAL_SEEDS[: args.seeds] if args.seeds else EVAL_SEEDS
+    tu = TUNE_SEEDS[: args.seeds] if args.seeds else TUNE_SEEDS
+    if args.stage == "baseline":
+        cs = baseline_cases()
+        run_cases(cs, ev, cache, args.jobs)
+        print(table(cs, ev, cache, "paper settings, seeds 1-10"))
+    elif args.stage == "ejf":
+        cs = ejf_cases()
+        run_cases(cs, ev, cache, args.jobs)
+        print(table(cs, ev, cache, "E_JF unit, seeds 1-10"))
+        for c in cs:
+            rows = [cache.get(c, s) for s in ev]
+            print(c["name"], "per-episode mean peak CO (last 500):",
+                  [round(r["co_mean"], 2) for r in rows if r])
+    elif args.stage == "sweep":
+        groups = sweep_cases(args.only)
+        for name, cs in groups.items():
+            print(f"== {name}", flush=True)
+            run_cases(cs, tu, cache, args.jobs)
+            print(table(cs, tu, cache, f"{name}, tuning seeds {tu[0]}-{tu[-1]}"), flush=True)
+    elif args.stage == "final":
+        cs = final_cases()
+        run_cases(cs, ev, cache, args.jobs)
+        print(table(cs, ev, cache, "evaluation seeds 1-10"))
+    else:
+        print(table(baseline_cases(), ev, cache, "paper settings, seeds 1-10"))
+        print(table(ejf_cases(), ev, cache, "E_JF unit, seeds 1-10"))
+        for name, cs in sweep_cases(args.only).items():
+            print(table(cs, tu, cache, f"{name}, tuning seeds"))
+        if TUNED_YAML.exists():
+            print(table(final_cases(), ev, cache, "evaluation seeds 1-10"))
+
+
+if __name__ == "__main__":
+    main()

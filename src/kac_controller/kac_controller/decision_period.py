@@ -1,0 +1,437 @@
+"""Wrappers around any Controller (beyond the paper; docs/tuning.md).
+
+Three small wrappers, each implementing the Controller interface (interface.py) around an
+``inner`` controller, composable (``wrap_controller`` builds the usual stack):
+
+``DecisionPeriod(inner, period=k)``  -- a semi-MDP decision period. The inner controller is
+    asked for an action only every ``k`` plant steps; the action (including its exploration
+    noise) is held for the k steps; the inner learner sees one aggregated transition
+    (s_t, a_t, R, s_{t+k}) with
+
+        R = scale * sum_{j=0}^{k-1} reward_gamma^j r_{t+j},   scale = 1 (aggregate 'sum')
+                                                               or 1/k  (aggregate 'mean')
+
+    so with reward_gamma = g and the inner critic's gamma = g^k the macro-step Bellman equation
+    is exactly the minute-level one sampled every k minutes (Sutton, Precup & Singh 1999,
+    options / SMDP Q-learning). Why: exploration noise drawn afresh every minute makes the
+    fan count jump every minute (the paper's sigma_a = 2.5 fans gives ~1.4 starts per minute),
+    each start costs 30 % extra power and fights the allocator's 5-minute minimum on/off times,
+    and the plant's CO answers an action only 2-8 minutes later: a one-minute transition
+    carries almost no information about the action that caused it.
+
+``ExplorationSchedule(inner, sigma_schedule=(start, end, steps), alpha_power=p,
+    explore_off_after=T)`` -- anneals the Gaussian actor's sigma_a linearly from ``start`` to
+    ``end`` over the first ``steps`` plant steps (optionally scaling the actor's alpha by
+    (sigma/start)^p), and/or turns exploration off (mean action; the critic keeps learning)
+    from plant step T on. For DQN, ``explore_off_after`` sets epsilon to 0 (learning goes on).
+    Changes go through factory.apply_runtime_value, the same path as a ROS parameter change.
+
+``ActionHysteresis(inner, band=h)`` -- the applied fan count changes only when the raw policy
+    sample is more than 0.5 + h away from the count applied last (the PI's quantisation
+    hysteresis); the learner's gradient still uses its raw sample.
+
+Each wrapper forwards ``name``, ``explore``, ``learning_enabled`` / ``training`` and any other
+attribute to the inner controller, and its ``state_dict`` is the inner's plus its own counters
+under ``"<wrapper>."`` keys, so save -> load -> continue is exact.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any, Dict, Optional, Sequence
+
+import numpy as np
+
+from .interface import Action, Observation, StepInfo
+
+AGGREGATES = ("sum", "mean")
+
+
+def _between_info(last: Optional[StepInfo]) -> StepInfo:
+    """StepInfo of a plant step inside a decision period (no learning happened)."""
+    if last is None:
+        return StepInfo(learning=False)
+    return StepInfo(td_error=float("nan"), value=float("nan"), critic_solve_time_s=0.0,
+                    window_fill=last.window_fill, window_size=last.window_size,
+                    solve_failed=False, learning=False)
+
+
+class _Wrapper:
+    """Attribute passthrough shared by the wrappers."""
+
+    inner: Any
+
+    @property
+    def name(self) -> str:
+        return self.inner.name
+
+    # flags that the agent node / evaluation code set on the controller
+    @property
+    def explore(self):
+        return self.inner.explore
+
+    @explore.setter
+    def explore(self, v) -> None:
+        self.inner.explore = v
+
+    @property
+    def learning_enabled(self):
+        return self.inner.learning_enabled
+
+    @learning_enabled.setter
+    def learning_enabled(self, v) -> None:
+        self.inner.learning_enabled = v
+
+    @property
+    def training(self):
+        return self.inner.training
+
+    @training.setter
+    def training(self, v) -> None:
+        self.inner.training = v
+
+    def __getattr__(self, item):
+        # only called for attributes not found on the wrapper itself
+        if item == "inner" or item.startswith("__"):
+            raise AttributeError(item)
+        return getattr(self.inner, item)
+
+    def learner(self):
+        """The innermost (non-wrapper) controller."""
+        c = self.inner
+        while isinstance(c, _Wrapper):
+            c = c.inner
+        return c
+
+    def _inner_state(self) -> Dict[str, object]:
+        return dict(self.inner.state_dict()) if hasattr(self.inner, "state_dict") else {}
+
+    def _load_inner(self, d: Dict[str, object], own: str) -> None:
+        if hasattr(self.inner, "load_state_dict"):
+            self.inner.load_state_dict({k: v for k, v in d.items() if not k.startswith(own)})
+
+
+# ------------------------------------------------------------------------- decision period
+class DecisionPeriod(_Wrapper):
+    """Hold the inner controller's action for ``period`` plant steps; learn from the
+    aggregated k-step transition (see the module docstring).
+
+    Args:
+        inner:        any Controller.
+        period:       k >= 1 plant steps per decision (1 = transparent).
+        aggregate:    'sum' (R = sum_j g^j r_j) or 'mean' (that sum / k: keeps the reward
+                      scale of one minute, so learning rates tuned for k = 1 stay sensible).
+        reward_gamma: g, the per-step discount inside the period (1 = plain sum).
+    """
+
+    _KEY = "decision_period."
+
+    def __init__(self, inner, period: int = 1, aggregate: str = "sum",
+                 reward_gamma: float = 1.0):
+        if isinstance(period, bool) or int(period) != period or period < 1:
+            raise ValueError(f"DecisionPeriod.period = {period!r} is out of range: valid "
+                             "range integer >= 1 [plant steps]")
+        if aggregate not in AGGREGATES:
+            raise ValueError(f"DecisionPeriod.aggregate = {aggregate!r} is invalid: must be "
+                             f"one of {AGGREGATES}")
+        if not (0.0 < float(reward_gamma) <= 1.0):
+            raise ValueError(f"DecisionPeriod.reward_gamma = {reward_gamma!r} is out of "
+                             "range: valid range (0, 1]")
+        self.inner = inner
+        self.period = int(period)
+        self.aggregate = aggregate
+        self.reward_gamma = float(reward_gamma)
+        self._scale = 1.0 / self.period if aggregate == "mean" else 1.0
+        self._clear()
+
+    def _clear(self) -> None:
+        self._k = 0                 # plant steps observed since the last inner decision
+        self._acc = 0.0             # discounted reward sum of those steps
+        self._disc = 1.0            # reward_gamma ** _k
+        self._held: Optional[Action] = None
+        self._pending = False       # act() called, observe() not yet
+        self._last_info: Optional[StepInfo] = None
+        self.steps_ = 0             # plant steps observed
+        self.decisions_ = 0         # inner act() calls
+
+    # --------------------------------------------------------------- interface
+    def act(self, observation: Observation) -> Action:
+        if self._held is None or self._k == 0:
+            self._held = self.inner.act(observation)
+            self.decisions_ += 1
+            self._acc, self._disc = 0.0, 1.0
+        self._pending = True
+        return self._held
+
+    def observe(self, reward: float, next_observation: Observation) -> StepInfo:
+        if not self._pending:
+            raise RuntimeError("DecisionPeriod.observe() called without a preceding act(): "
+                               "the interface order is act -> observe -> act ...")
+        self._pending = False
+        self.steps_ += 1
+        self._acc += self._disc * float(reward)
+        self._disc *= self.reward_gamma
+        self._k += 1
+        if self._k < self.period:
+            return _between_info(self._last_info)
+        self._k = 0
+        info = self.inner.observe(self._acc * self._scale, next_observation)
+        self._last_info = info
+        return info
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.inner.reset(seed)
+        self._clear()
+
+    @property
+    def macro_gamma(self) -> float:
+        """The discount the inner critic should use per decision: reward_gamma ** period."""
+        return self.reward_gamma ** self.period
+
+    # --------------------------------------------------------------- persistence
+    def state_dict(self) -> Dict[str, object]:
+        d = self._inner_state()
+        K = self._KEY
+        held = self._held
+        d.update({K + "period": self.period, K + "k": self._k, K + "acc": float(self._acc),
+                  K + "disc": float(self._disc), K + "pending": bool(self._pending),
+                  K + "steps": int(self.steps_), K + "decisions": int(self.decisions_),
+                  K + "has_held": held is not None,
+                  K + "held_applied": np.zeros(0) if held is None else np.array(held.applied),
+                  K + "held_sample": np.zeros(0) if held is None else np.array(held.sample),
+                  K + "last_info": json.dumps(None if self._last_info is None else
+                                              dataclasses.asdict(self._last_info))})
+        return d
+
+    def load_state_dict(self, d: Dict[str, object]) -> None:
+        K = self._KEY
+        if int(d[K + "period"]) != self.period:
+            raise ValueError(f"state_dict has decision period {int(d[K + 'period'])}, this "
+                             f"wrapper has {self.period}")
+        self._load_inner(d, K)
+        self._k = int(d[K + "k"])
+        self._acc = float(d[K + "acc"])
+        self._disc = float(d[K + "disc"])
+        self._pending = bool(d[K + "pending"])
+        self.steps_ = int(d[K + "steps"])
+        self.decisions_ = int(d[K + "decisions"])
+        if bool(d[K + "has_held"]):
+            self._held = Action(applied=np.array(d[K + "held_applied"]),
+                                sample=np.array(d[K + "held_sample"]))
+        else:
+            self._held = None
+        li = json.loads(str(d[K + "last_info"]))
+        self._last_info = None if li is None else StepInfo(**li)
+
+
+# ------------------------------------------------------------------- exploration schedule
+class ExplorationSchedule(_Wrapper):
+    """Anneal sigma_a (Gaussian actors) and/or switch exploration off after a step.
+
+    Args:
+        sigma_schedule:    (start, end, steps): sigma_a(t) = start + (end - start) min(1, t/steps),
+                           t = plant steps acted so far; None = leave sigma_a alone.
+        alpha_power:       actor alpha(t) = alpha_0 (sigma_a(t) / start)^p (0 = constant).
+        explore_off_after: from this plant step on act with the mean (kernel/NAC: ``explore =
+                           False``; DQN: epsilon 0); learning continues. None = never.
+        update_every:      re-apply the schedule every this many steps (cheap either way).
+    """
+
+    _KEY = "exploration_schedule."
+
+    def __init__(self, inner, sigma_schedule: Optional[Sequence[float]] = None,
+                 alpha_power: float = 0.0, explore_off_after: Optional[int] = None,
+                 update_every: int = 10):
+        self.inner = inner
+        if sigma_schedule is not None:
+            s0, s1, n = sigma_schedule
+            if not (s0 > 0 and s1 > 0 and n >= 1):
+                raise ValueError(f"ExplorationSchedule.sigma_schedule = {sigma_schedule!r}: "
+                                 "need start > 0, end > 0, steps >= 1")
+            sigma_schedule = (float(s0), float(s1), int(n))
+        self.sigma_schedule = sigma_schedule
+        self.alpha_power = float(alpha_power)
+        self.explore_off_after = None if explore_off_after is None else int(explore_off_after)
+        self.update_every = max(1, int(update_every))
+        self._base = self._read_base()
+        self.t_ = 0
+
+    def _read_base(self) -> dict:
+        ctl = self.learner()
+        base = {}
+        actor = getattr(ctl, "actor", None)
+        if actor is not None and hasattr(actor.config, "sigma_a"):
+            base["sigma_a"], base["alpha"] = actor.config.sigma_a, actor.config.alpha
+        cfg = getattr(ctl, "config", None)
+        if cfg is not None and hasattr(cfg, "eps_end"):
+            base["eps_end"], base["eps_start"] = cfg.eps_end, cfg.eps_start
+        return base
+
+    def sigma_at(self, t: int) -> Optional[float]:
+        if self.sigma_schedule is None:
+            return None
+        s0, s1, n = self.sigma_schedule
+        return s0 + (s1 - s0) * min(1.0, t / n)
+
+    def _apply(self, t: int) -> None:
+        from . import factory
+        ctl = self.learner()
+        off = self.explore_off_after is not None and t >= self.explore_off_after
+        if "sigma_a" in self._base:
+            sigma = self.sigma_at(t)
+            if sigma is not None:
+                alpha = self._base["alpha"] * (sigma / self.sigma_schedule[0]) ** self.alpha_power
+                if ctl.actor.config.sigma_a != sigma:
+                    factory.apply_runtime_value(ctl, "actor.sigma_a", sigma)
+                if ctl.actor.config.alpha != alpha:
+                    factory.apply_runtime_value(ctl, "actor.alpha", alpha)
+            if hasattr(ctl, "explore"):
+                ctl.explore = not off
+        elif "eps_end" in self._base:
+            eps_end = 0.0 if off else self._base["eps_end"]
+            eps_start = 0.0 if off else self._base["eps_start"]
+            if ctl.config.eps_end != eps_end or ctl.config.eps_start != eps_start:
+                ctl.config = dataclasses.replace(ctl.config, eps_end=eps_end,
+                                                 eps_start=eps_start)
+
+    def act(self, observation: Observation) -> Action:
+        t = self.t_
+        if t % self.update_every == 0 or (self.explore_off_after is not None
+                                          and t == self.explore_off_after):
+            self._apply(t)
+        self.t_ += 1
+        return self.inner.act(observation)
+
+    def observe(self, reward: float, next_observation: Observation) -> StepInfo:
+        return self.inner.observe(reward, next_observation)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.inner.reset(seed)
+        self._base = self._read_base()   # a reset rebuilds the inner from its own config
+        self.t_ = 0
+        self._restore_base()
+
+    def _restore_base(self) -> None:
+        from . import factory
+        ctl = self.learner()
+        if "sigma_a" in self._base:
+            if ctl.actor.config.sigma_a != self._base["sigma_a"]:
+                factory.apply_runtime_value(ctl, "actor.sigma_a", self._base["sigma_a"])
+            if ctl.actor.config.alpha != self._base["alpha"]:
+                factory.apply_runtime_value(ctl, "actor.alpha", self._base["alpha"])
+
+    def state_dict(self) -> Dict[str, object]:
+        d = self._inner_state()
+        d[self._KEY + "t"] = int(self.t_)
+        d[self._KEY + "base"] = json.dumps(self._base)
+        return d
+
+    def load_state_dict(self, d: Dict[str, object]) -> None:
+        self._load_inner(d, self._KEY)
+        self._base = json.loads(str(d[self._KEY + "base"]))
+        self.t_ = int(d[self._KEY + "t"])
+        # the inner's config (sigma_a, alpha, epsilon) is not in its state_dict: re-derive it
+        # from the step counter as act() last set it
+        last = self.t_ - 1
+        if last >= 0:
+            self._apply(last - last % self.update_every if not (
+                self.explore_off_after is not None and last >= self.explore_off_after)
+                else last)
+
+
+# ------------------------------------------------------------------------ action hysteresis
+class ActionHysteresis(_Wrapper):
+    """Applied count changes only if |raw sample - last applied| > 0.5 + band."""
+
+    _KEY = "action_hysteresis."
+
+    def __init__(self, inner, band: float = 0.5):
+        if not (band >= 0 and math.isfinite(band)):
+            raise ValueError(f"ActionHysteresis.band = {band!r}: valid range [0, inf)")
+        self.inner = inner
+        self.band = float(band)
+        self._last: Optional[np.ndarray] = None
+
+    def act(self, observation: Observation) -> Action:
+        a = self.inner.act(observation)
+        raw = float(np.asarray(a.sample, float).ravel()[0])
+        if self._last is not None and abs(raw - float(self._last[0])) <= 0.5 + self.band:
+            a = Action(applied=self._last.copy(), sample=a.sample)
+        self._last = np.array(a.applied, dtype=float)
+        return a
+
+    def observe(self, reward: float, next_observation: Observation) -> StepInfo:
+        return self.inner.observe(reward, next_observation)
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.inner.reset(seed)
+        self._last = None
+
+    def state_dict(self) -> Dict[str, object]:
+        d = self._inner_state()
+        d[self._KEY + "last"] = np.zeros(0) if self._last is None else self._last.copy()
+        return d
+
+    def load_state_dict(self, d: Dict[str, object]) -> None:
+        self._load_inner(d, self._KEY)
+        last = np.asarray(d[self._KEY + "last"], float)
+        self._last = last.copy() if last.size else None
+
+
+# ------------------------------------------------------------------------------ helpers
+def wrap_controller(controller, period: int = 1, aggregate: str = "sum",
+                    reward_gamma: float = 1.0, sigma_schedule=None, alpha_power: float = 0.0,
+                    explore_off_after: Optional[int] = None, hysteresis: Optional[float] = None,
+                    set_macro_gamma: bool = False):
+    """The usual stack: ExplorationSchedule(DecisionPeriod(ActionHysteresis(controller))),
+    each layer only if its settings ask for it. Returns ``controller`` unchanged if none do.
+
+    ``set_macro_gamma``: documentation aid only; the inner critic's gamma is a constructor
+    parameter (critic.gamma), set it to reward_gamma ** period yourself for the exact SMDP
+    discount (see DecisionPeriod.macro_gamma).
+    """
+    c = controller
+    if hysteresis is not None:
+        c = ActionHysteresis(c, hysteresis)
+    if int(period) > 1:
+        c = DecisionPeriod(c, int(period), aggregate, reward_gamma)
+    if sigma_schedule is not None or explore_off_after is not None:
+        c = ExplorationSchedule(c, sigma_schedule, alpha_power, explore_off_after)
+    return c
+
+
+WRAPPER_PARAMS = {  # flat ROS parameter -> (default, description); for factory integration
+    "decision_period.period": (1, "plant steps per decision; the action (and its exploration "
+                               "noise) is held that long and the learner sees the aggregated "
+                               "transition [steps]"),
+    "decision_period.aggregate": ("sum", "reward of a decision: 'sum' or 'mean' of the step "
+                                  "rewards"),
+    "decision_period.reward_gamma": (1.0, "per-step discount inside a decision [-]"),
+    "decision_period.sigma_start": (0.0, "annealed sigma_a: start value, 0 = no schedule [fans]"),
+    "decision_period.sigma_end": (0.0, "annealed sigma_a: end value [fans]"),
+    "decision_period.sigma_steps": (1, "annealed sigma_a: steps to go from start to end"),
+    "decision_period.alpha_power": (0.0, "actor alpha scaled by (sigma/sigma_start)^p [-]"),
+    "decision_period.explore_off_after": (-1, "act without exploration from this plant step on "
+                                          "(-1 = never) [steps]"),
+    "decision_period.hysteresis": (-1.0, "applied count changes only if the raw sample is "
+                                   "more than 0.5 + this from it (-1 = off) [fans]"),
+}
+
+
+def wrap_from_values(controller, values: Dict[str, Any]):
+    """Wrap ``controller`` from flat ``decision_period.*`` parameter values (defaults as in
+    WRAPPER_PARAMS). This is what factory.make_controller would call last."""
+    v = {k: d for k, (d, _) in WRAPPER_PARAMS.items()}
+    v.update({k: values[k] for k in values if k in WRAPPER_PARAMS})
+    p = "decision_period."
+    sched = None
+    if float(v[p + "sigma_start"]) > 0:
+        sched = (float(v[p + "sigma_start"]), float(v[p + "sigma_end"]), int(v[p + "sigma_steps"]))
+    off = int(v[p + "explore_off_after"])
+    hyst = float(v[p + "hysteresis"])
+    return wrap_controller(controller, period=int(v[p + "period"]), aggregate=str(v[p + "aggregate"]),
+                           reward_gamma=float(v[p + "reward_gamma"]), sigma_schedule=sched,
+                           alpha_power=float(v[p + "alpha_power"]),
+                           explore_off_after=None if off < 0 else off,
+                           hysteresis=None if hyst < 0 else hyst)
