@@ -86,3 +86,26 @@ def wait_for(predicate, timeout: float, spin=None, what: str = "condition") -> N
             spin()
         else:
             time.sleep(0.01)
+
+
+def read_until(proc: subprocess.Popen, text: str, timeout: float = 60.0) -> str:
+    """Read a spawned process's output until ``text`` appears (or it exits, or the timeout).
+    Returns what was read; start-up can take seconds on a loaded machine, so never sleep-and-hope."""
+    import selectors
+    out = []
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=0.2):
+            if proc.poll() is not None:
+                break
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            break
+        out.append(line)
+        if text in line:
+            break
+    sel.close()
+    return "".join(out)

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, spawn, stop, wait_for
+from ros_helpers import (new_domain_id, read_until, require_ros, ros2_command, ros_env, spawn, stop,
+                         wait_for)
 
 try:  # the ROS imports fail only outside scripts/test.sh; then every test here fails (no skip)
     import rclpy
@@ -131,10 +132,11 @@ def test_config_yaml_is_accepted_and_matches_defaults():
     cmd = ros2_command() + ["run", "crawler_sim", "crawler_sim", "--ros-args",
                             "--params-file", str(path)]
     proc = spawn(cmd, new_domain_id())
-    time.sleep(3.0)                              # a bad file would have made it exit by now
-    assert proc.poll() is None, proc.stdout.read()
-    out = stop(proc)
-    assert "crawler plant (9x13 joint lattice), lockstep" in out, out
+    expected = "crawler plant (9x13 joint lattice), lockstep"
+    out = read_until(proc, expected, timeout=60)   # a bad file would make it exit instead
+    assert proc.poll() is None, out + stop(proc)
+    stop(proc)
+    assert expected in out, out
 
 
 class _Peer:
