@@ -282,8 +282,10 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - log what killed the node, then save and exit 1
-        node.get_logger().error(f"agent failed: {type(exc).__name__}: {exc}")
-        code = 1
+        if rclpy.ok():
+            node.get_logger().error(f"agent failed: {type(exc).__name__}: {exc}")
+            code = 1
+        # else: Ctrl-C arrived while a callback was publishing; a normal shutdown
     finally:
         try:
             node.save_state()
