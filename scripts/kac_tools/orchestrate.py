@@ -345,7 +345,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                         break
                 if time.monotonic() - last_progress > spec.step_timeout_s:
                     raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
-                                    f"(recorded {last_states} of {want} states); logs in {out / 'logs'}")
+                                    f"(recorded {last_states} of {want} states; if the plant reached its "
+                                    f"last step, the recorder lost messages); logs in {out / 'logs'}")
                 executor.spin_once(timeout_sec=0)
             recorder.send("close")
             recorder.expect("closed", 60)

@@ -89,10 +89,20 @@ class Recorder(Node):
                 self.dropped += 1
                 return
             if topic not in self.counts:
-                self._bag.add_topic(topic, self._types[topic], qos_yaml())
+                self._bag.add_topic(topic, self._types[topic], self._offered_qos(topic))
                 self.counts[topic] = 0
             self._bag.write(topic, data, stamp)
             self.counts[topic] += 1
+
+    def _offered_qos(self, topic: str) -> str:
+        """The offered QoS of the topic's (first) publisher, as rosbag2 stores it."""
+        infos = self.get_publishers_info_by_topic(topic)
+        if not infos:
+            return qos_yaml()
+        q = infos[0].qos_profile
+        return qos_yaml(reliable=q.reliability == ReliabilityPolicy.RELIABLE,
+                        transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                        depth=int(q.depth))
 
     def _has_stamp(self, topic: str) -> bool:
         t = self._types[topic]
@@ -108,7 +118,7 @@ class Recorder(Node):
             self.dropped = 0
             # declare every known topic up front so empty topics still appear in the metadata
             for topic, type_name in self._types.items():
-                self._bag.add_topic(topic, type_name, qos_yaml())
+                self._bag.add_topic(topic, type_name, self._offered_qos(topic))
                 self.counts[topic] = 0
 
     def close(self) -> int:

@@ -97,8 +97,11 @@ class CrawlerSimNode(Node):
         self.plant = CrawlerPlant(config, seed=int(self.values["seed"]))
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.state_pub = self.create_publisher(CrawlerState, self.values["state_topic"], qos)
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
+        # Deep publisher history: a reliable keep-last writer overwrites samples a slow reader
+        # (a recorder on a loaded machine) has not acknowledged yet; 1000 steps of slack.
+        pub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.state_pub = self.create_publisher(CrawlerState, self.values["state_topic"], pub_qos)
+        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)
                           if self.values["publish_clock"] else None)
         self.create_subscription(MotorCommand, self.values["command_topic"], self._on_command, qos)
         self.create_service(ResetEpisode, "~/reset", self._on_reset)

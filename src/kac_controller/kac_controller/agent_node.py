@@ -118,8 +118,11 @@ class AgentNode(Node):
 
         self.command_type = command_type
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.command_pub = self.create_publisher(command_type, command_topic, qos)
-        self.status_pub = self.create_publisher(LearnerStatus, status_topic, qos)
+        # deep publisher history: a slow recorder must not lose commands or statuses (a reliable
+        # keep-last writer overwrites what a reader has not acknowledged yet)
+        pub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.command_pub = self.create_publisher(command_type, command_topic, pub_qos)
+        self.status_pub = self.create_publisher(LearnerStatus, status_topic, pub_qos)
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state, qos)
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
         self.create_service(SaveState, "~/save_state", self._on_save)

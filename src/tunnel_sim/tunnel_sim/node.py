@@ -67,6 +67,7 @@ from .plant import TunnelPlant, TunnelStepResult
 from .ros_conversions import fill_state, stamp_from_ns
 
 _NS = 1_000_000_000
+PUBLISH_DEPTH = 1000                 # publisher history [messages], see __init__
 _WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
 
 
@@ -111,8 +112,13 @@ class TunnelSimNode(Node):
         qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-        self.state_pub = self.create_publisher(TunnelState, self.values["state_topic"], qos)
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
+        # Deep publisher history: a reliable keep-last writer overwrites samples a slow reader
+        # (a recorder on a loaded machine) has not acknowledged yet; 1000 steps of slack.
+        pub_qos = QoSProfile(depth=PUBLISH_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+        self.state_pub = self.create_publisher(TunnelState, self.values["state_topic"], pub_qos)
+        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)
                           if self.values["publish_clock"] else None)
         self.create_subscription(JetFanCommand, self.values["command_topic"], self._on_command,
                                  qos)
