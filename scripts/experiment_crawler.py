@@ -73,11 +73,21 @@ GAIT_THRESHOLD = 0.5     # a trial "found a gait" above this fraction of the opt
 BLOCK = 100              # learning curves are stored as means over blocks of this many steps
 PARAMS_FILE = ROOT / "src" / "kac_controller" / "config" / "crawler.yaml"
 
+# Work-around for a bug in kac_controller/critic.py (commit c691ccf, lazy beta^2 ageing): in
+# _push_kernel_ls the solve after a periodic rebuild() uses the stale local scale `sc`, while
+# rebuild() has reset G to its true scale (_gscale = 1). With beta = 0.999 the critic's solution
+# is then ~1/sc (~2e4) times too large for one step every `rebuild_every` slides; the huge TD
+# error wrecks the Gibbs policy (it saturates and is trapped). Main (Eq. 27) therefore runs with
+# critic.rebuild_every = 0 (no periodic rebuild): checked to reproduce the pre-c691ccf core's
+# trajectory to 3e-13 in the TD error over 12,000 steps (rebuilds then were correct), so drift
+# is negligible at these lengths. The alternative's rebuild is unaffected and stays at default.
+MAIN_FIX = {"critic.rebuild_every": 0}
 # method key -> (label, controller kind, method's own agent parameters, uses the window)
 METHODS = {
-    "main": ("main", "kernel_ac_main", {}, True),
+    "main": ("main", "kernel_ac_main", dict(MAIN_FIX), True),
     "alternative": ("alternative", "kernel_ac_alternative", {}, True),
-    "main_skip": ("main + skip_repeats", "kernel_ac_main", {"critic.skip_repeats": True}, True),
+    "main_skip": ("main + skip_repeats", "kernel_ac_main",
+                  {**MAIN_FIX, "critic.skip_repeats": True}, True),
     "alternative_skip": ("alternative + skip_repeats", "kernel_ac_alternative",
                          {"critic.skip_repeats": True}, True),
     "dqn": ("DQN (numpy, peer)", "dqn", {}, False),
