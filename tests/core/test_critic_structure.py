@@ -42,11 +42,13 @@ def _reference(method, X, R, cfg):
                            Phi.T @ D @ D @ R)
 
 
+@pytest.mark.parametrize("rebuild_every", [0, 7])
 @pytest.mark.parametrize("method", ["main", "alternative", "lstd"])
-def test_incremental_kernel_matrix_and_solution_match_dense_reference(method):
+def test_incremental_kernel_matrix_and_solution_match_dense_reference(method, rebuild_every):
+    # every step is checked, so the solves right after a periodic rebuild are covered too
     rng = np.random.default_rng(1)
     cfg = CriticConfig(method=method, window=12, gamma=0.8, beta=0.97, sigma=0.3,
-                       epsilon=1e-2, inverse_reg=1e-2, rebuild_every=0)
+                       epsilon=1e-2, inverse_reg=1e-2, rebuild_every=rebuild_every)
     c = SlidingWindowCritic(cfg, 2)
     states = _stream(rng, 600)
     rewards = rng.normal(size=600)
@@ -59,11 +61,10 @@ def test_incremental_kernel_matrix_and_solution_match_dense_reference(method):
         R = rewards[t + 1 - n: t + 1]
         assert np.array_equal(c.window_, X)
         assert np.array_equal(c.rewards_, R)
-        if t % 7 == 0 or t < 15:
-            K = gaussian_kernel_matrix(X, sigma=cfg.sigma)
-            worst_k = max(worst_k, np.abs(c.kernel_matrix() - K).max())
-            A = _reference(method, X, R, cfg)
-            worst_a = max(worst_a, np.abs(c.alpha_ - A).max() / (1.0 + np.abs(A).max()))
+        K = gaussian_kernel_matrix(X, sigma=cfg.sigma)
+        worst_k = max(worst_k, np.abs(c.kernel_matrix() - K).max())
+        A = _reference(method, X, R, cfg)
+        worst_a = max(worst_a, np.abs(c.alpha_ - A).max() / (1.0 + np.abs(A).max()))
     assert worst_k < 1e-12
     assert worst_a < 1e-7
 

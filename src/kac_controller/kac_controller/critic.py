@@ -453,6 +453,7 @@ class SlidingWindowCritic:
             M[:, o] = col
         if self._rebuild_every and self._slides >= self._rebuild_every:
             self.rebuild()
+            sc = self._gscale  # rebuild() restored the true scale of M
         if self._wait and self.n_transitions < self.N:
             return
         # rhs = K H^T D^2 R (main) or Phi^T D^2 R (LSTD), then solve
