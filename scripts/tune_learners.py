@@ -96,9 +96,23 @@ def case(name: str, kind: str, base: str = "paper", over: dict | None = None,
     w = {k: v for k, v in w.items() if "." not in k} | \
         {k.split(".", 1)[1]: v for k, v in w.items() if k.startswith(kind + ".")}
     w.update(wrap or {})
-    if w.get("period", 1) == 1 and not any(k for k in w if k != "period"):
-        w = {}
+    w = _file_form(w)
     return {"name": name, "kind": kind, "values": values_for(kind, flat), "wrap": w}
+
+
+def _file_form(w: dict) -> dict:
+    """Wrapper settings in parameter-file form (decision_period.* names without the prefix),
+    defaults dropped, so a sweep case and the same settings read from a file share a key."""
+    from kac_controller.decision_period import WRAPPER_PARAMS
+    w = dict(w)
+    if "sigma_schedule" in w:
+        s0, s1, n = w.pop("sigma_schedule")
+        w.update(sigma_start=float(s0), sigma_end=float(s1), sigma_steps=int(n))
+    defaults = {k.split(".", 1)[1]: d for k, (d, _) in WRAPPER_PARAMS.items()}
+    unknown = set(w) - set(defaults)
+    if unknown:
+        raise ValueError(f"unknown wrapper settings {sorted(unknown)}")
+    return {k: v for k, v in sorted(w.items()) if v != defaults[k]}
 
 
 def case_key(c: dict, seed: int) -> str:
@@ -122,8 +136,8 @@ def run_one(c: dict, seed: int) -> dict:
     profile = factory.make_profile("tunnel", c["values"])
     ctl = factory.make_controller(c["kind"], "tunnel", c["values"], seed=seed, profile=profile)
     if c["wrap"]:
-        from kac_controller.decision_period import wrap_controller
-        ctl = wrap_controller(ctl, **c["wrap"])
+        from kac_controller.decision_period import wrap_from_values
+        ctl = wrap_from_values(ctl, {"decision_period." + k: v for k, v in c["wrap"].items()})
     t0 = time.time()
     ep = run_episode("tunnel", c["kind"], STEPS, seed, c["values"], controller=ctl)
     m = tunnel_metrics(ep)
@@ -269,6 +283,39 @@ def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
                                                       "profile.co_high": 30.0}))
     g["kac_r1"].append(case("main window 120", K, over={"critic.window": 120}))
     g["kac_r1"].append(case("main sigma 0.15", K, over={"critic.sigma": 0.15}))
+    # --- round 2: combinations of what helped in round 1 (alpha, per_dim 7, period 2-3)
+    P7 = {"features.per_dim": 7, "features.width": 0.25}
+    g["kac_r2"] = []
+    g["kac_r2"].append(case("main alpha 2.0", K, over={"actor.alpha": 2.0}))
+    g["kac_r2"].append(case("main p7 a1", K, over=P7 | {"actor.alpha": 1.0}))
+    for k in (2, 3):
+        g["kac_r2"].append(case(f"main p7 a1 period {k}", K, over=P7 | {"actor.alpha": 1.0},
+                                wrap={"period": k}))
+    g["kac_r2"].append(case("main p7 a1 period 2 sigma 2.5->1 p2", K, over=P7 | {"actor.alpha": 1.0},
+                            wrap={"period": 2, "sigma_schedule": [2.5, 1.0, 4000],
+                                  "alpha_power": 2.0}))
+    g["kac_r2"].append(case("main p7 a2 period 2", K, over=P7 | {"actor.alpha": 2.0},
+                            wrap={"period": 2}))
+    # --- round 3: the period with a per-minute-equivalent step size, hysteresis, annealing
+    P7A1 = P7 | {"actor.alpha": 1.0}
+    g["kac_r3"] = [case("pi (reference)", "pi"),
+                   case("main p7 a1 hysteresis 0.5", K, over=P7A1, wrap={"hysteresis": 0.5}),
+                   case("main p7 a1 hysteresis 1.0", K, over=P7A1, wrap={"hysteresis": 1.0}),
+                   case("main p7 a0.5 period 2", K, over=P7 | {"actor.alpha": 0.5},
+                        wrap={"period": 2}),
+                   case("main p7 a1 period 2 mean", K, over=P7A1,
+                        wrap={"period": 2, "aggregate": "mean"}),
+                   case("main p7 a1 sigma 2.5->1 p2", K, over=P7A1,
+                        wrap={"sigma_schedule": [2.5, 1.0, 4000], "alpha_power": 2.0}),
+                   case("main p7 a1.5", K, over=P7 | {"actor.alpha": 1.5}),
+                   case("main p7 a1 greedy last 500", K, over=P7A1,
+                        wrap={"explore_off_after": 4500})]
+    # --- controller 1 (RLS NAC): its paper-settings run is unstable (std 2.5)
+    N = "nac_rls"
+    g["nac_r1"] = [case("nac paper", N)]
+    g["nac_r1"].append(case("nac alpha 0.02", N, over={"nac.alpha": 0.02}))
+    g["nac_r1"].append(case("nac alpha 0.02 period 2", N, over={"nac.alpha": 0.02},
+                            wrap={"period": 2}))
     # --- DQN round 1
     D = "dqn"
     g["dqn_r1"] = [case("dqn paper", D)]
@@ -280,6 +327,15 @@ def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
     g["dqn_r1"].append(case("dqn lr 3e-4", D, over={"dqn.lr": 3e-4}))
     g["dqn_r1"].append(case("dqn period 3", D, wrap={"period": 3}))
     g["dqn_r1"].append(case("dqn greedy last 500", D, wrap={"explore_off_after": 4500}))
+    # --- DQN round 2: combinations of what helped in round 1
+    DQ = {"dqn.eps_end": 0.01, "dqn.n_step": 3, "dqn.lr": 3e-4}
+    g["dqn_r2"] = [case("dqn eps 0.01 n3 lr 3e-4", D, over=DQ),
+                   case("dqn eps 0.01 n3 lr 3e-4 period 3", D, over=DQ, wrap={"period": 3}),
+                   case("dqn eps 0.01 n3 hysteresis 1.0", D,
+                        over={"dqn.eps_end": 0.01, "dqn.n_step": 3}, wrap={"hysteresis": 1.0}),
+                   case("dqn eps 0.01 n3 greedy last 500", D,
+                        over={"dqn.eps_end": 0.01, "dqn.n_step": 3},
+                        wrap={"explore_off_after": 4500})]
     if only:
         g = {k: v for k, v in g.items() if k.startswith(only)}
     return g

@@ -152,6 +152,21 @@ def test_sigma_schedule_alpha_power_and_explore_off():
             mu = inner.actor.mean(inner.features(s.state))
             assert a.sample[0] == pytest.approx(mu)
             assert inner.explore is False
+    # the noise actually drawn has the scheduled std (not only the score's 1/sigma^2)
+    noise = []
+    ctl2 = ExplorationSchedule(factory.make_controller("kernel_ac_main", "tunnel",
+                                                       {"actor.sigma_a": 2.0}, seed=4),
+                               sigma_schedule=(2.0, 0.5, 10), update_every=1)
+    ctl2.reset(4)
+    s = Observation(np.array([0.5, 0.5]))
+    ctl2.learning_enabled = False
+    for t in range(4000):
+        if t > 0:
+            ctl2.observe(-1.0, s)
+        a = ctl2.act(s)
+        if t >= 10:
+            noise.append(a.sample[0] - ctl2.learner().actor.mean(ctl2.learner().features(s.state)))
+    assert np.std(noise) == pytest.approx(0.5, rel=0.05)
     ctl.reset(1)               # reset restores the configured values
     assert inner.actor.config.sigma_a == 2.0 and inner.actor.config.alpha == 0.2
 

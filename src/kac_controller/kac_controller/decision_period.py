@@ -226,6 +226,16 @@ class DecisionPeriod(_Wrapper):
 
 
 # ------------------------------------------------------------------- exploration schedule
+def _set_sigma_a(ctl, sigma: float) -> None:
+    """sigma_a of a running Gaussian actor. factory.apply_runtime_value updates the config and
+    the cached 1/sigma_a^2 but not GaussianActor._sigma_a, which act() samples with (reported
+    to the core's owner); set that cache too so the noise and the score agree."""
+    from . import factory
+    factory.apply_runtime_value(ctl, "actor.sigma_a", sigma)
+    if hasattr(ctl.actor, "_sigma_a"):
+        ctl.actor._sigma_a = float(sigma)
+
+
 class ExplorationSchedule(_Wrapper):
     """Anneal sigma_a (Gaussian actors) and/or switch exploration off after a step.
 
@@ -282,8 +292,8 @@ class ExplorationSchedule(_Wrapper):
             sigma = self.sigma_at(t)
             if sigma is not None:
                 alpha = self._base["alpha"] * (sigma / self.sigma_schedule[0]) ** self.alpha_power
-                if ctl.actor.config.sigma_a != sigma:
-                    factory.apply_runtime_value(ctl, "actor.sigma_a", sigma)
+                if ctl.actor.config.sigma_a != sigma or ctl.actor._sigma_a != sigma:
+                    _set_sigma_a(ctl, sigma)
                 if ctl.actor.config.alpha != alpha:
                     factory.apply_runtime_value(ctl, "actor.alpha", alpha)
             if hasattr(ctl, "explore"):
@@ -317,7 +327,7 @@ class ExplorationSchedule(_Wrapper):
         ctl = self.learner()
         if "sigma_a" in self._base:
             if ctl.actor.config.sigma_a != self._base["sigma_a"]:
-                factory.apply_runtime_value(ctl, "actor.sigma_a", self._base["sigma_a"])
+                _set_sigma_a(ctl, self._base["sigma_a"])
             if ctl.actor.config.alpha != self._base["alpha"]:
                 factory.apply_runtime_value(ctl, "actor.alpha", self._base["alpha"])
 
