@@ -112,6 +112,9 @@ def _file_form(w: dict) -> dict:
     unknown = set(w) - set(defaults)
     if unknown:
         raise ValueError(f"unknown wrapper settings {sorted(unknown)}")
+    if float(w.get("sigma_start", 0.0)) <= 0:          # no annealing: its settings are moot
+        for k in ("sigma_start", "sigma_end", "sigma_steps", "alpha_power"):
+            w.pop(k, None)
     return {k: v for k, v in sorted(w.items()) if v != defaults[k]}
 
 
@@ -254,6 +257,9 @@ def ejf_cases() -> list[dict]:
 def final_cases() -> list[dict]:
     out = [case(f"{k} (paper)", k, "paper") for k in ALL]
     out += [case(f"{k} (tuned)", k, "tuned") for k in LEARNERS]
+    # protocol variant (not the paper's): the last 500 steps without exploration, learning on
+    out += [case(f"{k} (tuned, greedy last 500)", k, "tuned", wrap={"explore_off_after": 4500})
+            for k in ("kernel_ac_main", "dqn")]
     return out
 
 

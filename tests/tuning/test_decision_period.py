@@ -207,6 +207,10 @@ def test_wrap_from_values_and_errors():
                                       "decision_period.explore_off_after": 10})
     assert isinstance(c, ExplorationSchedule) and isinstance(c.inner, DecisionPeriod)
     assert c.inner.period == 4 and c.name == "scripted"
+    vals = {"decision_period.period": 3, "decision_period.nac_rls.period": 1}
+    assert isinstance(wrap_from_values(Scripted(), vals, kind="kernel_ac_main"), DecisionPeriod)
+    plain = Scripted()
+    assert wrap_from_values(plain, vals, kind="nac_rls") is plain
     c.explore = False
     assert c.learner().explore is False
     with pytest.raises(ValueError, match="period"):

@@ -429,12 +429,20 @@ WRAPPER_PARAMS = {  # flat ROS parameter -> (default, description); for factory 
 }
 
 
-def wrap_from_values(controller, values: Dict[str, Any]):
+def wrap_from_values(controller, values: Dict[str, Any], kind: Optional[str] = None):
     """Wrap ``controller`` from flat ``decision_period.*`` parameter values (defaults as in
-    WRAPPER_PARAMS). This is what factory.make_controller would call last."""
+    WRAPPER_PARAMS). This is what factory.make_controller would call last.
+
+    With ``kind`` (e.g. "nac_rls"), ``decision_period.<kind>.<key>`` entries override
+    ``decision_period.<key>`` for that controller (one parameter file serves every kind)."""
     v = {k: d for k, (d, _) in WRAPPER_PARAMS.items()}
     v.update({k: values[k] for k in values if k in WRAPPER_PARAMS})
     p = "decision_period."
+    if kind:
+        for k in WRAPPER_PARAMS:
+            own = f"{p}{kind}.{k[len(p):]}"
+            if own in values:
+                v[k] = values[own]
     sched = None
     if float(v[p + "sigma_start"]) > 0:
         sched = (float(v[p + "sigma_start"]), float(v[p + "sigma_end"]), int(v[p + "sigma_steps"]))

@@ -1,0 +1,61 @@
+# Tuned agent parameters for the tunnel (beyond the paper). Same format as tunnel.yaml; one
+# file serves every controller (the node declares only the parameters of the one it runs).
+# Chosen on tuning seeds 101-105 (5000 steps, last 500 scored), reported on seeds 1-10:
+# docs/tuning.md, scripts/tune_learners.py (stages sweep / final).
+# Needs the decision_period.* parameters in factory.py (docs/tuning.md, "Factory integration");
+# until then scripts/tune_learners.py applies them with kac_controller.decision_period.
+kac_agent:
+  ros__parameters:
+    task: tunnel
+    controller: kernel_ac_main
+    seed: 1
+    profile:
+      co_ref: 25.0             # Eq. 47, unchanged (the task)
+      k_weight: 0.045          # Eq. 47, unchanged (the task)
+      energy_unit_kwh: 16.0    # E_JF = fraction of full fan power: with 1 kWh the learner settles
+                               # well above 25 ppm (docs/tuning.md, E_JF unit)
+      co_low: 15.0             # kept: [20, 30] helped a little alone (-0.60 vs -0.72 reward)
+      co_high: 35.0            # but was not better once the features were finer
+      use_source: true         # kept: without the source std 1.37 vs 0.95 (feed-forward)
+      use_fans: false          # kept off (flip-flops, notes)
+    critic:                    # unchanged: window 120, gamma 0.8/0.9, sigma 0.15 and the
+      window: 60               # out-of-sample TD error ('pre_update') all changed the reward
+      gamma: 0.5               # by < 0.06 on the tuning seeds (noise level)
+      beta: 0.999
+      sigma: 0.3
+      epsilon: 0.001
+    actor:
+      alpha: 1.0               # 0.3 -> 1.0: the biggest single gain (reward -0.72 -> -0.50);
+                               # 0.1 was much worse, 1.5-2 unstable on some seeds with 7 RBFs/dim
+      sigma_a: 2.5             # start of the annealing below (paper value)
+      theta0: 0.0
+      offset: 15.0
+      low: 0.0
+      high: 32.0
+    features:
+      per_dim: 7               # 5 -> 7 RBFs per dimension (width 0.25): std 0.95 -> 0.64;
+      width: 0.25              # 9 (w 0.125) and 7 (w 1/6) were no better, 3 (w 0.5) worse
+    decision_period:           # kac_controller/decision_period.py (wrappers; beyond the paper)
+      period: 1                # holding the action k minutes helped at alpha 0.3 (k 2-3: starts
+                               # 1.23 -> 0.56-0.77/min, reward -0.72 -> -0.59) but not on top of
+                               # alpha 1 (equal to alpha 0.5 per minute; k 3 diverged on 3 of 5
+                               # seeds): off
+      sigma_start: 2.5         # anneal sigma_a linearly 2.5 -> 1.0 fans over the first 4000
+      sigma_end: 1.0           # steps, actor alpha scaled by (sigma/2.5)^2 so that the
+      sigma_steps: 4000        # Eq. 43 step alpha TD (a - mu)/sigma^2 keeps its size:
+      alpha_power: 2.0         # starts 1.22 -> 0.78/min, std 0.57 -> 0.53
+      explore_off_after: -1    # online to the end (the paper's protocol); greedy evaluation is
+                               # reported separately in docs/tuning.md
+      nac_rls:
+        sigma_start: 0.0       # controller 1: no annealing (not tuned: nothing tried helped)
+      dqn:
+        sigma_start: 0.0       # DQN has no sigma_a (epsilon-greedy): no wrapper
+    nac:                       # controller 1: unchanged (alpha 0.02, period 2 were worse on J)
+      gamma: 0.5
+      alpha: 0.05
+    dqn:                       # DQN: eps_end 0.05 -> 0.01, 3-step returns, Adam lr 1e-3 -> 3e-4
+      gamma: 0.9               # (reward -0.81 -> -0.68); period 3, reward_scale 3, gamma 0.5
+      reward_scale: 1.0        # and 17 actions (action_step 2) did not help
+      eps_end: 0.01
+      n_step: 3
+      lr: 0.0003
