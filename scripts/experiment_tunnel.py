@@ -188,7 +188,12 @@ def main(argv=None) -> int:
     else:
         if not args.analyze_only:
             run_ros(cases, args)
-        runs = {name: analysis.load_run(args.out / "bags" / f"tunnel_{kind}") for name, kind in cases.items()}
+        t_load = time.monotonic()
+        runs = {}
+        for name, kind in cases.items():
+            runs[name] = analysis.load_run(args.out / "bags" / f"tunnel_{kind}", jobs=args.jobs,
+                                           with_profiles=name in ("uncontrolled", "controller3_main"))
+            print(f"loaded {name} ({time.monotonic() - t_load:.0f} s)", file=sys.stderr)
     print(f"runs finished in {time.monotonic() - t0:.0f} s", file=sys.stderr)
     analyze(runs, args)
     print(f"tables and figures in {args.out} ({time.monotonic() - t0:.0f} s in all)", file=sys.stderr)

@@ -20,7 +20,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from kac_tools.bag import iter_bag, read_bag
+from kac_tools.bag import iter_bag, read_metadata
 
 TUNNEL_FIELDS = {  # array name -> TunnelState attribute
     "co_peak": "co_peak", "energy": "energy", "fans_running": "jet_fans_running",
@@ -39,9 +39,9 @@ STATUS_FIELDS = ("reward", "td_error", "value", "critic_solve_time", "window_fil
 def load_episode(bag_dir: str | Path, with_profiles: bool = True) -> dict:
     """One episode bag as arrays. ``with_profiles`` also loads the CO profile (T+1 x cells)."""
     bag_dir = Path(bag_dir)
-    meta_bag = read_bag(bag_dir, topics=[])  # metadata only
-    states, statuses = {}, {}
-    for m in iter_bag(bag_dir):
+    metadata = read_metadata(bag_dir)
+    states, statuses, status = {}, {}, {}
+    for m in iter_bag(bag_dir, topics=_episode_topics(metadata), status=status):
         if m.type in ("kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState"):
             states.setdefault(m.message.step, m.message)
         elif m.type == "kac_msgs/msg/LearnerStatus":
@@ -49,8 +49,19 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True) -> dict:
     if not states:
         raise ValueError(f"{bag_dir}: no plant states recorded")
     ep = episode_arrays(states, statuses, with_profiles)
-    ep.update(meta=dict(meta_bag.custom_data), truncated=meta_bag.truncated, path=str(bag_dir))
+    info = metadata.get("rosbag2_bagfile_information") or {}
+    ep.update(meta=dict(info.get("custom_data") or {}), truncated=bool(status.get("truncated")),
+              path=str(bag_dir))
     return ep
+
+
+def _episode_topics(metadata: Mapping) -> list[str] | None:
+    """The plant-state and learner-status topics of a bag (from metadata.yaml), or None (all)."""
+    info = (metadata or {}).get("rosbag2_bagfile_information") or {}
+    wanted = {"kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState", "kac_msgs/msg/LearnerStatus"}
+    topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count") or []
+              if t["topic_metadata"]["type"] in wanted]
+    return topics or None
 
 
 def episode_arrays(states: Mapping[int, object], statuses: Mapping[int, object],
@@ -81,12 +92,16 @@ def episode_arrays(states: Mapping[int, object], statuses: Mapping[int, object],
     return ep
 
 
-def load_run(run_dir: str | Path, **kwargs) -> list[dict]:
-    """Every episode_* bag under a run directory, in episode order."""
+def load_run(run_dir: str | Path, jobs: int = 1, with_profiles: bool = True) -> list[dict]:
+    """Every episode_* bag under a run directory, in episode order (``jobs`` processes)."""
     bags = sorted(Path(run_dir).glob("episode_*"))
     if not bags:
         raise FileNotFoundError(f"{run_dir}: no episode_* bags")
-    return [load_episode(b, **kwargs) for b in bags]
+    if jobs <= 1:
+        return [load_episode(b, with_profiles) for b in bags]
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(load_episode, bags, [with_profiles] * len(bags)))
 
 
 def tunnel_metrics(ep: Mapping, window: int = 500) -> dict:

@@ -316,37 +316,66 @@ def mcap_files(bag_dir: str | Path) -> list[Path]:
     return files
 
 
+def _native_decoder(type_name: str):
+    """rclpy's C deserializer for a type when ROS is importable (about 10x faster than the
+    pure-Python mcap_ros2 decoder), else None."""
+    try:
+        import importlib
+
+        from rclpy.serialization import deserialize_message
+        pkg, kind, name = type_name.split("/")
+        cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ImportError, AttributeError, ValueError):
+        return None
+    return lambda data: deserialize_message(data, cls)
+
+
 def iter_bag(bag_dir: str | Path, topics: Iterable[str] | None = None,
-             status: dict | None = None) -> Iterator[BagMessage]:
+             status: dict | None = None, native: bool = True) -> Iterator[BagMessage]:
     """Decoded messages in file order. A truncated file (killed writer) yields everything up to
-    its last complete chunk and sets ``status['truncated'] = True``."""
+    its last complete chunk and sets ``status['truncated'] = True``. Without ROS (or with
+    ``native=False``) messages are decoded by mcap_ros2 from the schemas in the bag itself."""
     from mcap.reader import NonSeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
     wanted = set(topics) if topics is not None else None
+    decoders: dict[int, object] = {}
+    fallback = DecoderFactory()
     for path in mcap_files(bag_dir):
         with open(path, "rb") as stream:
-            reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
-            it = reader.iter_decoded_messages(log_time_order=False)
+            reader = NonSeekingReader(stream)
+            # decode only the wanted topics (decoding is the slow part of reading a bag)
+            it = reader.iter_messages(topics=list(wanted) if wanted is not None else None,
+                                      log_time_order=False)
             while True:
                 try:
-                    schema, channel, message, decoded = next(it)
+                    schema, channel, message = next(it)
+                    decode = decoders.get(channel.id)
+                    if decode is None:
+                        decode = (_native_decoder(schema.name) if native else None) or \
+                            fallback.decoder_for(channel.message_encoding, schema)
+                        decoders[channel.id] = decode
+                    decoded = decode(message.data)
                 except StopIteration:
                     break
                 except Exception:  # noqa: BLE001 - any decode/EOF error past the last good chunk
                     if status is not None:
                         status["truncated"] = True
                     break
-                if wanted is None or channel.topic in wanted:
-                    yield BagMessage(channel.topic, schema.name, message.log_time, decoded)
+                yield BagMessage(channel.topic, schema.name, message.log_time, decoded)
+
+
+def read_metadata(bag_dir: str | Path) -> dict:
+    """metadata.yaml of a bag as a dict ({} if missing: e.g. a bag copied without it)."""
+    import yaml
+
+    path = Path(bag_dir) / "metadata.yaml"
+    return (yaml.safe_load(path.read_text()) or {}) if path.exists() else {}
 
 
 def read_bag(bag_dir: str | Path, topics: Iterable[str] | None = None) -> Bag:
-    import yaml
-
     bag_dir = Path(bag_dir)
-    meta_path = bag_dir / "metadata.yaml"
-    metadata = yaml.safe_load(meta_path.read_text()) if meta_path.exists() else {}
+    metadata = read_metadata(bag_dir)
     status: dict = {}
     messages = list(iter_bag(bag_dir, topics, status))
     return Bag(bag_dir, metadata or {}, messages, bool(status.get("truncated")))
