@@ -109,8 +109,9 @@ def fig_crawler_window(results: Mapping[str, Mapping[int, Sequence[float]]], pat
         lo = np.array([np.percentile(v, 25) for v in vals])
         hi = np.array([np.percentile(v, 75) for v in vals])
         off = (i - 0.5) * 0.6
-        ax.errorbar(np.array(ns) + off, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3,
-                    label=f"{method} (mean, IQR over trials)")
+        # the mean of a skewed set of trials can lie outside its IQR: clip the bar lengths at 0
+        ax.errorbar(np.array(ns) + off, mean, yerr=[np.maximum(0, mean - lo), np.maximum(0, hi - mean)],
+                    marker="o", capsize=3, label=f"{method} (mean; bars: IQR over trials)")
         for n, v in zip(ns, vals):
             ax.scatter(np.full(len(v), n + off), v, s=6, alpha=0.3)
     ax.axhline(optimum * scale, color="k", ls="--", lw=1, label="exact optimum of the model")
