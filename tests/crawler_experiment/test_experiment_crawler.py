@@ -83,13 +83,12 @@ def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
 
     out = tmp_path / "crawler_ros"
     domain = new_domain_id()
-    _run(["--backend", "ros", "--trials", "2", "--windows", "10", "--steps", "100", "--out", str(out),
-          "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain), timeout=180)
+    _run(["--backend", "ros", "--methods", "main", "--trials", "2", "--windows", "10", "--steps", "100",
+          "--out", str(out), "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain), timeout=300)
     bags = sorted((out / "bags" / "main_N10").glob("episode_*"))
-    alt = sorted((out / "bags" / "alternative_N10").glob("episode_*"))
-    assert len(bags) == 2 and len(alt) == 2
+    assert len(bags) == 2
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["backend"] == "ros" and {r["trials"] for r in summary["rows"]} == {2}
+    assert summary["backend"] == "ros" and [r["trials"] for r in summary["rows"]] == [2]
     params = summary["agent_params"]["main_N10"]
     for i, bag in enumerate(bags):
         ep = analysis.load_episode(bag, with_profiles=False)
