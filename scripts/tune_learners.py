@@ -12,7 +12,8 @@ computes what is missing):
 
     baseline  every controller with config/tunnel.yaml (paper settings), seeds 1-10
     ejf       kernel_ac_main, E_JF unit 16 vs 1 kWh, paper settings and tuned, seeds 1-10
-    sweep     one-factor-at-a-time screens on the tuning seeds 101-110 (never 1-10)
+    sweep     one-factor-at-a-time screens, then combinations, on the tuning seeds (never
+              1-10); docs/tuning.md used --seeds 5 (101-105)
     final     config/tunnel_tuned.yaml for every learner (+ the wrapper), seeds 1-10
     table     print the Markdown tables from the cache
 
@@ -316,6 +317,12 @@ def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
                    case("main p7 a1.5", K, over=P7 | {"actor.alpha": 1.5}),
                    case("main p7 a1 greedy last 500", K, over=P7A1,
                         wrap={"explore_off_after": 4500})]
+    # --- round 4: the chosen annealing with a 2-minute period at the per-minute step
+    SCH = {"sigma_schedule": [2.5, 1.0, 4000], "alpha_power": 2.0}
+    g["kac_r4"] = [case("main p7 a1 sigma 2.5->1 p2 period 2 mean", K, over=P7A1,
+                        wrap=SCH | {"period": 2, "aggregate": "mean"}),
+                   case("main p7 a1 sigma 2.5->1 p2 period 3 mean", K, over=P7A1,
+                        wrap=SCH | {"period": 3, "aggregate": "mean"})]
     # --- controller 1 (RLS NAC): its paper-settings run is unstable (std 2.5)
     N = "nac_rls"
     g["nac_r1"] = [case("nac paper", N)]

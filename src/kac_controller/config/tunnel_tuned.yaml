@@ -37,9 +37,11 @@ kac_agent:
       width: 0.25              # 9 (w 0.125) and 7 (w 1/6) were no better, 3 (w 0.5) worse
     decision_period:           # kac_controller/decision_period.py (wrappers; beyond the paper)
       period: 1                # holding the action k minutes helped at alpha 0.3 (k 2-3: starts
-                               # 1.23 -> 0.56-0.77/min, reward -0.72 -> -0.59) but not on top of
-                               # alpha 1 (equal to alpha 0.5 per minute; k 3 diverged on 3 of 5
-                               # seeds): off
+                               # 1.23 -> 0.56-0.77/min, reward -0.72 -> -0.59); with alpha 1 and
+                               # the annealing below, k 2 (aggregate mean) cuts starts 0.78 ->
+                               # 0.52/min but costs reward (-0.47 -> -0.53): off; set 2 + mean
+                               # where fan wear matters ('sum' at k 3 diverged on 3 of 5 seeds)
+      aggregate: sum
       sigma_start: 2.5         # anneal sigma_a linearly 2.5 -> 1.0 fans over the first 4000
       sigma_end: 1.0           # steps, actor alpha scaled by (sigma/2.5)^2 so that the
       sigma_steps: 4000        # Eq. 43 step alpha TD (a - mu)/sigma^2 keeps its size:
