@@ -38,7 +38,21 @@ CASES = {  # case name -> controller kind
     "controller2_alternative": "kernel_ac_alternative",
     "controller3_main": "kernel_ac_main",
     "dqn": "dqn",
+    "controller2_alternative_tuned": "kernel_ac_alternative",
+    "controller3_main_tuned": "kernel_ac_main",
+    "dqn_tuned": "dqn",
 }
+PAPER_CASES = [name for name in CASES if not name.endswith("_tuned")]
+CONFIG = ROOT / "src" / "kac_controller" / "config"
+
+
+def params_file(name: str) -> Path:
+    """The agent parameter file of a case: the paper's settings, or the tuned ones."""
+    return CONFIG / ("tunnel_tuned.yaml" if name.endswith("_tuned") else "tunnel.yaml")
+
+
+def run_dir(args, name: str) -> Path:
+    return args.out / "bags" / f"tunnel_{name}"
 PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
     "uncontrolled": dict(co_mean=24.48, co_std=2.23, co_max=29.71, co_min=19.78, energy_kwh=3750),
     "controller1_nac": dict(co_mean=24.34, co_std=0.95, co_max=27.42, co_min=21.87, energy_kwh=3617),
@@ -75,7 +89,8 @@ def run_ros(cases, args) -> None:
         while pending and len(running) < args.jobs:
             name, kind = pending.pop(0)
             cmd = [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--task", "tunnel",
-                   "--controller", kind, "--episodes", str(args.episodes), "--steps", str(args.steps),
+                   "--controller", kind, "--name", f"tunnel_{name}", "--params-file", str(params_file(name)),
+                   "--episodes", str(args.episodes), "--steps", str(args.steps),
                    "--seed", str(args.seed), "--out", str(args.out / "bags"), "--no-progress",
                    "--domain-id", str((base_domain + index) % 230), "--no-summary"]
             for item in args.set:
@@ -91,7 +106,7 @@ def run_ros(cases, args) -> None:
                     failures.append(name)
                     print(f"\n{name} failed (exit {proc.returncode}); see {args.out / f'run_{name}.log'}",
                           file=sys.stderr)
-        done = sum(_recorded_steps(args.out / "bags" / f"tunnel_{k}", args.steps) for k in cases.values())
+        done = sum(_recorded_steps(run_dir(args, name), args.steps) for name in cases)
         rate = done / max(1e-9, time.monotonic() - t0)
         sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, "
                          f"running: {', '.join(running) or '-'}".ljust(110))
@@ -102,8 +117,9 @@ def run_ros(cases, args) -> None:
 
 
 def _inprocess_job(job):
-    from kac_tools.inprocess import run_episode
-    kind, steps, seed, values = job
+    from kac_tools.inprocess import params_file_values, run_episode
+    name, kind, steps, seed, overrides = job
+    values = {**params_file_values(params_file(name)), **overrides}
     ep = run_episode("tunnel", kind, steps, seed, values=values, with_profiles=True)
     ep.pop("controller", None)
     return ep
@@ -112,7 +128,7 @@ def _inprocess_job(job):
 def run_inprocess(cases, args) -> dict:
     from run_experiment import _pairs
     values = _pairs(args.set, "--set")
-    jobs = [(name, (kind, args.steps, args.seed + e, values)) for name, kind in cases.items()
+    jobs = [(name, (name, kind, args.steps, args.seed + e, values)) for name, kind in cases.items()
             for e in range(args.episodes)]
     out: dict = {name: [] for name in cases}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -170,7 +186,8 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES),  # all
+                   help="default: all; the *_tuned cases use config/tunnel_tuned.yaml")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "tunnel")
     p.add_argument("--backend", choices=("ros", "inprocess"), default="ros")
     p.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2 + 1),
@@ -191,7 +208,7 @@ def main(argv=None) -> int:
         t_load = time.monotonic()
         runs = {}
         for name, kind in cases.items():
-            runs[name] = analysis.load_run(args.out / "bags" / f"tunnel_{kind}", jobs=args.jobs,
+            runs[name] = analysis.load_run(run_dir(args, name), jobs=args.jobs,
                                            with_profiles=name in ("uncontrolled", "controller3_main"))
             print(f"loaded {name} ({time.monotonic() - t_load:.0f} s)", file=sys.stderr)
     print(f"runs finished in {time.monotonic() - t0:.0f} s", file=sys.stderr)

@@ -68,11 +68,15 @@ def main(argv=None) -> int:
     p.add_argument("--plant-set", action="append", default=[], metavar="NAME=VALUE",
                    help="plant node parameter override, e.g. traffic_mode=realistic")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the first run (default: picked)")
+    p.add_argument("--name", help="run directory name under OUT (one controller only; "
+                   "default <task>_<controller>)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-summary", action="store_true", help="skip the summary table at the end")
     args = p.parse_args(argv)
     if args.episodes < 1 or args.steps < 1:
         p.error("--episodes and --steps must be >= 1")
+    if args.name and len(args.controller) != 1:
+        p.error("--name needs exactly one --controller")
 
     agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
     domain = args.domain_id if args.domain_id is not None else pick_domain_id()
@@ -80,7 +84,8 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     for i, controller in enumerate(args.controller):
         spec = RunSpec(task=args.task, controller=controller, episodes=args.episodes, steps=args.steps,
-                       seed=args.seed, out_dir=args.out / f"{args.task}_{controller}",
+                       seed=args.seed, out_dir=args.out / (args.name or f"{args.task}_{controller}"),
+                       name=args.name or "",
                        agent_params_file=args.params_file, agent_params=agent_params,
                        plant_params=plant_params, domain_id=(domain + i) % 232)
         started = time.monotonic()

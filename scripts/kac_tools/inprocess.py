@@ -22,6 +22,25 @@ from kac_controller.status import fill_status
 from kac_tools.analysis import episode_arrays
 
 
+def params_file_values(path, node: str = "kac_agent") -> dict:
+    """A ROS parameter YAML (``node: ros__parameters: {...}`` or ``/**:``) as the flat
+    ``a.b`` names the node declares, so an in-process run uses exactly the node's parameters."""
+    import yaml
+
+    doc = yaml.safe_load(open(path)) or {}
+    section = doc.get(node) or doc.get(f"/{node}") or doc.get("/**") or {}
+    flat: dict = {}
+
+    def walk(prefix: str, d: Mapping) -> None:
+        for k, v in d.items():
+            if isinstance(v, Mapping):
+                walk(f"{prefix}{k}.", v)
+            else:
+                flat[f"{prefix}{k}"] = v
+    walk("", section.get("ros__parameters") or {})
+    return flat
+
+
 def _blank_message():
     return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0), frame_id=""))
 

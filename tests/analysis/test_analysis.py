@@ -113,13 +113,13 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
            "--domain-id", str(new_domain_id())]
     result = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    for case in ("fixed", "pi", "kernel_ac_main"):
+    for case in ("uncontrolled", "pi", "controller3_main"):
         assert len(list((out / "bags" / f"tunnel_{case}").glob("episode_*/metadata.yaml"))) == 2
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["rows"]) == {"uncontrolled", "pi", "controller3_main"}
     assert summary["rows"]["uncontrolled"]["episodes"] == 2
     # the same traffic for every case: the uncontrolled run is reproduced by the in-process plant
-    ep = analysis.load_episode(out / "bags" / "tunnel_fixed" / "episode_001")
+    ep = analysis.load_episode(out / "bags" / "tunnel_uncontrolled" / "episode_001")
     from kac_tools.inprocess import run_episode
     ref = run_episode("tunnel", "fixed", 120, seed=2)
     assert np.array_equal(ep["co_peak"], ref["co_peak"])

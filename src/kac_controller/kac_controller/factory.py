@@ -100,9 +100,31 @@ def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
         specs.append(ParamSpec(f"{prefix}.hidden", [64, 64], "hidden layer widths of the network(s)", 1, 1024))
         specs.append(ParamSpec(f"{prefix}.action_step", 1, "tunnel: fan counts 0, step, 2 step, ... "
                                "up to the number installed [fans]", 1, 32))
+    if kind in KERNEL_KINDS:
+        specs += wrapper_specs()
     if kind in BASELINES:
         specs += _baseline_specs(kind)
     return specs
+
+
+# Ranges of the decision_period.* wrapper parameters (kac_controller/decision_period.py,
+# docs/tuning.md); their defaults and descriptions come from decision_period.WRAPPER_PARAMS.
+_WRAPPER_RANGES = {"period": (1, 1000), "reward_gamma": (0.0, 1.0), "sigma_start": (0.0, 1000.0),
+                   "sigma_end": (0.0, 1000.0), "sigma_steps": (1, 10**9), "alpha_power": (0.0, 10.0),
+                   "explore_off_after": (-1, 10**12), "hysteresis": (-1.0, 1000.0)}
+
+
+def wrapper_specs() -> list[ParamSpec]:
+    """The decision-period / exploration-schedule / hysteresis parameters (beyond the paper;
+    kernel actor-critic only, all off by default)."""
+    from kac_controller.decision_period import AGGREGATES, WRAPPER_PARAMS
+    out = []
+    for name, (default, description) in WRAPPER_PARAMS.items():
+        key = name.split(".", 1)[1]
+        lo, hi = _WRAPPER_RANGES.get(key, (None, None))
+        out.append(ParamSpec(name, default, description, lo, hi,
+                             AGGREGATES if key == "aggregate" else None))
+    return out
 
 
 def _sub(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
@@ -162,8 +184,10 @@ def make_controller(kind: str, task: str, values: Mapping[str, Any] | None = Non
         from kac_controller.kernel_ac import KernelActorCritic
         critic = cfg.CriticConfig(method=KERNEL_KINDS[kind],
                                   **_coerce(cfg.CriticConfig, _sub(values, "critic")))
-        return KernelActorCritic(cfg.KernelACConfig(critic=critic, actor=actor, features=features,
-                                                    seed=seed))
+        from kac_controller.decision_period import wrap_from_values
+        inner = KernelActorCritic(cfg.KernelACConfig(critic=critic, actor=actor, features=features,
+                                                     seed=seed))
+        return wrap_from_values(inner, values, kind)
     from kac_controller.nac import RLSNaturalActorCritic
     critic_features = cfg.RBFConfig(state_dim=profile.state_dim,
                                     **_coerce(cfg.RBFConfig, _sub(values, "critic_features")))
