@@ -111,6 +111,9 @@ def test_runtime_learning_rate_and_exploration_change():
     phi = c.features(np.array([0.5, 0.5]))
     score = c.actor.score(phi, c.actor.mean(phi) + 1.0)
     assert score == pytest.approx(phi / 0.25)
+    # and the exploration noise actually drawn has the new std
+    samples = np.array([c.actor.sample(phi, c.rng) for _ in range(4000)]) - c.actor.mean(phi)
+    assert samples.std() == pytest.approx(0.5, rel=0.05)
     with pytest.raises(ValueError, match="sigma_a"):
         factory.check_runtime_value(c, "actor.sigma_a", 0.0)
 

@@ -44,6 +44,17 @@ class GaussianActor:
         self._low, self._high = float(config.low), float(config.high)
         self._score = np.empty(self.n_features)
 
+    def set_config(self, config: GaussianActorConfig) -> None:
+        """Swap the configuration (e.g. a runtime learning-rate or exploration change) and
+        refresh everything cached from it; theta is kept."""
+        validate(config)
+        self.config = config
+        self._inv_var = 1.0 / (config.sigma_a * config.sigma_a)
+        self._offset = float(config.offset)
+        self._sigma_a = float(config.sigma_a)
+        self._integer = bool(config.integer)
+        self._low, self._high = float(config.low), float(config.high)
+
     @property
     def n_params(self) -> int:
         return self.theta_.size

@@ -220,6 +220,8 @@ def check_runtime_value(controller, name: str, value) -> None:
 def apply_runtime_value(controller, name: str, value) -> None:
     """Change a learning rate or an exploration setting of a running controller."""
     holder, field_name = _runtime_target(controller, name)
-    holder.config = dataclasses.replace(holder.config, **{field_name: value})
-    if field_name == "sigma_a" and hasattr(holder, "_inv_var"):
-        holder._inv_var = 1.0 / (value * value)  # GaussianActor caches 1 / sigma_a^2
+    new = dataclasses.replace(holder.config, **{field_name: value})
+    if hasattr(holder, "set_config"):
+        holder.set_config(new)  # refreshes what the holder caches from its config
+    else:
+        holder.config = new
