@@ -4,10 +4,13 @@
     python scripts/experiment_tunnel.py                     # 10 episodes x 5000 steps, all cases
     python scripts/experiment_tunnel.py --episodes 2 --steps 600 --out /tmp/t   # a quick look
     python scripts/experiment_tunnel.py --analyze-only      # tables and figures from existing bags
+    python scripts/experiment_tunnel.py --ejf-study         # where CO settles vs Eq. 47's E_JF unit
 
 Cases (each one run of E episodes; episode e uses seed + e, so every case sees the same traffic):
 uncontrolled (15 fixed fans), threshold, PI, controller 1 (RLS natural actor-critic), controller 2
-(kernel actor-critic, alternative Eq. 29), controller 3 (main Eq. 27), and DQN (deep RL).
+(kernel actor-critic, alternative Eq. 29), controller 3 (main Eq. 27), and DQN (deep RL), at the
+paper's settings (config/tunnel.yaml), and controllers 2, 3 and DQN tuned beyond the paper
+(config/tunnel_tuned.yaml, docs/tuning.md) as the *_tuned cases.
 ``--backend ros`` (default) runs each case through real ROS 2 nodes with MCAP recording
 (scripts/run_experiment.py, up to --jobs cases at a time, each on its own ROS_DOMAIN_ID);
 ``--backend inprocess`` runs the same loop without ROS (no bags) for quick studies.
@@ -26,6 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
 
 from kac_tools import analysis, figures  # noqa: E402
 from kac_tools.orchestrate import ROOT, pick_domain_id  # noqa: E402
@@ -139,6 +144,31 @@ def run_inprocess(cases, args) -> dict:
     return out
 
 
+def _settling_job(job):
+    from kac_tools.inprocess import params_file_values, run_episode
+    unit, seed, steps = job
+    values = {**params_file_values(CONFIG / "tunnel.yaml"), "profile.energy_unit_kwh": unit}
+    ep = run_episode("tunnel", "kernel_ac_main", steps, seed, values=values)
+    return float(np.mean(ep["co_peak"][-500:]))
+
+
+def settling_study(args) -> dict:
+    """Where the learned peak CO settles under each reading of Eq. 47's E_JF unit (in-process,
+    controller 3 at the paper's settings, the same seeds): kWh/16 (fraction of full fan power,
+    our default) and kWh."""
+    readings = {"E_JF = kWh / 16 (default)": 16.0, "E_JF = kWh": 1.0}
+    jobs = [(unit, args.seed + e, args.steps) for unit in readings.values() for e in range(args.episodes)]
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        results = list(pool.map(_settling_job, jobs))
+    rows = {name: results[i * args.episodes:(i + 1) * args.episodes] for i, name in enumerate(readings)}
+    figures.fig_settling(rows, args.out / "fig_ejf_settling.png")
+    (args.out / "ejf_settling.json").write_text(json.dumps(rows, indent=2))
+    for name, vals in rows.items():
+        print(f"  {name:28s} mean peak CO over the last 500 steps: {np.mean(vals):.2f} ppm "
+              f"(episodes: {', '.join(f'{v:.2f}' for v in vals)})")
+    return rows
+
+
 def analyze(runs: dict, args) -> dict:
     rows = {name: analysis.aggregate(analysis.tunnel_metrics(ep) for ep in eps) for name, eps in runs.items()}
     table = analysis.markdown_table(rows)
@@ -196,10 +226,15 @@ def main(argv=None) -> int:
                    help="agent parameter override for every case")
     p.add_argument("--domain-id", type=int)
     p.add_argument("--analyze-only", action="store_true")
+    p.add_argument("--ejf-study", action="store_true",
+                   help="only the E_JF-unit study (in-process): where the learned CO settles")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     cases = {name: CASES[name] for name in args.cases}
     t0 = time.monotonic()
+    if args.ejf_study:
+        settling_study(args)
+        return 0
     if args.backend == "inprocess":
         runs = run_inprocess(cases, args)
     else:
