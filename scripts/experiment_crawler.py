@@ -81,6 +81,8 @@ PARAMS_FILE = ROOT / "src" / "kac_controller" / "config" / "crawler.yaml"
 # critic.rebuild_every = 0 (no periodic rebuild): checked to reproduce the pre-c691ccf core's
 # trajectory to 3e-13 in the TD error over 12,000 steps (rebuilds then were correct), so drift
 # is negligible at these lengths. The alternative's rebuild is unaffected and stays at default.
+# Fixed upstream in fc3ee45 (06:46); kept so that every main trial of docs/results_crawler.md
+# shares one configuration (override with --set critic.rebuild_every=5000).
 MAIN_FIX = {"critic.rebuild_every": 0}
 # method key -> (label, controller kind, method's own agent parameters, uses the window)
 METHODS = {
