@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import shlex
 import shutil
 import signal
 import subprocess
@@ -316,7 +317,9 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                     "seed": seed, "steps": spec.steps, "run": label,
                     "agent_params": json.dumps(spec.agent_params, sort_keys=True),
                     "plant_params": json.dumps(spec.plant_params, sort_keys=True)}
-            recorder.send("open " + " ".join([str(bag_dir)] + [f"{k}={v}" for k, v in meta.items()]))
+            # the recorder splits its command line with shlex: quote (JSON values hold spaces)
+            recorder.send("open " + " ".join([shlex.quote(str(bag_dir))] +
+                                             [shlex.quote(f"{k}={v}") for k, v in meta.items()]))
             recorder.expect("opened", 30)
             call(agent_reset, seed, "agent", retry=True)
             if episode == 0:
