@@ -75,16 +75,17 @@ def main() -> int:
     args = p.parse_args()
 
     from kac_tools import analysis
-    from kac_tools.inprocess import run_episode
-    from kac_tools.orchestrate import RunSpec, run
+    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.orchestrate import ROOT, RunSpec, run
 
     print("## Where a step's time goes (median of repeated calls, this machine)\n")
     print("| part | us per call |\n|---|---|")
     for name, us in breakdown(args.controller):
         print(f"| {name} | {us:.1f} |")
 
+    values = params_file_values(ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml")
     t0 = time.perf_counter()
-    ep = run_episode("tunnel", args.controller, args.steps, seed=1)
+    ep = run_episode("tunnel", args.controller, args.steps, seed=1, values=values)
     inproc = args.steps / (time.perf_counter() - t0)
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -94,14 +95,21 @@ def main() -> int:
         [bag] = run(spec, progress=False)
         total = time.perf_counter() - t0
         ros_ep = analysis.load_episode(bag, with_profiles=False)
-        # the episode's own rate: from the first to the last recorded state, wall time is not in
-        # the bag, so time the whole run and subtract nothing (start-up included) ...
         rate_all = args.steps / total
+        # start-up and shutdown alone: the same run with a 1-step episode
+        short = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=1, seed=1,
+                        out_dir=Path(tmp) / "bench_short")
+        t0 = time.perf_counter()
+        run(short, progress=False)
+        overhead = time.perf_counter() - t0
+        rate_steps = args.steps / max(1e-9, total - overhead)
     same = np.array_equal(ros_ep["co_peak"], ep["co_peak"])
     print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller})\n")
     print("| loop | steps/s |\n|---|---|")
     print(f"| in-process, no ROS | {inproc:,.0f} |")
-    print(f"| ROS 2: plant + agent + recorder processes over DDS, MCAP recording (start-up included) | {rate_all:,.0f} |")
+    print(f"| ROS 2: plant + agent + recorder processes over DDS, MCAP recording, stepping only | {rate_steps:,.0f} |")
+    print(f"| the same, start-up and shutdown of the three processes included | {rate_all:,.0f} |")
+    print(f"\nstart-up + shutdown of a run: {overhead:.1f} s")
     print(f"\nROS run and in-process run identical peak CO at every step: {same}")
     return 0
 

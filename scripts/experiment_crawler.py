@@ -73,7 +73,8 @@ GAIT_THRESHOLD = 0.5     # a trial "found a gait" above this fraction of the opt
 BLOCK = 100              # learning curves are stored as means over blocks of this many steps
 PARAMS_FILE = ROOT / "src" / "kac_controller" / "config" / "crawler.yaml"
 
-# Work-around for a bug in kac_controller/critic.py (commit c691ccf, lazy beta^2 ageing): in
+# Historical (the bug below is fixed in critic.py and tested; kept so the published runs
+# reproduce bit for bit). Work-around for a bug in kac_controller/critic.py (c691ccf): in
 # _push_kernel_ls the solve after a periodic rebuild() uses the stale local scale `sc`, while
 # rebuild() has reset G to its true scale (_gscale = 1). With beta = 0.999 the critic's solution
 # is then ~1/sc (~2e4) times too large for one step every `rebuild_every` slides; the huge TD
