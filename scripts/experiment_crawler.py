@@ -509,44 +509,9 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
 
 
 def fig_window(results: dict, path: Path, optimum: float, random_speed: float) -> Path:
-    """figures.fig_crawler_window; if it refuses the data, the same plot with its error bars
-    clipped at the mean. (fig_crawler_window draws mean +- IQR as yerr = [mean - Q1, Q3 - mean],
-    which is negative, and refused by matplotlib, when a skewed setting's mean lies outside its
-    interquartile range, e.g. most trials near 0 and a few high.)"""
+    """Fig. 1 (figures.fig_crawler_window)."""
     from kac_tools import figures
-    try:
-        return figures.fig_crawler_window(results, path, optimum, random_speed)
-    except ValueError as exc:
-        if "yerr" not in str(exc):
-            raise
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    scale = 1000.0
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for i, (method, by_n) in enumerate(results.items()):
-        ns = sorted(by_n)
-        vals = [np.asarray(by_n[n]) * scale for n in ns]
-        mean = np.array([v.mean() for v in vals])
-        lo = np.array([np.percentile(v, 25) for v in vals])
-        hi = np.array([np.percentile(v, 75) for v in vals])
-        off = (i - 0.5) * 0.6
-        ax.errorbar(np.array(ns) + off, mean, yerr=[np.maximum(0, mean - lo), np.maximum(0, hi - mean)],
-                    marker="o", capsize=3, label=f"{method} (mean, IQR over trials)")
-        for n, v in zip(ns, vals):
-            ax.scatter(np.full(len(v), n + off), v, s=6, alpha=0.3)
-    ax.axhline(optimum * scale, color="k", ls="--", lw=1, label="exact optimum of the model")
-    ax.axhline(random_speed * scale, color="gray", ls=":", lw=1, label="uniformly random policy")
-    ax.set_xlabel("window size N")
-    ax.set_ylabel("average speed [mm/step]")
-    ax.set_title("Crawler: average speed vs window size (paper Fig. 1)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return figures.fig_crawler_window(results, path, optimum, random_speed)
 
 
 def fig_learning_curves(recs: dict, path: Path, optimum: float, smooth: int = 10) -> Path:
