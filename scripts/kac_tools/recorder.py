@@ -191,8 +191,11 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     threading.Thread(target=_control_loop, args=(rec, stop), daemon=True).start()
     print("ready", flush=True)
-    from rclpy.executors import SingleThreadedExecutor
-    executor = SingleThreadedExecutor()
+    try:  # the recorder serves no services, so EventsExecutor's service issue (NOTES.md) is moot
+        from rclpy.experimental import EventsExecutor as Executor
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor as Executor
+    executor = Executor()
     executor.add_node(rec)
     last = time.monotonic()
     try:
