@@ -300,21 +300,6 @@ def run_inprocess(args, jobs, optimum: float) -> None:
     bar.finish()
 
 
-def _recorded_steps(run_dir: Path, steps: int) -> int:
-    log = run_dir / "logs" / "recorder.log"
-    if not log.exists():
-        return 0
-    done, current = 0, 0
-    for line in log.read_text(errors="replace").splitlines():
-        if line.startswith("closed"):
-            done, current = done + 1, 0
-        elif line.startswith("progress"):
-            for item in line.split()[1:]:
-                if item.startswith("/crawler/state="):
-                    current = max(0, int(item.split("=")[1]) - 1)
-    return done * steps + min(current, steps)
-
-
 def _ros_job(job):
     """One setting through real ROS 2 nodes (runs in its own process: orchestrate.run installs
     signal handlers, which needs a main thread)."""
@@ -346,7 +331,7 @@ def _ros_job(job):
 
 def run_ros(args, jobs, optimum: float) -> None:
     from kac_tools import analysis
-    from kac_tools.orchestrate import pick_domain_id
+    from kac_tools.orchestrate import pick_domain_id, recorded_steps
     base_domain = args.domain_id if args.domain_id is not None else pick_domain_id()
     groups: dict = {}
     for m, n, s, v, p in jobs:
@@ -382,7 +367,7 @@ def run_ros(args, jobs, optimum: float) -> None:
                                        seconds / len(bags))
                     rec["bag"] = str(Path(bag).resolve())
                     save_trial(trial_path(args.out, "ros", m, n, seed), rec)
-            done = sum(_recorded_steps(futures[f][3], args.steps) for f in futures)
+            done = sum(recorded_steps(futures[f][3], args.steps, "/crawler/state") for f in futures)
             bar.show(done, "steps")
     bar.finish()
     if failures:

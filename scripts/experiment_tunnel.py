@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from kac_tools import analysis, figures  # noqa: E402
-from kac_tools.orchestrate import ROOT, pick_domain_id  # noqa: E402
+from kac_tools.orchestrate import ROOT, pick_domain_id, recorded_steps  # noqa: E402
 
 CASES = {  # case name -> controller kind
     "uncontrolled": "fixed",
@@ -66,22 +66,6 @@ PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
 }
 
 
-def _recorded_steps(run_dir: Path, steps: int) -> int:
-    """Steps done so far in a running case, from its recorder's log (closed bags + progress)."""
-    log = run_dir / "logs" / "recorder.log"
-    if not log.exists():
-        return 0
-    done, current = 0, 0
-    for line in log.read_text(errors="replace").splitlines():
-        if line.startswith("closed"):
-            done, current = done + 1, 0
-        elif line.startswith("progress"):
-            for item in line.split()[1:]:
-                if item.startswith("/tunnel/state="):
-                    current = int(item.split("=")[1])
-    return done * steps + min(current, steps)
-
-
 def run_ros(cases, args) -> None:
     base_domain = args.domain_id if args.domain_id is not None else pick_domain_id()
     pending = list(cases.items())
@@ -111,7 +95,7 @@ def run_ros(cases, args) -> None:
                     failures.append(name)
                     print(f"\n{name} failed (exit {proc.returncode}); see {args.out / f'run_{name}.log'}",
                           file=sys.stderr)
-        done = sum(_recorded_steps(run_dir(args, name), args.steps) for name in cases)
+        done = sum(recorded_steps(run_dir(args, name), args.steps, "/tunnel/state") for name in cases)
         rate = done / max(1e-9, time.monotonic() - t0)
         sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, "
                          f"running: {', '.join(running) or '-'}".ljust(110))

@@ -183,6 +183,21 @@ class Progress:
             self.stream.write("\n")
 
 
+def recorded_steps(run_dir: Path, steps: int, state_topic: str) -> int:
+    """Control steps done so far by a (possibly still running) run, read from its recorder's
+    log: closed bags count ``steps`` each, the open one its recorded states minus step 0."""
+    log = Path(run_dir) / "logs" / "recorder.log"
+    if not log.exists():
+        return 0
+    done, current = 0, 0
+    for line in log.read_text(errors="replace").splitlines():
+        if line.startswith("closed"):
+            done, current = done + 1, 0
+        elif line.startswith("progress"):
+            current = max(0, _counts(line).get(state_topic, 0) - 1)
+    return done * steps + min(current, steps)
+
+
 def _counts(line: str) -> dict[str, int]:
     out = {}
     for item in line.split()[1:]:

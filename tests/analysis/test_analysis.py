@@ -126,3 +126,13 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
     for name in ("table1.md", "table1.csv", "fig3_peak_co_main.png", "fig2_fig4_co_profile.png",
                  "fig5_block_std.png"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_recorded_steps_reads_progress_from_the_recorder_log(tmp_path):
+    from kac_tools.orchestrate import recorded_steps
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "recorder.log").write_text(
+        "ready\nopened a\nprogress /tunnel/state=301 /clock=301\nclosed 1200 dropped=0\n"
+        "opened b\nprogress /tunnel/state=41 /agent/status=40\n")
+    assert recorded_steps(tmp_path, 300, "/tunnel/state") == 300 + 40
+    assert recorded_steps(tmp_path / "missing", 300, "/tunnel/state") == 0
