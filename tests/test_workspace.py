@@ -2,6 +2,7 @@
 intact, and `ros2 run` finds executables and reports missing ones like ros2cli does."""
 import math
 import subprocess
+import time
 
 import pytest
 
@@ -77,9 +78,20 @@ def test_every_message_type_crosses_dds_intact(echo_peer):
     wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
              and all(node.count_publishers(f"/out/{n}") > 0 for n in pubs),
              timeout=30, spin=spin, what="echo peer discovery")
-    for msg in sent:
-        pubs[type(msg).__name__].publish(msg)
-    wait_for(lambda: len(received) == len(sent), timeout=20, spin=spin, what="echoed messages")
+    # A match seen on our side can precede the peer's side by a moment, and a sample sent in
+    # between is dropped (volatile): resend what has not come back yet, every half second.
+    last_sent = [-1.0]
+
+    def all_echoed() -> bool:
+        if len(received) == len(sent):
+            return True
+        if time.monotonic() - last_sent[0] > 0.5:
+            for msg in sent:
+                if type(msg).__name__ not in received:
+                    pubs[type(msg).__name__].publish(msg)
+            last_sent[0] = time.monotonic()
+        return False
+    wait_for(all_echoed, timeout=20, spin=spin, what="echoed messages")
     for msg in sent:
         assert _plain(received[type(msg).__name__]) == _plain(msg), type(msg).__name__
 
