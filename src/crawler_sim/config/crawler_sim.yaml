@@ -19,6 +19,8 @@ crawler_sim:
     republish_period: 1.0
     # publish /clock (rosgraph_msgs/Clock), one step_duration per step
     publish_clock: true
+    # rclpy executor: events (EventsExecutor, faster) or single_threaded (SingleThreadedExecutor)
+    executor: "events"
     # kac_msgs/CrawlerState output topic
     state_topic: "/crawler/state"
     # kac_msgs/MotorCommand input topic

@@ -49,7 +49,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -72,7 +72,10 @@ class ConfigError(ValueError):
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """ParameterDescriptor with description, read_only and (numbers) the closed range."""
-    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    text = spec.description
+    if spec.choices:
+        text += f" (one of {', '.join(spec.choices)})"
+    d = ParameterDescriptor(description=text, read_only=spec.read_only)
     if isinstance(spec.default, bool) or spec.min is None:
         return d
     if isinstance(spec.default, int):
@@ -94,12 +97,14 @@ class CrawlerSimNode(Node):
             raise ConfigError(f"invalid plant parameters: {exc}") from exc
         self.lockstep = bool(self.values["lockstep"])
         self.frame_id = str(self.values["frame_id"])
+        self.executor_kind = str(self.values["executor"])
         self.plant = CrawlerPlant(config, seed=int(self.values["seed"]))
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Deep publisher history: a reliable keep-last writer overwrites samples a slow reader
         # (a recorder on a loaded machine) has not acknowledged yet; 1000 steps of slack.
         pub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self._state_msg, self._clock_msg = CrawlerState(), ClockMsg()
         self.state_pub = self.create_publisher(CrawlerState, self.values["state_topic"], pub_qos)
         self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)
                           if self.values["publish_clock"] else None)
@@ -201,14 +206,16 @@ class CrawlerSimNode(Node):
         return m > 0 and self.plant.step_count >= m
 
     def _publish(self, result: CrawlerStepResult) -> None:
-        msg = fill_state(CrawlerState(), result, episode=self.episode, stamp_ns=self.sim_ns,
+        # refilled, not rebuilt (fill_state sets every field; publish() serializes at once)
+        msg = fill_state(self._state_msg, result, episode=self.episode, stamp_ns=self.sim_ns,
                          frame_id=self.frame_id, fail_safe=self.fail_safe,
                          commands_rejected=self.commands_rejected)
-        if self.clock_pub is not None:
-            clock = ClockMsg()
-            stamp_from_ns(clock.clock, self.sim_ns)
-            self.clock_pub.publish(clock)
+        # the state first: the agent acts on it at once, and the /clock message (same sim
+        # time) arrives while the agent computes instead of ahead of the state
         self.state_pub.publish(msg)
+        if self.clock_pub is not None:
+            stamp_from_ns(self._clock_msg.clock, self.sim_ns)
+            self.clock_pub.publish(self._clock_msg)
         self.last_publish_ns = self._now()
 
     def _advance(self, directions: Optional[Tuple[int, int]], fail_safe: bool) -> None:
@@ -298,6 +305,32 @@ class CrawlerSimNode(Node):
         return response
 
 
+
+def spin_until_shutdown(node, executor_kind: str) -> None:
+    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
+
+    "events" is rclpy's EventsExecutor (about twice the lockstep rate of the default executor),
+    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
+    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
+    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
+    """
+    executor = None
+    if executor_kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:
+            executor = None
+    if executor is None:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    finally:
+        executor.shutdown()  # before the node is destroyed (rclpy #1644)
+
+
 def main(args=None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(args=args)
@@ -309,7 +342,7 @@ def main(args=None) -> int:
         return 1
     code = 0
     try:
-        rclpy.spin(node)
+        spin_until_shutdown(node, node.executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1

@@ -26,6 +26,7 @@ class ParamSpec:
     min: Optional[float] = None
     max: Optional[float] = None
     read_only: bool = True
+    choices: Optional[Tuple[str, ...]] = None
 
 
 NODE_PARAMS: Tuple[ParamSpec, ...] = (
@@ -47,6 +48,8 @@ NODE_PARAMS: Tuple[ParamSpec, ...] = (
               0.01, 60.0),
     ParamSpec("publish_clock", True, "publish /clock (rosgraph_msgs/Clock), one step_duration "
               "per step"),
+    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
+              "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded")),
     ParamSpec("state_topic", "/crawler/state", "kac_msgs/CrawlerState output topic"),
     ParamSpec("command_topic", "/crawler/motor_command", "kac_msgs/MotorCommand input topic"),
     ParamSpec("frame_id", "world", "header.frame_id of the published states"),
@@ -83,6 +86,9 @@ def check_value(spec: ParamSpec, value: Any) -> None:
         if not (spec.min <= value <= spec.max):              # also catches NaN
             raise ValueError(f"parameter '{spec.name}' = {value!r} is out of range "
                              f"[{spec.min}, {spec.max}]")
+    if spec.choices is not None and value not in spec.choices:
+        raise ValueError(f"parameter '{spec.name}' = {value!r} is not one of "
+                         f"{list(spec.choices)}")
 
 
 def plant_config_from_values(values: Dict[str, Any]) -> CrawlerConfig:

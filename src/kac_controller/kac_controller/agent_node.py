@@ -36,7 +36,7 @@ import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -98,6 +98,9 @@ class AgentNode(Node):
         restore = self._declare("restore_state", False, "load state_file at start if it exists")
         self.save_on_shutdown = self._declare("save_on_shutdown", True,
                                               "save the learner to state_file on shutdown")
+        self.executor_kind = self._declare(
+            "executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
+            "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded"))
         self.learning = self._declare("learning", True, "learn online (false: act only)",
                                       read_only=False)
 
@@ -117,6 +120,7 @@ class AgentNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.command_type = command_type
+        self._command_msg, self._status_msg = command_type(), LearnerStatus()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # deep publisher history: a slow recorder must not lose commands or statuses (a reliable
         # keep-last writer overwrites what a reader has not acknowledged yet)
@@ -255,7 +259,7 @@ class AgentNode(Node):
         self._publish_status(msg, obs, reward if successor else math.nan, info, action, elapsed)
 
     def _publish_command(self, state_msg, action: Action) -> None:
-        cmd = self.command_type()
+        cmd = self._command_msg   # refilled, not rebuilt: every field is set below
         cmd.header.stamp = state_msg.header.stamp
         cmd.step = state_msg.step
         if self.task == "tunnel":
@@ -266,8 +270,34 @@ class AgentNode(Node):
 
     def _publish_status(self, state_msg, obs, reward, info, action: Action, elapsed: float) -> None:
         self.status_pub.publish(fill_status(
-            LearnerStatus(), state_msg, self.kind, obs, reward, info, action, elapsed,
+            self._status_msg, state_msg, self.kind, obs, reward, info, action, elapsed,
             states_rejected=self.states_rejected, solve_failures=self.solve_failures))
+
+
+
+def spin_until_shutdown(node, executor_kind: str) -> None:
+    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
+
+    "events" is rclpy's EventsExecutor (about twice the lockstep rate of the default executor),
+    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
+    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
+    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
+    """
+    executor = None
+    if executor_kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:
+            executor = None
+    if executor is None:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    finally:
+        executor.shutdown()  # before the node is destroyed (rclpy #1644)
 
 
 def main(args=None) -> int:
@@ -281,7 +311,7 @@ def main(args=None) -> int:
         return 1
     code = 0
     try:
-        rclpy.spin(node)
+        spin_until_shutdown(node, node.executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - log what killed the node, then save and exit 1

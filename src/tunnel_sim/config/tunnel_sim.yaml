@@ -14,6 +14,8 @@ tunnel_sim:
     max_steps: 0
     republish_period: 1.0
     publish_clock: true
+    # rclpy executor: events (EventsExecutor, faster) or single_threaded (SingleThreadedExecutor)
+    executor: "events"
     state_topic: "/tunnel/state"
     command_topic: "/tunnel/jet_fan_command"
     frame_id: "tunnel"

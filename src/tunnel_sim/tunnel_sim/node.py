@@ -53,7 +53,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -105,6 +105,7 @@ class TunnelSimNode(Node):
         self.config = config
         self.lockstep = bool(self.values["lockstep"])
         self.frame_id = str(self.values["frame_id"])
+        self.executor_kind = str(self.values["executor"])
         self.step_ns = int(round(float(self.values["sim_seconds_per_step"]) * _NS))
         self.plant = TunnelPlant(config, seed=int(self.values["seed"]))   # may raise (CSV)
         self.last_result = self.plant.reset(int(self.values["seed"]))
@@ -117,6 +118,7 @@ class TunnelSimNode(Node):
         pub_qos = QoSProfile(depth=PUBLISH_DEPTH, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+        self._state_msg, self._clock_msg = TunnelState(), ClockMsg()
         self.state_pub = self.create_publisher(TunnelState, self.values["state_topic"], pub_qos)
         self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)
                           if self.values["publish_clock"] else None)
@@ -215,14 +217,17 @@ class TunnelSimNode(Node):
         return m > 0 and self.plant.step_index >= m
 
     def _publish(self, result: TunnelStepResult) -> None:
-        msg = fill_state(TunnelState(), result, episode=self.episode, stamp_ns=self.sim_ns,
+        # one message object of each type, refilled (fill_state sets every field): publish()
+        # serializes at once, and building a fresh TunnelState costs more than filling it
+        msg = fill_state(self._state_msg, result, episode=self.episode, stamp_ns=self.sim_ns,
                          frame_id=self.frame_id, fail_safe=self.fail_safe,
                          commands_rejected=self.commands_rejected)
-        if self.clock_pub is not None:
-            clock = ClockMsg()
-            stamp_from_ns(clock.clock, self.sim_ns)
-            self.clock_pub.publish(clock)
+        # the state first: the agent acts on it at once, and the /clock message (same sim
+        # time) arrives while the agent computes instead of ahead of the state
         self.state_pub.publish(msg)
+        if self.clock_pub is not None:
+            stamp_from_ns(self._clock_msg.clock, self.sim_ns)
+            self.clock_pub.publish(self._clock_msg)
         self.last_publish_ns = self._now()
 
     def _advance(self, fan_count: Optional[int], fail_safe: bool) -> None:
@@ -308,6 +313,32 @@ class TunnelSimNode(Node):
         return response
 
 
+
+def spin_until_shutdown(node, executor_kind: str) -> None:
+    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
+
+    "events" is rclpy's EventsExecutor (about twice the lockstep rate of the default executor),
+    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
+    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
+    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
+    """
+    executor = None
+    if executor_kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:
+            executor = None
+    if executor is None:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    finally:
+        executor.shutdown()  # before the node is destroyed (rclpy #1644)
+
+
 def main(args=None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(args=args)
@@ -319,7 +350,7 @@ def main(args=None) -> int:
         return 1
     code = 0
     try:
-        rclpy.spin(node)
+        spin_until_shutdown(node, node.executor_kind)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1

@@ -49,6 +49,8 @@ NODE_PARAMS: Tuple[ParamSpec, ...] = (
               0.01, 60.0, read_only=False),
     ParamSpec("publish_clock", True, "publish /clock (rosgraph_msgs/Clock), "
               "sim_seconds_per_step per step"),
+    ParamSpec("executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
+              "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded")),
     ParamSpec("state_topic", "/tunnel/state", "kac_msgs/TunnelState output topic"),
     ParamSpec("command_topic", "/tunnel/jet_fan_command", "kac_msgs/JetFanCommand input topic"),
     ParamSpec("frame_id", "tunnel", "header.frame_id of the published states"),
