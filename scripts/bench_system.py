@@ -72,6 +72,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--controller", default="kernel_ac_main")
+    p.add_argument("--executor", default="events", choices=("events", "single_threaded"),
+                   help="rclpy executor of the plant and agent nodes (their `executor` parameter)")
     args = p.parse_args()
 
     from kac_tools import analysis
@@ -89,22 +91,20 @@ def main() -> int:
     inproc = args.steps / (time.perf_counter() - t0)
 
     with tempfile.TemporaryDirectory() as tmp:
+        executor = {"executor": args.executor}
         spec = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=args.steps, seed=1,
-                       out_dir=Path(tmp) / "bench")
+                       out_dir=Path(tmp) / "bench", agent_params=executor, plant_params=executor)
+        stepping = []
         t0 = time.perf_counter()
-        [bag] = run(spec, progress=False)
+        [bag] = run(spec, progress=False, step_seconds=stepping)
         total = time.perf_counter() - t0
         ros_ep = analysis.load_episode(bag, with_profiles=False)
         rate_all = args.steps / total
-        # start-up and shutdown alone: the same run with a 1-step episode
-        short = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=1, seed=1,
-                        out_dir=Path(tmp) / "bench_short")
-        t0 = time.perf_counter()
-        run(short, progress=False)
-        overhead = time.perf_counter() - t0
-        rate_steps = args.steps / max(1e-9, total - overhead)
+        rate_steps = args.steps / stepping[0]   # plant reset -> last step recorded
+        overhead = total - stepping[0]
     same = np.array_equal(ros_ep["co_peak"], ep["co_peak"])
-    print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller})\n")
+    print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller}, "
+          f"{args.executor} executor)\n")
     print("| loop | steps/s |\n|---|---|")
     print(f"| in-process, no ROS | {inproc:,.0f} |")
     print(f"| ROS 2: plant + agent + recorder processes over DDS, MCAP recording, stepping only | {rate_steps:,.0f} |")

@@ -206,11 +206,13 @@ def _counts(line: str) -> dict[str, int]:
     return out
 
 
-def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
+def run(spec: RunSpec, progress: bool = True, on_started=None,
+        step_seconds: list | None = None) -> list[Path]:
     """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed.
 
     ``on_started(pids)`` is called with {"recorder": pid, "plant": pid, "agent": pid} once all
-    processes run (tests use it to kill a node on purpose)."""
+    processes run (tests use it to kill a node on purpose). ``step_seconds``, if given, gets
+    each episode's stepping time [s]: from the plant's reset to the last step recorded."""
     if spec.task not in PLANTS:
         raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
     plant = PLANTS[spec.task]
@@ -340,6 +342,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
             if episode == 0:
                 time.sleep(0.3)  # matched on one side may precede the other side by a moment
             call(plant_reset, seed, "plant")
+            stepping_since = time.perf_counter()
             want = spec.steps + 1
             last_progress, last_states = time.monotonic(), -1
             while True:
@@ -359,6 +362,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None) -> list[Path]:
                     if bar:
                         bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
                     if statuses >= want and states >= want:
+                        if step_seconds is not None:
+                            step_seconds.append(time.perf_counter() - stepping_since)
                         time.sleep(0.2)  # the last messages of other topics may be in flight
                         break
                 if time.monotonic() - last_progress > spec.step_timeout_s:
