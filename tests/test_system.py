@@ -69,16 +69,20 @@ def test_tunnel_episode_recorded_once_per_step_and_matches_plant(tmp_path):
     assert np.array_equal(peaks, [s.co_peak for s in states])
 
 
-def test_crawler_episode_through_dds(tmp_path):
-    # agent parameters given on the command line reach the agent and the bag's metadata
-    [bag] = _run(tmp_path, "crawler", steps=STEPS, agent_params={"critic.window": 20, "actor.alpha": 0.01})
+@pytest.mark.parametrize("executor", ["events", "single_threaded"])
+def test_crawler_episode_through_dds(tmp_path, executor):
+    # agent parameters given on the command line reach the agent and the bag's metadata; either
+    # executor serves the reset services and the lockstep loop
+    params = {"critic.window": 20, "actor.alpha": 0.01, "executor": executor}
+    [bag] = _run(tmp_path, "crawler", steps=STEPS, agent_params=params,
+                 plant_params={"executor": executor})
     states = _decoded(bag, "/crawler/state")
     commands = {c.step: list(c.direction) for c in _decoded(bag, "/crawler/motor_command")}
     assert [s.step for s in states] == list(range(STEPS + 1))
     import json
     from kac_tools.bag import read_metadata
     custom = read_metadata(bag)["rosbag2_bagfile_information"]["custom_data"]
-    assert json.loads(custom["agent_params"]) == {"critic.window": 20, "actor.alpha": 0.01}
+    assert json.loads(custom["agent_params"]) == params
     assert all(s.window_size == 20 for s in _decoded(bag, "/agent/status")[1:])
     from crawler_sim.plant import CrawlerPlant
     plant = CrawlerPlant(seed=3)

@@ -111,6 +111,7 @@ def test_lockstep_episode_with_scripted_commander(tmp_path):
     ("max_steps:=-3", "max_steps"),
     ("lockstep:=3", "lockstep"),
     ("initial_hand_angle:=0.05", "initial_hand_angle"),
+    ("executor:=multi_threaded", "executor"),
 ])
 def test_bad_parameter_exits_1_naming_it(param, expect):
     result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,

@@ -48,7 +48,8 @@ def run_commander(domain, out, *args, timeout=90):
     return json.loads(Path(out).read_text())
 
 
-def test_lockstep_episode_with_scripted_commander(tmp_path):
+@pytest.mark.parametrize("executor", ["events", "single_threaded"])
+def test_lockstep_episode_with_scripted_commander(tmp_path, executor):
     """States equal the in-process plant step for step (realistic traffic, same seed), nothing
     beyond max_steps, 4 invalid commands counted, /clock 1 s per step while plant_time advances
     60 s, reset starts episode 1 from the new seed."""
@@ -56,7 +57,7 @@ def test_lockstep_episode_with_scripted_commander(tmp_path):
     steps = 20
     domain = new_domain_id()
     sim = spawn(sim_cmd(f"max_steps:={steps}", "seed:=5", "traffic_mode:=realistic",
-                        "command_timeout:=0.0"), domain)
+                        "command_timeout:=0.0", f"executor:={executor}"), domain)
     try:
         data = run_commander(domain, tmp_path / "s.json", "--fans", ",".join(map(str, fans)),
                              "--steps", str(steps), "--invalid-at", "3", "--reset-seed", "11")
@@ -123,6 +124,7 @@ def test_fail_safe_on_silent_commander(tmp_path):
     ("traffic_mode:=fast", "traffic_mode"),
     ("max_steps:=-3", "max_steps"),
     ("lockstep:=3", "lockstep"),
+    ("executor:=multi_threaded", "executor"),
 ])
 def test_bad_parameter_exits_1_naming_it(param, expect):
     result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,
