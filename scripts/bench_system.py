@@ -3,7 +3,7 @@
 processes over DDS, with MCAP recording) and in one process without ROS, plus where a step's
 time goes. Run after `. scripts/env.sh`:
 
-    python scripts/bench_system.py [--steps 3000] [--controller kernel_ac_main]
+    python scripts/bench_system.py [--steps 5000] [--repeats 3] [--executor events single_threaded]
 """
 from __future__ import annotations
 
@@ -68,12 +68,21 @@ def breakdown(controller_kind: str) -> list[tuple[str, float]]:
     ]
 
 
+def _spread(values) -> str:
+    """median [min-max] of rates."""
+    v = sorted(values)
+    return f"{np.median(v):,.0f} [{v[0]:,.0f}-{v[-1]:,.0f}]" if len(v) > 1 else f"{v[0]:,.0f}"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--controller", default="kernel_ac_main")
-    p.add_argument("--executor", default="events", choices=("events", "single_threaded"),
-                   help="rclpy executor of the plant and agent nodes (their `executor` parameter)")
+    p.add_argument("--executor", nargs="+", default=["events", "single_threaded"],
+                   choices=("events", "single_threaded"),
+                   help="rclpy executor(s) of the plant and agent nodes (their `executor` parameter)")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="runs per executor, interleaved (this VM's speed drifts by 10-30 %%)")
     args = p.parse_args()
 
     from kac_tools import analysis
@@ -86,31 +95,39 @@ def main() -> int:
         print(f"| {name} | {us:.1f} |")
 
     values = params_file_values(ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml")
-    t0 = time.perf_counter()
-    ep = run_episode("tunnel", args.controller, args.steps, seed=1, values=values)
-    inproc = args.steps / (time.perf_counter() - t0)
-
+    inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
+    same = True
     with tempfile.TemporaryDirectory() as tmp:
-        executor = {"executor": args.executor}
-        spec = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=args.steps, seed=1,
-                       out_dir=Path(tmp) / "bench", agent_params=executor, plant_params=executor)
-        stepping = []
-        t0 = time.perf_counter()
-        [bag] = run(spec, progress=False, step_seconds=stepping)
-        total = time.perf_counter() - t0
-        ros_ep = analysis.load_episode(bag, with_profiles=False)
-        rate_all = args.steps / total
-        rate_steps = args.steps / stepping[0]   # plant reset -> last step recorded
-        overhead = total - stepping[0]
-    same = np.array_equal(ros_ep["co_peak"], ep["co_peak"])
-    print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller}, "
-          f"{args.executor} executor)\n")
+        for rep in range(args.repeats):
+            t0 = time.perf_counter()
+            ep = run_episode("tunnel", args.controller, args.steps, seed=1, values=values)
+            inproc.append(args.steps / (time.perf_counter() - t0))
+            for executor in args.executor:
+                spec = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=args.steps,
+                               seed=1, out_dir=Path(tmp) / f"{executor}_{rep}",
+                               agent_params={"executor": executor}, plant_params={"executor": executor})
+                seconds = []
+                t0 = time.perf_counter()
+                [bag] = run(spec, progress=False, step_seconds=seconds)
+                total = time.perf_counter() - t0
+                stepping[executor].append(args.steps / seconds[0])  # plant reset -> last step recorded
+                whole[executor].append(args.steps / total)
+                overhead.append(total - seconds[0])
+                ros_ep = analysis.load_episode(bag, with_profiles=False)
+                same = same and np.array_equal(ros_ep["co_peak"], ep["co_peak"])
+                print(f"run {rep + 1}/{args.repeats} {executor}: {stepping[executor][-1]:,.0f} steps/s",
+                      file=sys.stderr, flush=True)
+    print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller}; "
+          f"median [min-max] of {args.repeats} runs)\n")
     print("| loop | steps/s |\n|---|---|")
-    print(f"| in-process, no ROS | {inproc:,.0f} |")
-    print(f"| ROS 2: plant + agent + recorder processes over DDS, MCAP recording, stepping only | {rate_steps:,.0f} |")
-    print(f"| the same, start-up and shutdown of the three processes included | {rate_all:,.0f} |")
-    print(f"\nstart-up + shutdown of a run: {overhead:.1f} s")
-    print(f"\nROS run and in-process run identical peak CO at every step: {same}")
+    print(f"| in-process, no ROS | {_spread(inproc)} |")
+    for executor in args.executor:
+        print(f"| ROS 2, {executor} executor: plant + agent + recorder processes over DDS, MCAP "
+              f"recording, stepping only | {_spread(stepping[executor])} |")
+        print(f"| the same, start-up and shutdown of the three processes included | "
+              f"{_spread(whole[executor])} |")
+    print(f"\nstart-up + shutdown of a run: {np.median(overhead):.1f} s (median)")
+    print(f"\nROS runs and in-process run identical peak CO at every step: {same}")
     return 0
 
 

@@ -51,7 +51,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.msg import CrawlerState, MotorCommand
@@ -101,9 +101,11 @@ class CrawlerSimNode(Node):
         self.plant = CrawlerPlant(config, seed=int(self.values["seed"]))
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # Deep publisher history: a reliable keep-last writer overwrites samples a slow reader
-        # (a recorder on a loaded machine) has not acknowledged yet; 1000 steps of slack.
-        pub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # Keep-all publisher history: a sample stays until every reliable reader (the recorder)
+        # has acknowledged it. With keep-last 1000, a recorder starved of CPU by two parallel
+        # runs lost about 200 samples of a topic in 1 of 60 episodes (NOTES.md).
+        pub_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                             reliability=ReliabilityPolicy.RELIABLE)
         self._state_msg, self._clock_msg = CrawlerState(), ClockMsg()
         self.state_pub = self.create_publisher(CrawlerState, self.values["state_topic"], pub_qos)
         self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)

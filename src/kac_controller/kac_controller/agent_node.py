@@ -39,7 +39,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
 from kac_msgs.srv import ResetEpisode, SaveState
@@ -122,9 +122,11 @@ class AgentNode(Node):
         self.command_type = command_type
         self._command_msg, self._status_msg = command_type(), LearnerStatus()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        # deep publisher history: a slow recorder must not lose commands or statuses (a reliable
-        # keep-last writer overwrites what a reader has not acknowledged yet)
-        pub_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # Keep-all publisher history: a sample stays until every reliable reader (the recorder)
+        # has acknowledged it. With keep-last 1000, a recorder starved of CPU by two parallel
+        # runs lost about 200 samples of a topic in 1 of 60 episodes (NOTES.md).
+        pub_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                             reliability=ReliabilityPolicy.RELIABLE)
         self.command_pub = self.create_publisher(command_type, command_topic, pub_qos)
         self.status_pub = self.create_publisher(LearnerStatus, status_topic, pub_qos)
         self.state_sub = self.create_subscription(state_type, state_topic, self._on_state, qos)

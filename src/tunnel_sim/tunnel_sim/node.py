@@ -67,7 +67,6 @@ from .plant import TunnelPlant, TunnelStepResult
 from .ros_conversions import fill_state, stamp_from_ns
 
 _NS = 1_000_000_000
-PUBLISH_DEPTH = 1000                 # publisher history [messages], see __init__
 _WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
 
 
@@ -113,9 +112,10 @@ class TunnelSimNode(Node):
         qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-        # Deep publisher history: a reliable keep-last writer overwrites samples a slow reader
-        # (a recorder on a loaded machine) has not acknowledged yet; 1000 steps of slack.
-        pub_qos = QoSProfile(depth=PUBLISH_DEPTH, history=HistoryPolicy.KEEP_LAST,
+        # Keep-all publisher history: a sample stays until every reliable reader (the recorder)
+        # has acknowledged it. With keep-last 1000, a recorder starved of CPU by two parallel
+        # runs lost about 200 samples of a topic in 1 of 60 episodes (NOTES.md).
+        pub_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
         self._state_msg, self._clock_msg = TunnelState(), ClockMsg()
