@@ -1,20 +1,36 @@
 """The nodes refill one message object per topic instead of building a new one every step.
 That is only correct if the fill functions set every field: a field left over from the last
-step would go out on the wire. Truth: a refilled message serializes to exactly the bytes of a
-freshly built one (bytes, so NaN fields compare too)."""
+step would go out on the wire. Truth: a refilled message equals a freshly built one, field by
+field after a serialize/deserialize round trip (NaN equal to NaN). Raw CDR bytes are no truth
+here: Fast CDR leaves alignment padding uninitialised, so equal messages can differ in bytes."""
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from rclpy.serialization import serialize_message  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 from kac_msgs.msg import CrawlerState, LearnerStatus, TunnelState  # noqa: E402
 
 
-def _same_bytes(a, b) -> bool:
-    return serialize_message(a) == serialize_message(b)
+def _plain(value):
+    """Nested plain Python values of a message; NaN as a marker so that NaN == NaN."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return {f: _plain(getattr(value, f)) for f in value.get_fields_and_field_types()}
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        return [_plain(v) for v in (value.tolist() if hasattr(value, "tolist") else value)]
+    if isinstance(value, float) and math.isnan(value):
+        return "NaN"
+    return value
+
+
+def _same_on_the_wire(a, b) -> bool:
+    """The two messages carry the same values on the wire."""
+    wire = [deserialize_message(serialize_message(m), type(m)) for m in (a, b)]
+    return _plain(wire[0]) == _plain(wire[1])
 
 
 def test_refilled_tunnel_state_equals_a_fresh_one():
@@ -32,10 +48,10 @@ def test_refilled_tunnel_state_equals_a_fresh_one():
                fail_safe=False, commands_rejected=10)
     fresh = fill_state(TunnelState(), second, episode=2, stamp_ns=8_000_000_000, frame_id="b",
                        fail_safe=False, commands_rejected=10)
-    assert not _same_bytes(reused, fill_state(TunnelState(), first, episode=1,
+    assert not _same_on_the_wire(reused, fill_state(TunnelState(), first, episode=1,
                                               stamp_ns=7_000_000_001, frame_id="a",
                                               fail_safe=True, commands_rejected=9))
-    assert _same_bytes(reused, fresh)
+    assert _same_on_the_wire(reused, fresh)
 
 
 def test_refilled_crawler_state_equals_a_fresh_one():
@@ -51,7 +67,7 @@ def test_refilled_crawler_state_equals_a_fresh_one():
     kw2 = dict(episode=4, stamp_ns=6_000_000_000, frame_id="world", fail_safe=False,
                commands_rejected=0)
     reused = fill_state(fill_state(CrawlerState(), first, **kw1), second, **kw2)
-    assert _same_bytes(reused, fill_state(CrawlerState(), second, **kw2))
+    assert _same_on_the_wire(reused, fill_state(CrawlerState(), second, **kw2))
 
 
 def test_refilled_learner_status_equals_a_fresh_one():
@@ -71,7 +87,7 @@ def test_refilled_learner_status_equals_a_fresh_one():
     # the first step of a chain: no learning, NaN reward / TD error / value
     fill_status(reused, state_b, "pi", obs_b, 0.0, None, act_b, 2e-3)
     fresh = fill_status(LearnerStatus(), state_b, "pi", obs_b, 0.0, None, act_b, 2e-3)
-    assert _same_bytes(reused, fresh)
+    assert _same_on_the_wire(reused, fresh)
 
 
 def fill_state_stub(episode: int, step: int, sec: int) -> TunnelState:
