@@ -108,6 +108,39 @@ def test_same_seed_same_bag_contents(tmp_path):
     assert contents(a) != contents(c)
 
 
+def test_stalled_recorder_loses_nothing(tmp_path):
+    """The recorder is frozen (SIGSTOP) for 3 s mid-episode while the plant and agent go on
+    stepping: afterwards every topic still has every step exactly once (reliable keep-all
+    publishers hold what the recorder has not acknowledged)."""
+    steps = 4000
+    out = tmp_path / "stall"
+    spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
+                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=30)
+    stalled = []
+
+    def stall_recorder_later(pids):
+        def staller():
+            deadline = time.monotonic() + 90
+            log = out / "logs" / "recorder.log"
+            while time.monotonic() < deadline:
+                if log.exists() and "/tunnel/state=" in log.read_text() and \
+                        int(log.read_text().rsplit("/tunnel/state=", 1)[1].split()[0]) > 200:
+                    break
+                time.sleep(0.05)
+            os.kill(pids["recorder"], signal.SIGSTOP)
+            time.sleep(3.0)
+            os.kill(pids["recorder"], signal.SIGCONT)
+            stalled.append(True)
+        threading.Thread(target=staller, daemon=True).start()
+
+    [bag] = run(spec, progress=False, on_started=stall_recorder_later)
+    assert stalled
+    for topic in ("/tunnel/state", "/agent/status", "/tunnel/jet_fan_command"):
+        assert [m.step for m in _decoded(bag, topic)] == list(range(steps + 1)), topic
+    clock = [m.clock.sec for m in _decoded(bag, "/clock")]
+    assert clock == list(range(steps + 1))          # one /clock per step, 1 s of sim time each
+
+
 def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):
     out = tmp_path / "killed"
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=100000, seed=1,
