@@ -97,6 +97,8 @@ def main() -> int:
     values = params_file_values(ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml")
     inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
     same = True
+    # the first episode in a process pays for imports and first calls (about 0.7 s): not a rate
+    run_episode("tunnel", args.controller, 10, seed=1, values=values)
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeats):
             t0 = time.perf_counter()

@@ -46,6 +46,9 @@ def test_tunnel_state_is_scaled_and_signals_are_raw():
 
 @pytest.mark.parametrize("bad", [dict(co_peak=math.nan), dict(energy=math.inf),
                                  dict(co=[1.0, math.nan, 2.0, 3.0]),
+                                 dict(co=[1.0, -math.inf, 2.0, 3.0]),
+                                 dict(pollutant_source=[0.1, 0.2, math.inf, 0.0]),
+                                 dict(co=[1e308, 1e308, 2.0, 3.0]),   # finite, sum overflows
                                  dict(pollutant_source=[0.1, 0.2]), dict(cell_position=[0.0]),
                                  dict(energy=-1.0)])
 def test_tunnel_profile_refuses_bad_states(bad):

@@ -109,14 +109,18 @@ class TunnelProfile:
             raise InvalidState(f"co has {co.size} cells but cell_position has {len(msg.cell_position)}")
         if source.size != co.size:
             raise InvalidState(f"pollutant_source has {source.size} cells, co has {co.size}")
-        if not (np.all(np.isfinite(co)) and np.all(np.isfinite(source))):
-            raise InvalidState("co or pollutant_source holds NaN/inf")
+        # one reduction per array: a sum is finite iff every term is (or it overflowed, which
+        # no real CO profile does); the element check runs only to name the bad value
+        source_total = float(source.sum())
+        if not (math.isfinite(float(co.sum())) and math.isfinite(source_total)):
+            if not (np.all(np.isfinite(co)) and np.all(np.isfinite(source))):
+                raise InvalidState("co or pollutant_source holds NaN/inf")
+            raise InvalidState("co or pollutant_source sums to more than float64 holds")
         co_peak = _finite("co_peak", msg.co_peak)
         energy = _finite("energy", msg.energy)
         air = _finite("air_velocity", msg.air_velocity)
         if energy < 0:
             raise InvalidState(f"energy = {energy} kWh is negative")
-        source_total = float(source.sum())
         fans = int(msg.jet_fans_running)
         state = [_scale(co_peak, c.co_low, c.co_high)]
         if c.use_source:

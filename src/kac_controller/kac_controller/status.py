@@ -18,9 +18,9 @@ def fill_status(msg, state_msg, controller_name: str, obs: Observation, reward: 
     msg.header.stamp = state_msg.header.stamp
     msg.episode, msg.step, msg.controller = state_msg.episode, state_msg.step, controller_name
     msg.reward = float(reward) if info is not None else math.nan
-    msg.state = [float(x) for x in obs.state]
-    msg.action_sample = [float(x) for x in np.asarray(action.sample, dtype=float).ravel()]
-    msg.action_applied = [float(x) for x in np.asarray(action.applied, dtype=float).ravel()]
+    msg.state = np.asarray(obs.state, dtype=float).ravel().tolist()
+    msg.action_sample = np.asarray(action.sample, dtype=float).ravel().tolist()
+    msg.action_applied = np.asarray(action.applied, dtype=float).ravel().tolist()
     if info is not None:
         msg.td_error, msg.value = float(info.td_error), float(info.value)
         msg.critic_solve_time = float(info.critic_solve_time_s) or float(elapsed_s)
