@@ -112,7 +112,7 @@ def main() -> int:
                 t0 = time.perf_counter()
                 [bag] = run(spec, progress=False, step_seconds=seconds)
                 total = time.perf_counter() - t0
-                stepping[executor].append(args.steps / seconds[0])  # plant reset -> last step recorded
+                stepping[executor].append(args.steps / seconds[0])  # first to last message recorded
                 whole[executor].append(args.steps / total)
                 overhead.append(total - seconds[0])
                 ros_ep = analysis.load_episode(bag, with_profiles=False)

@@ -133,8 +133,12 @@ def test_stalled_recorder_loses_nothing(tmp_path):
             stalled.append(True)
         threading.Thread(target=staller, daemon=True).start()
 
-    [bag] = run(spec, progress=False, on_started=stall_recorder_later)
+    spans = []
+    t0 = time.monotonic()
+    [bag] = run(spec, progress=False, on_started=stall_recorder_later, step_seconds=spans)
     assert stalled
+    # the episode's recorded span (first to last message) holds the 3 s freeze, within the run
+    assert len(spans) == 1 and 3.0 <= spans[0] < time.monotonic() - t0
     for topic in ("/tunnel/state", "/agent/status", "/tunnel/jet_fan_command"):
         assert [m.step for m in _decoded(bag, topic)] == list(range(steps + 1)), topic
     clock = [m.clock.sec for m in _decoded(bag, "/clock")]

@@ -212,7 +212,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
 
     ``on_started(pids)`` is called with {"recorder": pid, "plant": pid, "agent": pid} once all
     processes run (tests use it to kill a node on purpose). ``step_seconds``, if given, gets
-    each episode's stepping time [s]: from the plant's reset to the last step recorded."""
+    each episode's stepping time [s]: wall time from its first to its last recorded message."""
     if spec.task not in PLANTS:
         raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
     plant = PLANTS[spec.task]
@@ -342,7 +342,6 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             if episode == 0:
                 time.sleep(0.3)  # matched on one side may precede the other side by a moment
             call(plant_reset, seed, "plant")
-            stepping_since = time.perf_counter()
             want = spec.steps + 1
             last_progress, last_states = time.monotonic(), -1
             while True:
@@ -362,8 +361,6 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                     if bar:
                         bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
                     if statuses >= want and states >= want:
-                        if step_seconds is not None:
-                            step_seconds.append(time.perf_counter() - stepping_since)
                         time.sleep(0.2)  # the last messages of other topics may be in flight
                         break
                 if time.monotonic() - last_progress > spec.step_timeout_s:
@@ -372,7 +369,10 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                                     f"last step, the recorder lost messages); logs in {out / 'logs'}")
                 executor.spin_once(timeout_sec=0)
             recorder.send("close")
-            recorder.expect("closed", 60)
+            closed = recorder.expect("closed", 60)
+            if step_seconds is not None:
+                fields = dict(w.split("=", 1) for w in closed.split() if "=" in w)
+                step_seconds.append(float(fields.get("span_s", "nan")))
             bags.append(bag_dir)
         if bar:
             bar.finish()

@@ -6,7 +6,8 @@ It subscribes at start (so nothing published after its subscriptions match is mi
 into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
 
     open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
-    close                          -> "closed COUNT dropped=N" (messages written in that bag)
+    close                          -> "closed COUNT dropped=N span_s=S" (messages written in
+                                      that bag; S: wall seconds from its first to last message)
     matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
@@ -57,6 +58,7 @@ class Recorder(Node):
         self._types: dict[str, str] = {}
         self._subs = {}
         self.dropped = 0
+        self._first_s = self._last_s = None
         self.counts: dict[str, int] = {}
         for topic, type_name in topics.items():
             self._subscribe(topic, type_name)
@@ -93,6 +95,10 @@ class Recorder(Node):
                 self.counts[topic] = 0
             self._bag.write(topic, data, stamp)
             self.counts[topic] += 1
+            now = time.monotonic()
+            if self._first_s is None:
+                self._first_s = now
+            self._last_s = now
 
     def _offered_qos(self, topic: str) -> str:
         """The offered QoS of the topic's (first) publisher, as rosbag2 stores it."""
@@ -116,10 +122,18 @@ class Recorder(Node):
             self._bag = BagWriter(bag_dir, custom_data=custom)
             self.counts = {}
             self.dropped = 0
+            self._first_s = self._last_s = None   # wall times of the first and last message
             # declare every known topic up front so empty topics still appear in the metadata
             for topic, type_name in self._types.items():
                 self._bag.add_topic(topic, type_name, self._offered_qos(topic))
                 self.counts[topic] = 0
+
+    def span_s(self) -> float:
+        """Wall seconds from the first to the last message of the open bag (0 if none)."""
+        with self._lock:
+            if self._first_s is None:
+                return 0.0
+            return self._last_s - self._first_s
 
     def close(self) -> int:
         with self._lock:
@@ -153,8 +167,8 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
                 rec.open(words[1], custom)
                 say(f"opened {words[1]}")
             elif words[0] == "close":
-                dropped = rec.dropped
-                say(f"closed {rec.close()} dropped={dropped}")
+                dropped, span = rec.dropped, rec.span_s()
+                say(f"closed {rec.close()} dropped={dropped} span_s={span:.6f}")
             elif words[0] == "matched":
                 say(f"matched {rec.matched()}")
             elif words[0] == "progress":

@@ -276,11 +276,10 @@ class AgentNode(Node):
             states_rejected=self.states_rejected, solve_failures=self.solve_failures))
 
 
-
 def spin_until_shutdown(node, executor_kind: str) -> None:
     """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
 
-    "events" is rclpy's EventsExecutor (about twice the lockstep rate of the default executor),
+    "events" is rclpy's EventsExecutor (about +30 % lockstep rate over the default executor),
     driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
     nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
     rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
