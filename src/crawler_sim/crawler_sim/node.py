@@ -104,7 +104,7 @@ class CrawlerSimNode(Node):
         # Keep-all publisher history: a sample stays until every reliable reader (the recorder)
         # has acknowledged it. With keep-last 1000, a recorder starved of CPU by two parallel
         # runs lost about 200 samples of a topic in 1 of 60 episodes (NOTES.md).
-        pub_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+        pub_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self._state_msg, self._clock_msg = CrawlerState(), ClockMsg()
         self.state_pub = self.create_publisher(CrawlerState, self.values["state_topic"], pub_qos)
