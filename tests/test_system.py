@@ -108,6 +108,24 @@ def test_same_seed_same_bag_contents(tmp_path):
     assert contents(a) != contents(c)
 
 
+def test_each_bag_holds_exactly_its_own_episode(tmp_path):
+    """Three episodes in one run: every per-step topic of every bag has each step of that
+    episode exactly once; nothing of one episode spills into the next bag (the recorder can lag
+    on one topic while the others are complete)."""
+    steps = 400
+    bags = _run(tmp_path, "tunnel", controller="kernel_ac_main", steps=steps, episodes=3, seed=5)
+    from kac_tools.bag import read_metadata
+    for episode, bag in enumerate(bags):
+        info = read_metadata(bag)["rosbag2_bagfile_information"]
+        counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+        for topic in ("/tunnel/state", "/tunnel/jet_fan_command", "/agent/status", "/clock"):
+            assert counts[topic] == steps + 1, (episode, topic, counts)
+        states = _decoded(bag, "/tunnel/state")
+        assert [s.step for s in states] == list(range(steps + 1))
+        assert len({s.episode for s in states}) == 1
+        assert [c.step for c in _decoded(bag, "/tunnel/jet_fan_command")] == list(range(steps + 1))
+
+
 STALL_S = 1.0   # a 3 s freeze on a saturated machine can lose a topic for good (NOTES.md)
 
 

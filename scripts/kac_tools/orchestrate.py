@@ -3,8 +3,8 @@
 One run = one plant node + one agent node + one recorder on a ROS_DOMAIN_ID of its own, for
 E episodes of T lockstep steps. Per episode the orchestrator opens a new bag (one directory per
 episode, rosbag2 layout), resets the agent (a fresh learner, seeded) and then the plant (same
-seed: traffic / noise), waits until the recorder has T+1 plant states and T+1 learner statuses,
-and closes the bag. Nodes stay up across episodes, so start-up and discovery are paid once.
+seed: traffic / noise), waits until the recorder has T+1 messages of every per-step topic (plant
+state, /clock, command, learner status), and closes the bag. Nodes stay up across episodes, so start-up and discovery are paid once.
 
 Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every other process
 is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
@@ -343,7 +343,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 time.sleep(0.3)  # matched on one side may precede the other side by a moment
             call(plant_reset, seed, "plant")
             want = spec.steps + 1
-            last_progress, last_states = time.monotonic(), -1
+            last_progress, last_states, last_total, counts = time.monotonic(), -1, -1, {}
             while True:
                 check_children()
                 try:
@@ -355,18 +355,22 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 if line.startswith("progress"):
                     counts = _counts(line)
                     states = counts.get(plant["state_topic"], 0)
-                    statuses = counts.get(STATUS_TOPIC, 0)
-                    if states != last_states:
-                        last_states, last_progress = states, time.monotonic()
+                    total = sum(counts.get(t, 0) for t in must)
+                    if total != last_total:
+                        last_states, last_total, last_progress = states, total, time.monotonic()
                     if bar:
                         bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
-                    if statuses >= want and states >= want:
-                        time.sleep(0.2)  # the last messages of other topics may be in flight
+                    # every per-step topic complete, not only the states: the recorder can lag
+                    # behind on one topic, and closing early would put that topic's last
+                    # messages into the next episode's bag
+                    if all(counts.get(t, 0) >= want for t in must):
                         break
                 if time.monotonic() - last_progress > spec.step_timeout_s:
+                    recorded = ", ".join(f"{t} {counts.get(t, 0)}" for t in must)
                     raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
-                                    f"(recorded {last_states} of {want} states; if the plant reached its "
-                                    f"last step, the recorder lost messages); logs in {out / 'logs'}")
+                                    f"(recorded {last_states} of {want} states; of each per-step "
+                                    f"topic: {recorded}; if the plant reached its last step, the "
+                                    f"recorder lost messages); logs in {out / 'logs'}")
                 executor.spin_once(timeout_sec=0)
             recorder.send("close")
             closed = recorder.expect("closed", 60)
