@@ -190,7 +190,9 @@ def recorded_steps(run_dir: Path, steps: int, state_topic: str) -> int:
     if not log.exists():
         return 0
     done, current = 0, 0
-    for line in log.read_text(errors="replace").splitlines():
+    text = log.read_text(errors="replace")
+    # the recorder may be writing the last line right now: use complete lines only
+    for line in text[: text.rfind("\n") + 1].splitlines():
         if line.startswith("closed"):
             done, current = done + 1, 0
         elif line.startswith("progress"):
@@ -199,10 +201,12 @@ def recorded_steps(run_dir: Path, steps: int, state_topic: str) -> int:
 
 
 def _counts(line: str) -> dict[str, int]:
+    """'progress /a=3 /b=4' -> {'/a': 3, '/b': 4}; items that are not TOPIC=COUNT are skipped."""
     out = {}
     for item in line.split()[1:]:
         topic, _, n = item.rpartition("=")
-        out[topic] = int(n)
+        if n.isdigit():
+            out[topic] = int(n)
     return out
 
 

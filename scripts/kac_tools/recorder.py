@@ -153,10 +153,18 @@ class Recorder(Node):
             return " ".join(f"{t}={c}" for t, c in sorted(self.counts.items()))
 
 
-def _control_loop(rec: Recorder, stop: threading.Event) -> None:
-    def say(line: str) -> None:
-        print(line, flush=True)
+_stdout_lock = threading.Lock()
 
+
+def _say(line: str) -> None:
+    """One whole line to the orchestrator. Both threads talk, so a lock keeps a progress line
+    from being spliced into an 'opened' reply."""
+    with _stdout_lock:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+
+def _control_loop(rec: Recorder, stop: threading.Event) -> None:
     for raw in sys.stdin:
         words = shlex.split(raw)
         if not words:
@@ -165,20 +173,20 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
             if words[0] == "open" and len(words) >= 2:
                 custom = dict(w.split("=", 1) for w in words[2:])
                 rec.open(words[1], custom)
-                say(f"opened {words[1]}")
+                _say(f"opened {words[1]}")
             elif words[0] == "close":
                 dropped, span = rec.dropped, rec.span_s()
-                say(f"closed {rec.close()} dropped={dropped} span_s={span:.6f}")
+                _say(f"closed {rec.close()} dropped={dropped} span_s={span:.6f}")
             elif words[0] == "matched":
-                say(f"matched {rec.matched()}")
+                _say(f"matched {rec.matched()}")
             elif words[0] == "progress":
-                say(f"progress {rec.progress()}")
+                _say(f"progress {rec.progress()}")
             elif words[0] == "quit":
                 break
             else:
-                say(f"error unknown command {raw.strip()!r}")
+                _say(f"error unknown command {raw.strip()!r}")
         except Exception as exc:  # noqa: BLE001 - report, keep recording
-            say(f"error {type(exc).__name__}: {exc}")
+            _say(f"error {type(exc).__name__}: {exc}")
     stop.set()
 
 
@@ -204,7 +212,7 @@ def main(argv=None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     threading.Thread(target=_control_loop, args=(rec, stop), daemon=True).start()
-    print("ready", flush=True)
+    _say("ready")
     try:  # the recorder serves no services, so EventsExecutor's service issue (NOTES.md) is moot
         from rclpy.experimental import EventsExecutor as Executor
     except ImportError:
@@ -217,12 +225,12 @@ def main(argv=None) -> int:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last > 0.5 and rec._bag is not None:
                 last = time.monotonic()
-                print(f"progress {rec.progress()}", flush=True)
+                _say(f"progress {rec.progress()}")
     finally:
         count = rec.close()
         rec.destroy_node()
         rclpy.try_shutdown()
-    print(f"stopped {count}", flush=True)
+    _say(f"stopped {count}")
     return 0
 
 

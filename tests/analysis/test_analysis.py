@@ -136,3 +136,8 @@ def test_recorded_steps_reads_progress_from_the_recorder_log(tmp_path):
         "opened b\nprogress /tunnel/state=41 /agent/status=40\n")
     assert recorded_steps(tmp_path, 300, "/tunnel/state") == 300 + 40
     assert recorded_steps(tmp_path / "missing", 300, "/tunnel/state") == 0
+    # a line the recorder is still writing (no newline yet) is not read, and an item that is
+    # not TOPIC=COUNT is skipped instead of failing the caller's progress display
+    with open(tmp_path / "logs" / "recorder.log", "a") as log:
+        log.write("progress /clock=0opened /tunnel/state=61\nprogress /tunnel/state=9")
+    assert recorded_steps(tmp_path, 300, "/tunnel/state") == 300 + 60
