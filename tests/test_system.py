@@ -17,7 +17,7 @@ require_ros()
 
 from mcap_ros2.reader import read_ros2_messages  # noqa: E402
 
-from kac_tools.orchestrate import RunFailed, RunSpec, run  # noqa: E402
+from kac_tools.orchestrate import RunFailed, RunSpec, recorded_steps, run  # noqa: E402
 
 STEPS = 150
 
@@ -111,7 +111,8 @@ def test_same_seed_same_bag_contents(tmp_path):
 def test_each_bag_holds_exactly_its_own_episode(tmp_path):
     """Three episodes in one run: every per-step topic of every bag has each step of that
     episode exactly once; nothing of one episode spills into the next bag (the recorder can lag
-    on one topic while the others are complete)."""
+    on one topic while the others are complete). The spill showed only with two runs at a time
+    saturating both cores, so this guards the invariant rather than reproducing that load."""
     steps = 400
     bags = _run(tmp_path, "tunnel", controller="kernel_ac_main", steps=steps, episodes=3, seed=5)
     from kac_tools.bag import read_metadata
@@ -131,8 +132,8 @@ STALL_S = 1.0   # a 3 s freeze on a saturated machine can lose a topic for good 
 
 def test_stalled_recorder_loses_nothing(tmp_path):
     """The recorder is frozen (SIGSTOP) for STALL_S mid-episode while the plant and agent go on
-    stepping (about 1,000 steps of backlog): afterwards every topic still has every step exactly once (reliable keep-all
-    publishers hold what the recorder has not acknowledged)."""
+    stepping (about 1,000 steps of backlog): afterwards every topic still has every step exactly
+    once (reliable keep-all publishers hold what the recorder has not acknowledged)."""
     steps = 4000
     out = tmp_path / "stall"
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
@@ -142,10 +143,8 @@ def test_stalled_recorder_loses_nothing(tmp_path):
     def stall_recorder_later(pids):
         def staller():
             deadline = time.monotonic() + 90
-            log = out / "logs" / "recorder.log"
             while time.monotonic() < deadline:
-                if log.exists() and "/tunnel/state=" in log.read_text() and \
-                        int(log.read_text().rsplit("/tunnel/state=", 1)[1].split()[0]) > 200:
+                if recorded_steps(out, steps, "/tunnel/state") > 200:
                     break
                 time.sleep(0.05)
             os.kill(pids["recorder"], signal.SIGSTOP)
@@ -174,10 +173,8 @@ def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):
     def kill_agent_later(pids):
         def killer():
             deadline = time.monotonic() + 90
-            log = out / "logs" / "recorder.log"
             while time.monotonic() < deadline:  # wait until the episode is well under way
-                if log.exists() and "/tunnel/state=" in log.read_text() and \
-                        int(log.read_text().rsplit("/tunnel/state=", 1)[1].split()[0]) > 50:
+                if recorded_steps(out, spec.steps, "/tunnel/state") > 50:
                     break
                 time.sleep(0.1)
             os.killpg(pids["agent"], signal.SIGKILL)   # ros2 run and the node with it

@@ -3,8 +3,9 @@
 One run = one plant node + one agent node + one recorder on a ROS_DOMAIN_ID of its own, for
 E episodes of T lockstep steps. Per episode the orchestrator opens a new bag (one directory per
 episode, rosbag2 layout), resets the agent (a fresh learner, seeded) and then the plant (same
-seed: traffic / noise), waits until the recorder has T+1 messages of every per-step topic (plant
-state, /clock, command, learner status), and closes the bag. Nodes stay up across episodes, so start-up and discovery are paid once.
+seed: traffic / noise), waits until the recorder has T+1 messages of every per-step topic
+(plant state, /clock, command, learner status), and closes the bag. Nodes stay up across
+episodes, so start-up and discovery are paid once.
 
 Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every other process
 is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
