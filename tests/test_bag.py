@@ -5,6 +5,7 @@ import math
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 import yaml
@@ -156,3 +157,65 @@ def test_recorder_process_records_dds_traffic(tmp_path):
     assert [m.message.step for m in states] == list(range(50))
     assert all(m.log_time_ns == (1000 + m.message.step) * 10**9 + 250_000_000 for m in states)
     assert bag.custom_data == {"seed": "11"}
+
+
+def _ask(proc, command: str, prefix: str) -> str:
+    """Send one control line to the recorder and return its first reply starting with prefix."""
+    proc.stdin.write(command + "\n")
+    proc.stdin.flush()
+    while not (line := proc.stdout.readline()).startswith(prefix):
+        assert line, f"recorder exited before answering {command!r}"
+    return line.strip()
+
+
+def test_recorder_span_covers_only_its_named_topics(tmp_path):
+    """span_s (the stepping time the benchmark and orchestrator report) runs from the first to
+    the last message of a --topic topic. A discovered topic (here a latched String, like the
+    /rosout lines a node logs at start) is recorded too but must not stretch the span: before
+    this rule, start-up log lines made a 4 s episode read as 6.7 s."""
+    from rclpy.qos import DurabilityPolicy
+    from std_msgs.msg import String
+
+    domain = new_domain_id()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kac_tools.recorder", "--discover",
+         "--topic", "/t/state=kac_msgs/msg/TunnelState"],
+        env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    gap_s = 1.0
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        _ask(proc, f"open {tmp_path / 'rec'}", "opened")
+        rclpy.init(domain_id=domain)
+        node = rclpy.create_node("bag_span_pub")
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        extra = node.create_publisher(String, "/t/extra", latched)
+        pub = node.create_publisher(TunnelState, "/t/state",
+                                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        wait_for(lambda: pub.get_subscription_count() > 0, timeout=30, what="recorder subscription")
+        extra.publish(String(data="before"))
+        wait_for(lambda: "/t/extra=1" in _ask(proc, "progress", "progress"), timeout=30,
+                 what="the discovered topic's first message")
+        time.sleep(gap_s)
+        t0 = time.monotonic()
+        for step in range(20):
+            pub.publish(_state(step))
+        wait_for(lambda: "/t/state=20" in _ask(proc, "progress", "progress"), timeout=30,
+                 what="20 recorded states")
+        states_s = time.monotonic() - t0     # an upper bound of the states' own span
+        time.sleep(gap_s)
+        extra.publish(String(data="after"))
+        wait_for(lambda: "/t/extra=2" in _ask(proc, "progress", "progress"), timeout=30,
+                 what="the discovered topic's second message")
+        node.destroy_node()
+        rclpy.shutdown()
+        closed = _ask(proc, "close", "closed").split()
+    finally:
+        proc.stdin.write("quit\n")
+        proc.stdin.flush()
+        proc.wait(20)
+    assert closed[1] == "22"                 # the discovered topic is recorded ...
+    span = float(closed[3].removeprefix("span_s="))
+    assert 0.0 < span <= states_s < gap_s    # ... but the span is the states' alone
+    assert [m.message.data for m in read_bag(tmp_path / "rec").topic("/t/extra")] == ["before", "after"]

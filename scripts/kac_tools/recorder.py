@@ -7,7 +7,9 @@ into one bag at a time, under the orchestrator's control through stdin/stdout, o
 
     open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
     close                          -> "closed COUNT dropped=N span_s=S" (messages written in
-                                      that bag; S: wall seconds from its first to last message)
+                                      that bag; S: wall seconds from its first to last message
+                                      on a --topic topic, so discovered ones such as /rosout
+                                      do not stretch it)
     matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
@@ -60,6 +62,7 @@ class Recorder(Node):
         self.dropped = 0
         self._first_s = self._last_s = None
         self.counts: dict[str, int] = {}
+        self._timed = frozenset(topics)   # topics whose messages span_s measures
         for topic, type_name in topics.items():
             self._subscribe(topic, type_name)
         if discover:
@@ -95,10 +98,11 @@ class Recorder(Node):
                 self.counts[topic] = 0
             self._bag.write(topic, data, stamp)
             self.counts[topic] += 1
-            now = time.monotonic()
-            if self._first_s is None:
-                self._first_s = now
-            self._last_s = now
+            if topic in self._timed:
+                now = time.monotonic()
+                if self._first_s is None:
+                    self._first_s = now
+                self._last_s = now
 
     def _offered_qos(self, topic: str) -> str:
         """The offered QoS of the topic's (first) publisher, as rosbag2 stores it."""
@@ -129,7 +133,7 @@ class Recorder(Node):
                 self.counts[topic] = 0
 
     def span_s(self) -> float:
-        """Wall seconds from the first to the last message of the open bag (0 if none)."""
+        """Wall seconds from the first to the last --topic message of the open bag (0 if none)."""
         with self._lock:
             if self._first_s is None:
                 return 0.0
