@@ -8,8 +8,11 @@ time goes. Run after `. scripts/env.sh`:
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -17,6 +20,8 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+PROCESSES = ("plant", "agent", "recorder")
 
 
 def per_call_us(fn, n=2000):
@@ -68,10 +73,72 @@ def breakdown(controller_kind: str) -> list[tuple[str, float]]:
     ]
 
 
-def _spread(values) -> str:
-    """median [min-max] of rates."""
+def _node_pid(pid: int, wrapped: bool) -> int | None:
+    """The node's own process: `ros2 run` (wrapped) starts it as a child; None until it has."""
+    if not wrapped:
+        return pid
+    try:
+        kids = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    except OSError:
+        return None
+    return int(kids[0]) if kids else None
+
+
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of a process, all its threads, from /proc (10 ms ticks)."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuSampler:
+    """Samples the CPU time of a run's plant, agent and recorder processes every 20 ms, so the
+    CPU each spent inside the episode's stepping window (the recorder's first to last message,
+    on the same system-wide monotonic clock) can be read off by interpolation."""
+
+    def __init__(self):
+        self.samples: dict[str, list[tuple[float, float]]] = {}
+        self._stop = threading.Event()
+        self._thread = None
+
+    def start(self, pids: dict) -> None:          # orchestrate.run's on_started hook
+        self._thread = threading.Thread(target=self._loop, args=(dict(pids),), daemon=True)
+        self._thread.start()
+
+    def _loop(self, pids: dict) -> None:
+        resolved = {}
+        while not self._stop.is_set():
+            for name, pid in pids.items():
+                if name not in resolved:
+                    node = _node_pid(pid, wrapped=name != "recorder")
+                    if node is None:
+                        continue
+                    resolved[name] = node
+                cpu = _cpu_s(resolved[name])
+                if cpu is not None:
+                    self.samples.setdefault(name, []).append((time.monotonic(), cpu))
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def cpu_s(self, name: str, t0: float, t1: float) -> float:
+        """CPU seconds the process spent between monotonic times t0 and t1."""
+        t, c = np.array(self.samples.get(name, [(0.0, np.nan)])).T
+        if not (t[0] <= t0 < t1 <= t[-1]):
+            return math.nan
+        return float(np.interp(t1, t, c) - np.interp(t0, t, c))
+
+
+def _spread(values, fmt: str = ",.0f") -> str:
+    """median [min-max]."""
     v = sorted(values)
-    return f"{np.median(v):,.0f} [{v[0]:,.0f}-{v[-1]:,.0f}]" if len(v) > 1 else f"{v[0]:,.0f}"
+    return (f"{np.median(v):{fmt}} [{v[0]:{fmt}}-{v[-1]:{fmt}}]" if len(v) > 1
+            else f"{v[0]:{fmt}}")
 
 
 def main() -> int:
@@ -96,6 +163,7 @@ def main() -> int:
 
     values = params_file_values(ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml")
     inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
+    cpu_ms = {e: {name: [] for name in PROCESSES} for e in args.executor}
     same = True
     # the first episode in a process pays for imports and first calls (about 0.7 s): not a rate
     run_episode("tunnel", args.controller, 10, seed=1, values=values)
@@ -108,11 +176,17 @@ def main() -> int:
                 spec = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=args.steps,
                                seed=1, out_dir=Path(tmp) / f"{executor}_{rep}",
                                agent_params={"executor": executor}, plant_params={"executor": executor})
-                seconds = []
+                seconds, windows, sampler = [], [], CpuSampler()
                 t0 = time.perf_counter()
-                [bag] = run(spec, progress=False, step_seconds=seconds)
+                try:
+                    [bag] = run(spec, progress=False, on_started=sampler.start,
+                                step_seconds=seconds, step_windows=windows)
+                finally:
+                    sampler.stop()
                 total = time.perf_counter() - t0
                 stepping[executor].append(args.steps / seconds[0])  # first to last message recorded
+                for name in PROCESSES:
+                    cpu_ms[executor][name].append(sampler.cpu_s(name, *windows[0]) / args.steps * 1e3)
                 whole[executor].append(args.steps / total)
                 overhead.append(total - seconds[0])
                 ros_ep = analysis.load_episode(bag, with_profiles=False)
@@ -129,6 +203,18 @@ def main() -> int:
         print(f"| the same, start-up and shutdown of the three processes included | "
               f"{_spread(whole[executor])} |")
     print(f"\nstart-up + shutdown of a run: {np.median(overhead):.1f} s (median)")
+    print("\n## CPU per step of each process while stepping (ms; median [min-max]; from /proc)\n")
+    print("| executor | " + " | ".join(PROCESSES) + " | plant + agent | wall time per step |")
+    print("|---" * (len(PROCESSES) + 3) + "|")
+    for executor in args.executor:
+        pair = [p + a for p, a in zip(cpu_ms[executor]["plant"], cpu_ms[executor]["agent"])]
+        wall = [1e3 / r for r in stepping[executor]]
+        cells = [_spread(cpu_ms[executor][name], ".3f") for name in PROCESSES]
+        print(f"| {executor} | " + " | ".join(cells) + f" | {_spread(pair, '.3f')} | "
+              f"{_spread(wall, '.3f')} |")
+    print("\nThe plant and agent alternate in lockstep, but each also runs Fast DDS threads "
+          "(shared-memory receive, event queue) while the other computes, so their sum can exceed "
+          "the wall time per step. The recorder runs alongside on the second core.")
     print(f"\nROS runs and in-process run identical peak CO at every step: {same}")
     return 0
 

@@ -216,6 +216,10 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
         proc.stdin.flush()
         proc.wait(20)
     assert closed[1] == "22"                 # the discovered topic is recorded ...
-    span = float(closed[3].removeprefix("span_s="))
+    fields = dict(w.split("=", 1) for w in closed[2:])
+    span, first, last = (float(fields[k]) for k in ("span_s", "first_s", "last_s"))
     assert 0.0 < span <= states_s < gap_s    # ... but the span is the states' alone
+    assert span == pytest.approx(last - first, abs=2e-6)
+    # first_s/last_s are on the machine-wide monotonic clock: inside this process's window
+    assert t0 <= first < last <= t0 + states_s
     assert [m.message.data for m in read_bag(tmp_path / "rec").topic("/t/extra")] == ["before", "after"]

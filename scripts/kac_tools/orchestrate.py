@@ -212,12 +212,14 @@ def _counts(line: str) -> dict[str, int]:
 
 
 def run(spec: RunSpec, progress: bool = True, on_started=None,
-        step_seconds: list | None = None) -> list[Path]:
+        step_seconds: list | None = None, step_windows: list | None = None) -> list[Path]:
     """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed.
 
     ``on_started(pids)`` is called with {"recorder": pid, "plant": pid, "agent": pid} once all
     processes run (tests use it to kill a node on purpose). ``step_seconds``, if given, gets
-    each episode's stepping time [s]: wall time from its first to its last recorded message."""
+    each episode's stepping time [s]: wall time from its first to its last recorded per-step
+    message; ``step_windows`` gets the same as (first, last) ``time.monotonic()`` pairs, which
+    other processes on the machine can compare with their own clock readings."""
     if spec.task not in PLANTS:
         raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
     plant = PLANTS[spec.task]
@@ -379,9 +381,12 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 executor.spin_once(timeout_sec=0)
             recorder.send("close")
             closed = recorder.expect("closed", 60)
+            fields = dict(w.split("=", 1) for w in closed.split() if "=" in w)
             if step_seconds is not None:
-                fields = dict(w.split("=", 1) for w in closed.split() if "=" in w)
                 step_seconds.append(float(fields.get("span_s", "nan")))
+            if step_windows is not None:
+                step_windows.append((float(fields.get("first_s", "nan")),
+                                     float(fields.get("last_s", "nan"))))
             bags.append(bag_dir)
         if bar:
             bar.finish()

@@ -6,10 +6,10 @@ It subscribes at start (so nothing published after its subscriptions match is mi
 into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
 
     open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
-    close                          -> "closed COUNT dropped=N span_s=S" (messages written in
-                                      that bag; S: wall seconds from its first to last message
-                                      on a --topic topic, so discovered ones such as /rosout
-                                      do not stretch it)
+    close                          -> "closed COUNT dropped=N span_s=S first_s=A last_s=B"
+                                      (messages written in that bag; A, B: time.monotonic()
+                                      of its first and last message on a --topic topic, so
+                                      discovered ones such as /rosout do not stretch it; S = B - A)
     matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
@@ -23,6 +23,7 @@ SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to it
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shlex
 import signal
@@ -132,12 +133,13 @@ class Recorder(Node):
                 self._bag.add_topic(topic, type_name, self._offered_qos(topic))
                 self.counts[topic] = 0
 
-    def span_s(self) -> float:
-        """Wall seconds from the first to the last --topic message of the open bag (0 if none)."""
+    def window(self) -> tuple[float, float]:
+        """time.monotonic() of the first and last --topic message of the open bag (NaN if none).
+        The clock is system-wide, so other processes can relate it to their own samples."""
         with self._lock:
             if self._first_s is None:
-                return 0.0
-            return self._last_s - self._first_s
+                return math.nan, math.nan
+            return self._first_s, self._last_s
 
     def close(self) -> int:
         with self._lock:
@@ -179,8 +181,9 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
                 rec.open(words[1], custom)
                 _say(f"opened {words[1]}")
             elif words[0] == "close":
-                dropped, span = rec.dropped, rec.span_s()
-                _say(f"closed {rec.close()} dropped={dropped} span_s={span:.6f}")
+                dropped, (first, last) = rec.dropped, rec.window()
+                _say(f"closed {rec.close()} dropped={dropped} span_s={last - first:.6f} "
+                     f"first_s={first:.6f} last_s={last:.6f}")
             elif words[0] == "matched":
                 _say(f"matched {rec.matched()}")
             elif words[0] == "progress":
