@@ -130,12 +130,9 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
 STALL_S = 1.0   # a 3 s freeze on a saturated machine can lose a topic for good (NOTES.md)
 
 
-def test_stalled_recorder_loses_nothing(tmp_path):
-    """The recorder is frozen (SIGSTOP) for STALL_S mid-episode while the plant and agent go on
-    stepping (about 1,000 steps of backlog): afterwards every topic still has every step exactly
-    once (reliable keep-all publishers hold what the recorder has not acknowledged)."""
-    steps = 4000
-    out = tmp_path / "stall"
+def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000):
+    """A lockstep tunnel episode whose recorder is frozen (SIGSTOP) for ``stall_s`` once 200
+    steps are recorded, while the plant and agent go on; returns its bag."""
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
                    out_dir=out, domain_id=new_domain_id(), step_timeout_s=30)
     stalled = []
@@ -148,7 +145,7 @@ def test_stalled_recorder_loses_nothing(tmp_path):
                     break
                 time.sleep(0.05)
             os.kill(pids["recorder"], signal.SIGSTOP)
-            time.sleep(STALL_S)
+            time.sleep(stall_s)
             os.kill(pids["recorder"], signal.SIGCONT)
             stalled.append(True)
         threading.Thread(target=staller, daemon=True).start()
@@ -158,11 +155,56 @@ def test_stalled_recorder_loses_nothing(tmp_path):
     [bag] = run(spec, progress=False, on_started=stall_recorder_later, step_seconds=spans)
     assert stalled
     # the episode's recorded span (first to last message) holds the freeze, within the run
-    assert len(spans) == 1 and STALL_S <= spans[0] < time.monotonic() - t0
+    assert len(spans) == 1 and stall_s <= spans[0] < time.monotonic() - t0
+    return bag
+
+
+def _assert_every_step_once(bag, steps: int = 4000):
     for topic in ("/tunnel/state", "/agent/status", "/tunnel/jet_fan_command"):
         assert [m.step for m in _decoded(bag, topic)] == list(range(steps + 1)), topic
     clock = [m.clock.sec for m in _decoded(bag, "/clock")]
     assert clock == list(range(steps + 1))          # one /clock per step, 1 s of sim time each
+
+
+def test_stalled_recorder_loses_nothing(tmp_path):
+    """The recorder is frozen for STALL_S mid-episode (about 1,000 steps of backlog):
+    afterwards every topic still has every step exactly once (reliable keep-all publishers
+    hold what the recorder has not acknowledged)."""
+    _assert_every_step_once(_run_with_frozen_recorder(tmp_path / "stall", STALL_S))
+
+
+SMALL_WRITER_HISTORY = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <data_writer profile_name="small_history" is_default_profile="true">
+      <topic>
+        <resourceLimitsQos>
+          <max_samples>100</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>100</max_samples_per_instance>
+          <allocated_samples>50</allocated_samples>
+        </resourceLimitsQos>
+      </topic>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+
+
+def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatch):
+    """Writers' histories capped at 100 samples (a Fast DDS XML profile) fill within about
+    0.1 s of the recorder freezing. Fast DDS then refuses the write and rclpy raises; the nodes
+    wait and retry (kac_ros_common.publish_waiting) instead of dying or dropping the sample.
+    So every step is still recorded exactly once, and a node logged the wait. Without the
+    retry the plant or the agent exits 1 with 'cannot publish data' (Fast DDS's default cap,
+    5,000 samples, is reached the same way by a recorder frozen for about 5 s)."""
+    profile = tmp_path / "small_writer_history.xml"
+    profile.write_text(SMALL_WRITER_HISTORY)
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", str(profile))
+    out = tmp_path / "capped"
+    _assert_every_step_once(_run_with_frozen_recorder(out, STALL_S))
+    logs = [(out / "logs" / f"{name}.log").read_text() for name in ("plant", "agent")]
+    assert any("waits for a reader to catch up" in text for text in logs)
 
 
 def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):

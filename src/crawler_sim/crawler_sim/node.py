@@ -49,11 +49,12 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 from kac_msgs.msg import CrawlerState, MotorCommand
 from kac_msgs.srv import ResetEpisode
 
@@ -214,10 +215,10 @@ class CrawlerSimNode(Node):
                          commands_rejected=self.commands_rejected)
         # the state first: the agent acts on it at once, and the /clock message (same sim
         # time) arrives while the agent computes instead of ahead of the state
-        self.state_pub.publish(msg)
+        publish_waiting(self.state_pub, msg, self.get_logger())
         if self.clock_pub is not None:
             stamp_from_ns(self._clock_msg.clock, self.sim_ns)
-            self.clock_pub.publish(self._clock_msg)
+            publish_waiting(self.clock_pub, self._clock_msg, self.get_logger())
         self.last_publish_ns = self._now()
 
     def _advance(self, directions: Optional[Tuple[int, int]], fail_safe: bool) -> None:
@@ -305,31 +306,6 @@ class CrawlerSimNode(Node):
         response.message = f"episode {self.episode} started with seed {seed}"
         self.get_logger().info(response.message)
         return response
-
-
-def spin_until_shutdown(node, executor_kind: str) -> None:
-    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
-
-    "events" is rclpy's EventsExecutor (about +30 % lockstep rate over the default executor),
-    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
-    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
-    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
-    """
-    executor = None
-    if executor_kind == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        except ImportError:
-            executor = None
-    if executor is None:
-        executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-    finally:
-        executor.shutdown()  # before the node is destroyed (rclpy #1644)
 
 
 def main(args=None) -> int:

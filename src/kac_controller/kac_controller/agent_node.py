@@ -36,11 +36,12 @@ import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
 from kac_msgs.srv import ResetEpisode, SaveState
 
@@ -268,37 +269,13 @@ class AgentNode(Node):
             cmd.fan_count = self.profile.command(action)
         else:
             cmd.direction = self.profile.command(action)
-        self.command_pub.publish(cmd)
+        publish_waiting(self.command_pub, cmd, self.get_logger())
 
     def _publish_status(self, state_msg, obs, reward, info, action: Action, elapsed: float) -> None:
-        self.status_pub.publish(fill_status(
-            self._status_msg, state_msg, self.kind, obs, reward, info, action, elapsed,
-            states_rejected=self.states_rejected, solve_failures=self.solve_failures))
-
-
-def spin_until_shutdown(node, executor_kind: str) -> None:
-    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
-
-    "events" is rclpy's EventsExecutor (about +30 % lockstep rate over the default executor),
-    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
-    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
-    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
-    """
-    executor = None
-    if executor_kind == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        except ImportError:
-            executor = None
-    if executor is None:
-        executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-    finally:
-        executor.shutdown()  # before the node is destroyed (rclpy #1644)
+        status = fill_status(self._status_msg, state_msg, self.kind, obs, reward, info, action,
+                             elapsed, states_rejected=self.states_rejected,
+                             solve_failures=self.solve_failures)
+        publish_waiting(self.status_pub, status, self.get_logger())
 
 
 def main(args=None) -> int:
