@@ -127,7 +127,7 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
         assert [c.step for c in _decoded(bag, "/tunnel/jet_fan_command")] == list(range(steps + 1))
 
 
-STALL_S = 1.0   # a 3 s freeze on a saturated machine can lose a topic for good (NOTES.md)
+STALL_S = 1.0   # about 1,000 steps of backlog; a full writer history is the capped test below
 
 
 def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000):
