@@ -88,9 +88,9 @@ def main(argv=None) -> int:
                        name=args.name or "",
                        agent_params_file=args.params_file, agent_params=agent_params,
                        plant_params=plant_params, domain_id=(domain + i) % 232)
-        started = time.monotonic()
+        started, stepping = time.monotonic(), []
         try:
-            bags = run(spec, progress=not args.no_progress)
+            bags = run(spec, progress=not args.no_progress, step_seconds=stepping)
         except RunFailed as exc:
             print(f"run_experiment: {spec.run_name()} failed: {exc}", file=sys.stderr)
             return 1
@@ -99,8 +99,9 @@ def main(argv=None) -> int:
             return 130
         seconds = time.monotonic() - started
         steps = args.episodes * args.steps
-        print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} "
-              f"({steps} steps in {seconds:.1f} s, {steps / seconds:,.0f} steps/s)", file=sys.stderr)
+        print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} ({steps} steps in "
+              f"{seconds:.1f} s with start-up; stepping {sum(stepping):.1f} s, "
+              f"{steps / sum(stepping):,.0f} steps/s)", file=sys.stderr)
         results[controller] = bags
     if args.no_summary:
         return 0

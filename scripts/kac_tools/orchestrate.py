@@ -160,15 +160,21 @@ class Progress:
     def __init__(self, label: str, total_steps: int, stream=sys.stderr):
         self.label, self.total, self.stream = label, total_steps, stream
         self.tty = stream.isatty()
-        self.t0 = time.monotonic()
+        self._first = None          # (time, steps) of the first update: start-up is not a rate
         self._last_decile = -1
 
+    def rate(self, done_steps: int, now: float) -> float:
+        """Steps per second since the first update (0 until there are two points)."""
+        if self._first is None:
+            self._first = (now, done_steps)
+        t0, d0 = self._first
+        return (done_steps - d0) / (now - t0) if now > t0 and done_steps > d0 else 0.0
+
     def update(self, episode: int, episodes: int, step: int, done_steps: int) -> None:
-        elapsed = time.monotonic() - self.t0
-        rate = done_steps / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - done_steps) / rate if rate > 0 else float("nan")
+        rate = self.rate(done_steps, time.monotonic())
+        eta = f"{(self.total - done_steps) / rate:,.0f} s" if rate > 0 else "?"
         text = (f"[{self.label}] episode {episode + 1}/{episodes} step {step} | "
-                f"{done_steps}/{self.total} steps, {rate:,.0f} steps/s, ETA {eta:,.0f} s")
+                f"{done_steps}/{self.total} steps, {rate:,.0f} steps/s, ETA {eta}")
         if self.tty:
             self.stream.write("\r" + text.ljust(100))
             self.stream.flush()

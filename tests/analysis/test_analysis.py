@@ -128,6 +128,20 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
         assert (out / name).stat().st_size > 0, name
 
 
+def test_progress_rate_leaves_out_the_start_up():
+    """The progress line's steps/s and ETA count from its first update, so the seconds the
+    processes take to start (before any step) do not drag the rate down."""
+    from kac_tools.orchestrate import Progress
+    out = io.StringIO()
+    bar = Progress("t", 5000, stream=out)
+    assert bar.rate(0, now=100.0) == 0.0           # first point: no rate yet
+    assert bar.rate(1000, now=101.0) == 1000.0
+    assert bar.rate(3000, now=102.0) == 1500.0     # (3000 - 0) / (102 - 100)
+    bar = Progress("t", 5000, stream=out)
+    bar.update(0, 1, 1, 0)
+    assert "ETA ?" in out.getvalue()
+
+
 def test_recorded_steps_reads_progress_from_the_recorder_log(tmp_path):
     from kac_tools.orchestrate import recorded_steps
     (tmp_path / "logs").mkdir()
