@@ -96,8 +96,9 @@ def run_ros(cases, args) -> None:
                     print(f"\n{name} failed (exit {proc.returncode}); see {args.out / f'run_{name}.log'}",
                           file=sys.stderr)
         done = sum(recorded_steps(run_dir(args, name), args.steps, "/tunnel/state") for name in cases)
-        rate = done / max(1e-9, time.monotonic() - t0)
-        sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, "
+        rate = done / max(1e-9, time.monotonic() - t0)   # wall-clock, start-ups included
+        eta = f"{(total - done) / rate / 60:,.1f} min" if rate > 0 else "?"
+        sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, ETA {eta}, "
                          f"running: {', '.join(running) or '-'}".ljust(110))
         sys.stderr.flush()
     sys.stderr.write("\n")
