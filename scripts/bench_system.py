@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Steps per second of a lockstep tunnel episode: through ROS 2 (plant, agent and recorder
 processes over DDS, with MCAP recording) and in one process without ROS, plus where a step's
-time goes. Run after `. scripts/env.sh`:
+time goes: our own code per call, and each process's CPU per step while stepping (from /proc).
+Run after `. scripts/env.sh`:
 
     python scripts/bench_system.py [--steps 5000] [--repeats 3] [--executor events single_threaded]
 """
