@@ -99,9 +99,11 @@ def main(argv=None) -> int:
             return 130
         seconds = time.monotonic() - started
         steps = args.episodes * args.steps
+        stepped = sum(stepping)
+        rate = f"{steps / stepped:,.0f}" if stepped > 0 else "?"
         print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} ({steps} steps in "
-              f"{seconds:.1f} s with start-up; stepping {sum(stepping):.1f} s, "
-              f"{steps / sum(stepping):,.0f} steps/s)", file=sys.stderr)
+              f"{seconds:.1f} s with start-up; stepping {stepped:.1f} s, {rate} steps/s)",
+              file=sys.stderr)
         results[controller] = bags
     if args.no_summary:
         return 0

@@ -54,9 +54,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 from kac_msgs.msg import CrawlerState, MotorCommand
 from kac_msgs.srv import ResetEpisode
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from .params import (RUNTIME_PARAMS, ParamSpec, all_param_specs, check_value,
                      plant_config_from_values)

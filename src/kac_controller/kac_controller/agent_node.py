@@ -41,9 +41,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
 from kac_msgs.srv import ResetEpisode, SaveState
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from kac_controller import factory
 from kac_controller.interface import Action

@@ -9,7 +9,6 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-EXECUTORS = ("events", "single_threaded")
 WAIT_LOG_EVERY = 50   # failed attempts between two "still waiting" warnings (about 5 s)
 
 

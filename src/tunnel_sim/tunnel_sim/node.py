@@ -58,9 +58,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 from kac_msgs.msg import JetFanCommand, TunnelState
 from kac_msgs.srv import ResetEpisode
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from .params import (RUNTIME_PARAMS, InvalidCommand, ParamSpec, all_param_specs, check_value,
                      parse_fan_count, plant_config_from_values)
