@@ -136,8 +136,10 @@ class CpuSampler:
 
 
 def _spread(values, fmt: str = ",.0f") -> str:
-    """median [min-max]."""
-    v = sorted(values)
+    """median [min-max] of the finite values (a run without a stepping window gives NaN)."""
+    v = sorted(x for x in values if math.isfinite(x))
+    if not v:
+        return "n/a"
     return (f"{np.median(v):{fmt}} [{v[0]:{fmt}}-{v[-1]:{fmt}}]" if len(v) > 1
             else f"{v[0]:{fmt}}")
 
@@ -203,7 +205,7 @@ def main() -> int:
               f"recording, stepping only | {_spread(stepping[executor])} |")
         print(f"| the same, start-up and shutdown of the three processes included | "
               f"{_spread(whole[executor])} |")
-    print(f"\nstart-up + shutdown of a run: {np.median(overhead):.1f} s (median)")
+    print(f"\nstart-up + shutdown of a run: {np.nanmedian(overhead):.1f} s (median)")
     print("\n## CPU per step of each process while stepping (ms; median [min-max]; from /proc)\n")
     print("| executor | " + " | ".join(PROCESSES) + " | plant + agent | wall time per step |")
     print("|---" * (len(PROCESSES) + 3) + "|")

@@ -16,6 +16,7 @@ Use scripts/env.sh first, or scripts/run.sh, which bootstraps and then calls thi
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
             return 130
         seconds = time.monotonic() - started
         steps = args.episodes * args.steps
-        stepped = sum(stepping)
+        stepped = sum(x for x in stepping if math.isfinite(x))   # an empty bag has no span
         rate = f"{steps / stepped:,.0f}" if stepped > 0 else "?"
         print(f"{spec.run_name()}: {len(bags)} bag(s) in {spec.out_dir} ({steps} steps in "
               f"{seconds:.1f} s with start-up; stepping {stepped:.1f} s, {rate} steps/s)",

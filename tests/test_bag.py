@@ -165,6 +165,7 @@ def _ask(proc, command: str, prefix: str) -> str:
     proc.stdin.flush()
     while not (line := proc.stdout.readline()).startswith(prefix):
         assert line, f"recorder exited before answering {command!r}"
+        assert not line.startswith("error"), f"recorder refused {command!r}: {line.strip()}"
     return line.strip()
 
 
@@ -183,11 +184,13 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
         env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     gap_s = 1.0
+    context = None
     try:
         assert proc.stdout.readline().strip() == "ready"
         _ask(proc, f"open {tmp_path / 'rec'}", "opened")
-        rclpy.init(domain_id=domain)
-        node = rclpy.create_node("bag_span_pub")
+        context = rclpy.Context()
+        rclpy.init(domain_id=domain, context=context)
+        node = rclpy.create_node("bag_span_pub", context=context)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         extra = node.create_publisher(String, "/t/extra", latched)
@@ -209,17 +212,22 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
         wait_for(lambda: "/t/extra=2" in _ask(proc, "progress", "progress"), timeout=30,
                  what="the discovered topic's second message")
         node.destroy_node()
-        rclpy.shutdown()
         closed = _ask(proc, "close", "closed").split()
+        again = _ask(proc, "close", "closed").split()   # no bag open: no span either
     finally:
+        if context is not None:
+            context.try_shutdown()
         proc.stdin.write("quit\n")
         proc.stdin.flush()
         proc.wait(20)
     assert closed[1] == "22"                 # the discovered topic is recorded ...
     fields = dict(w.split("=", 1) for w in closed[2:])
     span, first, last = (float(fields[k]) for k in ("span_s", "first_s", "last_s"))
-    assert 0.0 < span <= states_s < gap_s    # ... but the span is the states' alone
+    # ... but the span is the states' alone (the old rule gave more than 2 gap_s)
+    assert 0.0 < span <= states_s
+    assert span < gap_s
     assert span == pytest.approx(last - first, abs=2e-6)
+    assert again[1] == "0" and all(w.endswith("=nan") for w in again[3:])
     # first_s/last_s are on the machine-wide monotonic clock: inside this process's window
     assert t0 <= first < last <= t0 + states_s
     assert [m.message.data for m in read_bag(tmp_path / "rec").topic("/t/extra")] == ["before", "after"]

@@ -1,33 +1,53 @@
 """kac_ros_common.runtime.publish_waiting against a stand-in publisher whose writer history is
-full for a given number of attempts (the DDS case is in test_system.py)."""
+full for a given number of attempts, on a simulated clock (the DDS case is in test_system.py)."""
+import math
+
 import pytest
 
 from ros_helpers import require_ros
 
 require_ros()
 
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+
 from kac_ros_common import runtime  # noqa: E402
 
 
+class SimClock:
+    def __init__(self):
+        self.now = 0.0
+        self.sleeps = []
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, seconds):
+        self.sleeps.append(seconds)
+        self.now += seconds
+
+
 class FullHistoryPublisher:
-    """Refuses the first ``refusals`` writes the way rclpy does when Fast DDS's write fails."""
+    """Refuses the first ``refusals`` writes the way rclpy does when Fast DDS's write fails,
+    each refusal taking ``block_s`` of (simulated) time, like Fast DDS's max_blocking_time (100 ms;
+    0.125 s here, exact in binary, so the expected counts below are not at the mercy of rounding)."""
     topic_name = "/t"
 
-    def __init__(self, refusals: int):
-        self.refusals = refusals
+    def __init__(self, clock: SimClock, refusals: float, block_s: float = 0.125):
+        self.clock, self.refusals, self.block_s = clock, refusals, block_s
         self.attempts = 0
         self.published = []
 
     def publish(self, msg):
         self.attempts += 1
         if self.attempts <= self.refusals:
+            self.clock.now += self.block_s
             raise runtime._rclpy.RCLError("Failed to publish: cannot publish data")
         self.published.append(msg)
 
 
 class Log:
     def __init__(self):
-        self.warnings, self.infos = [], []
+        self.warnings, self.infos, self.errors = [], [], []
 
     def warning(self, text):
         self.warnings.append(text)
@@ -35,23 +55,57 @@ class Log:
     def info(self, text):
         self.infos.append(text)
 
+    def error(self, text):
+        self.errors.append(text)
 
-# warnings: on the first refusal and on every 50th (WAIT_LOG_EVERY) after it, not on each
-@pytest.mark.parametrize("refusals, warnings", [(0, 0), (1, 1), (49, 1), (50, 2), (120, 3)])
-def test_retries_until_the_write_goes_through_once(refusals, warnings, monkeypatch):
-    assert runtime.WAIT_LOG_EVERY == 50
+
+@pytest.fixture
+def running(monkeypatch):
     monkeypatch.setattr(runtime.rclpy, "ok", lambda: True)
-    pub, log = FullHistoryPublisher(refusals), Log()
-    assert runtime.publish_waiting(pub, "sample", log) == refusals
+
+
+def _publish(pub, clock, log, **kw):
+    return runtime.publish_waiting(pub, "sample", log, clock=clock, sleep=clock.sleep, **kw)
+
+
+# 0.125 s per refusal; a warning on the first refusal and then once per 5 s (WARN_EVERY_S):
+# refusal k ends at 0.125 k s, so the 2nd warning is at refusal 41 (5.125 s - 0.125 s >= 5 s)
+@pytest.mark.parametrize("refusals, warnings", [(0, 0), (1, 1), (40, 1), (41, 2), (120, 3)])
+def test_retries_until_the_write_goes_through_once(refusals, warnings, running):
+    assert runtime.WARN_EVERY_S == 5.0
+    clock, log = SimClock(), Log()
+    pub = FullHistoryPublisher(clock, refusals)
+    assert _publish(pub, clock, log) == refusals
     assert pub.published == ["sample"]                   # exactly once, never dropped
     assert pub.attempts == refusals + 1
     assert len(log.warnings) == warnings
     assert len(log.infos) == (1 if refusals else 0)
+    assert clock.sleeps == []                            # Fast DDS's own block paces the retries
 
 
-def test_gives_up_when_rclpy_shuts_down(monkeypatch):
-    monkeypatch.setattr(runtime.rclpy, "ok", lambda: False)
-    pub = FullHistoryPublisher(refusals=10)
+def test_an_immediate_refusal_is_followed_by_a_pause(running):
+    """A write that fails at once (no Fast DDS block) must not turn the retry into a busy loop."""
+    clock, log = SimClock(), Log()
+    pub = FullHistoryPublisher(clock, refusals=30, block_s=0.0)
+    assert _publish(pub, clock, log) == 30
+    assert clock.sleeps == [runtime.RETRY_PAUSE_S] * 30
+    assert pub.published == ["sample"]
+
+
+def test_gives_up_after_the_limit_and_raises(running):
+    clock, log = SimClock(), Log()
+    pub = FullHistoryPublisher(clock, refusals=math.inf)
     with pytest.raises(runtime._rclpy.RCLError):
-        runtime.publish_waiting(pub, "sample", Log())
+        _publish(pub, clock, log, give_up_s=3.0)
+    # refusal k ends at 0.125 k s; the first past 3 s of waiting is refusal 25 (3.125 s)
+    assert pub.attempts == 25 and pub.published == []
+    assert len(log.errors) == 1 and "giving up" in log.errors[0]
+
+
+def test_a_shutdown_while_waiting_is_a_normal_stop(monkeypatch):
+    monkeypatch.setattr(runtime.rclpy, "ok", lambda: False)
+    clock = SimClock()
+    pub = FullHistoryPublisher(clock, refusals=10)
+    with pytest.raises(ExternalShutdownException):
+        _publish(pub, clock, Log())
     assert pub.attempts == 1 and pub.published == []

@@ -130,11 +130,11 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
 STALL_S = 1.0   # about 1,000 steps of backlog; a full writer history is the capped test below
 
 
-def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000):
+def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000, **spec_kw):
     """A lockstep tunnel episode whose recorder is frozen (SIGSTOP) for ``stall_s`` once 200
     steps are recorded, while the plant and agent go on; returns its bag."""
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
-                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=30)
+                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=30, **spec_kw)
     stalled = []
 
     def stall_recorder_later(pids):
@@ -162,6 +162,8 @@ def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000):
 def _assert_every_step_once(bag, steps: int = 4000):
     for topic in ("/tunnel/state", "/agent/status", "/tunnel/jet_fan_command"):
         assert [m.step for m in _decoded(bag, topic)] == list(range(steps + 1)), topic
+    # and every step was the agent's: no fail-safe step slipped in while a node waited
+    assert not any(m.fail_safe for m in _decoded(bag, "/tunnel/state"))
     clock = [m.clock.sec for m in _decoded(bag, "/clock")]
     assert clock == list(range(steps + 1))          # one /clock per step, 1 s of sim time each
 
@@ -197,12 +199,17 @@ def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatc
     wait and retry (kac_ros_common.publish_waiting) instead of dying or dropping the sample.
     So every step is still recorded exactly once, and a node logged the wait. Without the
     retry the plant or the agent exits 1 with 'cannot publish data' (Fast DDS's default cap,
-    5,000 samples, is reached the same way by a recorder frozen for about 5 s)."""
+    5,000 samples, is reached the same way by a recorder frozen for about 5 s).
+
+    While the agent waits, the plant's wall-clock watchdog runs on: after republish_period it
+    would republish the state, after command_timeout take a fail-safe step (NOTES.md). Both are
+    set well above the freeze here, so this test sees the waiting alone."""
     profile = tmp_path / "small_writer_history.xml"
     profile.write_text(SMALL_WRITER_HISTORY)
     monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", str(profile))
     out = tmp_path / "capped"
-    _assert_every_step_once(_run_with_frozen_recorder(out, STALL_S))
+    _assert_every_step_once(_run_with_frozen_recorder(
+        out, STALL_S, command_timeout_s=10.0, plant_params={"republish_period": 10.0}))
     logs = [(out / "logs" / f"{name}.log").read_text() for name in ("plant", "agent")]
     assert any("waits for a reader to catch up" in text for text in logs)
 

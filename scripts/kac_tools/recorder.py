@@ -56,7 +56,7 @@ def _message_class(type_name: str):
 class Recorder(Node):
     def __init__(self, topics: dict[str, str], discover: bool):
         super().__init__("kac_recorder")
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()   # re-entrant: close_with_window nests the others
         self._bag: BagWriter | None = None
         self._types: dict[str, str] = {}
         self._subs = {}
@@ -127,7 +127,7 @@ class Recorder(Node):
             self._bag = BagWriter(bag_dir, custom_data=custom)
             self.counts = {}
             self.dropped = 0
-            self._first_s = self._last_s = None   # wall times of the first and last message
+            self._first_s = self._last_s = None   # monotonic times of the first/last --topic message
             # declare every known topic up front so empty topics still appear in the metadata
             for topic, type_name in self._types.items():
                 self._bag.add_topic(topic, type_name, self._offered_qos(topic))
@@ -141,6 +141,12 @@ class Recorder(Node):
                 return math.nan, math.nan
             return self._first_s, self._last_s
 
+    def close_with_window(self) -> tuple[tuple[float, float], int]:
+        """Close the open bag; returns its window() and its message count, taken together."""
+        with self._lock:
+            window = self.window()
+            return window, self.close()
+
     def close(self) -> int:
         with self._lock:
             if self._bag is None:
@@ -148,6 +154,7 @@ class Recorder(Node):
             count = self._bag.message_count
             self._bag.close()
             self._bag = None
+            self._first_s = self._last_s = None   # a second close reports no span, not this one
             return count
 
     def matched(self) -> str:
@@ -181,8 +188,9 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
                 rec.open(words[1], custom)
                 _say(f"opened {words[1]}")
             elif words[0] == "close":
-                dropped, (first, last) = rec.dropped, rec.window()
-                _say(f"closed {rec.close()} dropped={dropped} span_s={last - first:.6f} "
+                # window and count from one close, so a message arriving in between is in both
+                dropped, (first, last), count = rec.dropped, *rec.close_with_window()
+                _say(f"closed {count} dropped={dropped} span_s={last - first:.6f} "
                      f"first_s={first:.6f} last_s={last:.6f}")
             elif words[0] == "matched":
                 _say(f"matched {rec.matched()}")

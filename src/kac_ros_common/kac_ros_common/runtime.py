@@ -5,11 +5,15 @@
 """
 from __future__ import annotations
 
+import time
+
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-WAIT_LOG_EVERY = 50   # failed attempts between two "still waiting" warnings (about 5 s)
+GIVE_UP_S = 120.0      # publish_waiting: longest wait for a reader before the node fails [s]
+WARN_EVERY_S = 5.0     # publish_waiting: seconds between two "still waiting" warnings [s]
+RETRY_PAUSE_S = 0.01   # publish_waiting: pause after an attempt that failed at once [s]
 
 
 def spin_until_shutdown(node, executor_kind: str) -> None:
@@ -37,32 +41,56 @@ def spin_until_shutdown(node, executor_kind: str) -> None:
         executor.shutdown()  # before the node is destroyed (rclpy #1644)
 
 
-def publish_waiting(publisher, msg, logger) -> int:
-    """Publish ``msg``, waiting as long as it takes for room in the writer's history.
+def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
+                    clock=time.monotonic, sleep=time.sleep) -> int:
+    """Publish ``msg``, waiting up to ``give_up_s`` for room in the writer's history.
 
     The kac publishers are reliable keep-all, so a sample stays in the writer's history until
     every reader has acknowledged it. A reader that stops acknowledging (a recorder frozen or
     starved for seconds) fills that history up to its resource limit (Fast DDS's default
     max_samples is 5,000); Fast DDS's write then blocks for max_blocking_time (100 ms) and
-    fails, and rclpy raises RCLError. Dropping the sample or letting the node die would both
-    lose data, so this retries until the write goes through: the node slows to the slowest
-    reader's pace (back-pressure), and in lockstep the whole loop does. A failed write stores
-    nothing, so a retry cannot duplicate a sample. Warns on the first failed attempt and every
-    WAIT_LOG_EVERY after it; re-raises once rclpy is shutting down. Returns the failed attempts.
+    fails, and rclpy raises RCLError ("cannot publish data"; rmw gives the same text for any
+    failed write). Dropping the sample or letting the node die would both lose data, so this
+    retries: the node slows to the slowest reader's pace (back-pressure), and in lockstep the
+    whole loop does. A failed write stores nothing, so a retry cannot duplicate a sample.
+
+    * An attempt that fails at once (not Fast DDS's 100 ms block) is followed by a
+      RETRY_PAUSE_S pause, so a persistent error cannot spin a core.
+    * A warning on the first refusal, then every WARN_EVERY_S while refusals go on, and an info
+      line when the write finally goes through.
+    * After ``give_up_s`` of refusals the last RCLError is raised: the node fails loudly
+      rather than waiting forever on a reader that never comes back.
+    * Once rclpy is shutting down, ExternalShutdownException is raised (a normal stop).
+
+    ``clock`` and ``sleep`` are injectable for tests. Returns the number of refused attempts.
     """
-    failed = 0
+    refused = 0
+    started = last_warning = None
     while True:
+        attempt_start = clock()
         try:
             publisher.publish(msg)
-        except _rclpy.RCLError as exc:
+        except _rclpy.RCLError:
             if not rclpy.ok():
+                raise ExternalShutdownException() from None
+            now = clock()
+            refused += 1
+            if started is None:
+                started = attempt_start
+            waited = now - started
+            if waited > give_up_s:
+                logger.error(f"publishing on {publisher.topic_name}: refused for {waited:.0f} s "
+                             f"({refused} attempts); giving up")
                 raise
-            failed += 1
-            if failed == 1 or failed % WAIT_LOG_EVERY == 0:
-                logger.warning(
-                    f"publishing on {publisher.topic_name} waits for a reader to catch up "
-                    f"(the keep-all history is full; attempt {failed + 1}): {exc}")
+            if last_warning is None or now - last_warning >= WARN_EVERY_S:
+                last_warning = now
+                logger.warning(f"publishing on {publisher.topic_name} waits for a reader to "
+                               f"catch up: the keep-all history is full ({refused} attempts "
+                               f"refused in {waited:.1f} s; giving up after {give_up_s:.0f} s)")
+            if now - attempt_start < RETRY_PAUSE_S:
+                sleep(RETRY_PAUSE_S)
             continue
-        if failed:
-            logger.info(f"published on {publisher.topic_name} after {failed} failed attempts")
-        return failed
+        if refused:
+            logger.info(f"published on {publisher.topic_name} after {refused} refused attempts "
+                        f"({clock() - started:.1f} s)")
+        return refused
