@@ -199,7 +199,7 @@ def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatc
     wait and retry (kac_ros_common.publish_waiting) instead of dying or dropping the sample.
     So every step is still recorded exactly once, and a node logged the wait. Without the
     retry the plant or the agent exits 1 with 'cannot publish data' (Fast DDS's default cap,
-    5,000 samples, is reached the same way by a recorder frozen for about 5 s).
+    5,000 samples, is reached the same way by a recorder frozen for 3-5 s).
 
     While the agent waits, the plant's wall-clock watchdog runs on: after republish_period it
     would republish the state, after command_timeout take a fail-safe step (NOTES.md). Both are
