@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PURE = ("kac_controller", "tunnel_sim", "crawler_sim", "kac_ros_common")
 for path in [ROOT / "src" / pkg for pkg in PURE] + [ROOT / "scripts"]:
@@ -15,5 +17,13 @@ for path in [ROOT / "src" / pkg for pkg in PURE] + [ROOT / "scripts"]:
     if path not in sys.path:
         sys.path.insert(0, path)
 
-# DDS must never leave this machine (../shared/notes/ros2_on_pypi.md).
+# DDS must never leave this machine: discovery stays on localhost.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+@pytest.fixture(autouse=True)
+def _remove_dds_files_of_spawned_nodes():
+    """After each test, the Fast DDS shared-memory files its spawned nodes left (by pid)."""
+    yield
+    from ros_helpers import dds_files
+    dds_files.clean()

@@ -11,10 +11,13 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
+
+from kac_tools import shm
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).resolve().parent / "ros_nodes"
@@ -54,9 +57,53 @@ def ros2_command() -> list[str]:
     return [exe]
 
 
+class _DdsFiles:
+    """The Fast DDS shared-memory files of the processes the tests spawn.
+
+    Fast DDS leaves some of a participant's files in /dev/shm when its process ends (all of
+    them after a SIGKILL; port files and their semaphores even after a clean exit). Each
+    spawned process is watched while it lives, so its files are known by its pid (and its
+    children's: ``ros2 run`` starts the node as a child), and :meth:`clean` removes those that
+    no live process holds once it has ended (kac_tools.shm)."""
+
+    POLL_S = 0.2
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.names: set[str] = set()
+        self.pids: set[int] = set()
+
+    def watch(self, proc: subprocess.Popen) -> None:
+        def poll():
+            while True:
+                pids = shm.descendants(proc.pid)
+                owned = shm.owned_shm(pids)
+                with self._lock:
+                    self.pids.update(pids)
+                    self.names |= owned
+                if proc.poll() is not None:
+                    return
+                time.sleep(self.POLL_S)
+        threading.Thread(target=poll, daemon=True).start()
+
+    def clean(self) -> list[str]:
+        with self._lock:
+            pids, names = set(self.pids), set(self.names)
+        shm.wait_released(pids, 5.0)
+        removed = shm.remove_unused(names)
+        with self._lock:
+            self.names -= set(removed)
+        return removed
+
+
+dds_files = _DdsFiles()
+
+
 def spawn(cmd: list[str], domain_id: int, **extra: str) -> subprocess.Popen:
-    return subprocess.Popen(cmd, env=ros_env(domain_id, **extra), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(cmd, env=ros_env(domain_id, **extra), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+    dds_files.watch(proc)
+    return proc
 
 
 def spawn_python(script: str | Path, args: list[str], domain_id: int, **extra: str) -> subprocess.Popen:

@@ -17,6 +17,7 @@ require_ros()
 
 from mcap_ros2.reader import read_ros2_messages  # noqa: E402
 
+from kac_tools import shm  # noqa: E402
 from kac_tools.orchestrate import RunFailed, RunSpec, recorded_steps, run  # noqa: E402
 
 STEPS = 150
@@ -128,34 +129,67 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
 
 
 STALL_S = 1.0   # about 1,000 steps of backlog; a full writer history is the capped test below
+WAIT_LOGGED = "waits for a reader to catch up"   # kac_ros_common.runtime.publish_waiting
+FREEZE_MAX_S = 45.0   # longest freeze waiting for a log line; below the republish period used
 
 
-def _run_with_frozen_recorder(out, stall_s: float, steps: int = 4000, **spec_kw):
-    """A lockstep tunnel episode whose recorder is frozen (SIGSTOP) for ``stall_s`` once 200
-    steps are recorded, while the plant and agent go on; returns its bag."""
+def _run_with_frozen_recorder(out, stall_s: float | None = None, until_logged: str | None = None,
+                              steps: int = 4000, **spec_kw):
+    """A lockstep tunnel episode whose recorder is frozen (SIGSTOP) once 200 steps are
+    recorded, while the plant and agent go on; returns its bag.
+
+    The freeze lasts ``stall_s`` seconds, or, with ``until_logged``, until the plant's or the
+    agent's log holds that text (at most FREEZE_MAX_S; the test fails if it never appears). The
+    recorder is always released (SIGCONT), also when the run fails."""
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
-                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=30, **spec_kw)
-    stalled = []
+                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=90, **spec_kw)
+    frozen = threading.Event()
+    released = []
+    run_over = threading.Event()
+    logs = [out / "logs" / "plant.log", out / "logs" / "agent.log"]
+
+    def logged() -> bool:
+        return any(until_logged in (p.read_text(errors="replace") if p.exists() else "")
+                   for p in logs)
 
     def stall_recorder_later(pids):
         def staller():
             deadline = time.monotonic() + 90
-            while time.monotonic() < deadline:
-                if recorded_steps(out, steps, "/tunnel/state") > 200:
-                    break
+            while recorded_steps(out, steps, "/tunnel/state") <= 200:
+                if run_over.is_set() or time.monotonic() > deadline:
+                    return
                 time.sleep(0.05)
             os.kill(pids["recorder"], signal.SIGSTOP)
-            time.sleep(stall_s)
-            os.kill(pids["recorder"], signal.SIGCONT)
-            stalled.append(True)
+            frozen.set()
+            try:
+                if until_logged is None:
+                    run_over.wait(stall_s)
+                    released.append(not run_over.is_set())
+                    return
+                deadline = time.monotonic() + FREEZE_MAX_S
+                while not run_over.is_set() and time.monotonic() < deadline:
+                    if logged():
+                        released.append(True)
+                        return
+                    time.sleep(0.02)
+            finally:
+                os.kill(pids["recorder"], signal.SIGCONT)
         threading.Thread(target=staller, daemon=True).start()
 
     spans = []
     t0 = time.monotonic()
-    [bag] = run(spec, progress=False, on_started=stall_recorder_later, step_seconds=spans)
-    assert stalled
-    # the episode's recorded span (first to last message) holds the freeze, within the run
-    assert len(spans) == 1 and stall_s <= spans[0] < time.monotonic() - t0
+    try:
+        [bag] = run(spec, progress=False, on_started=stall_recorder_later, step_seconds=spans)
+    finally:
+        run_over.set()
+    assert frozen.is_set(), "the episode ended before the recorder had 200 steps"
+    if until_logged is not None:
+        assert released, (f"no node logged {until_logged!r} within {FREEZE_MAX_S:.0f} s of the "
+                          "recorder freezing")
+    else:
+        assert released, f"the episode ended while the recorder was frozen ({stall_s} s)"
+        # the episode's recorded span (first to last message) holds the freeze, within the run
+        assert len(spans) == 1 and stall_s <= spans[0] < time.monotonic() - t0
     return bag
 
 
@@ -172,7 +206,7 @@ def test_stalled_recorder_loses_nothing(tmp_path):
     """The recorder is frozen for STALL_S mid-episode (about 1,000 steps of backlog):
     afterwards every topic still has every step exactly once (reliable keep-all publishers
     hold what the recorder has not acknowledged)."""
-    _assert_every_step_once(_run_with_frozen_recorder(tmp_path / "stall", STALL_S))
+    _assert_every_step_once(_run_with_frozen_recorder(tmp_path / "stall", stall_s=STALL_S))
 
 
 SMALL_WRITER_HISTORY = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -194,24 +228,23 @@ SMALL_WRITER_HISTORY = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatch):
-    """Writers' histories capped at 100 samples (a Fast DDS XML profile) fill within about
-    0.1 s of the recorder freezing. Fast DDS then refuses the write and rclpy raises; the nodes
-    wait and retry (kac_ros_common.publish_waiting) instead of dying or dropping the sample.
-    So every step is still recorded exactly once, and a node logged the wait. Without the
-    retry the plant or the agent exits 1 with 'cannot publish data' (Fast DDS's default cap,
-    5,000 samples, is reached the same way by a recorder frozen for 3-5 s).
+    """Writers' histories capped at 100 samples (a Fast DDS XML profile). The recorder stays
+    frozen until a node has logged that its write was refused and it waits (so the full
+    history is forced, not hoped for), then is released. Fast DDS refuses the write and rclpy
+    raises; the nodes wait and retry (kac_ros_common.publish_waiting) instead of dying or
+    dropping the sample, so every step is still recorded exactly once. Without the retry the
+    plant or the agent exits 1 with 'cannot publish data' and no wait is ever logged (Fast
+    DDS's default cap, 5,000 samples, is reached the same way by a recorder frozen 3-5 s).
 
     While the agent waits, the plant's wall-clock watchdog runs on: after republish_period it
     would republish the state, after command_timeout take a fail-safe step (NOTES.md). Both are
-    set well above the freeze here, so this test sees the waiting alone."""
+    set above the FREEZE_MAX_S the freeze may last, so this test sees the waiting alone."""
     profile = tmp_path / "small_writer_history.xml"
     profile.write_text(SMALL_WRITER_HISTORY)
     monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", str(profile))
-    out = tmp_path / "capped"
     _assert_every_step_once(_run_with_frozen_recorder(
-        out, STALL_S, command_timeout_s=10.0, plant_params={"republish_period": 10.0}))
-    logs = [(out / "logs" / f"{name}.log").read_text() for name in ("plant", "agent")]
-    assert any("waits for a reader to catch up" in text for text in logs)
+        tmp_path / "capped", until_logged=WAIT_LOGGED, command_timeout_s=90.0,
+        plant_params={"republish_period": 60.0}))
 
 
 def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):
@@ -226,14 +259,24 @@ def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):
                 if recorded_steps(out, spec.steps, "/tunnel/state") > 50:
                     break
                 time.sleep(0.1)
+            for pgid in pids.values():
+                run_files.update(shm.owned_shm(shm.group_pids(pgid)))
             os.killpg(pids["agent"], signal.SIGKILL)   # ros2 run and the node with it
         threading.Thread(target=killer, daemon=True).start()
 
+    run_files = set()
     with pytest.raises(RunFailed) as err:
         run(spec, progress=False, on_started=kill_agent_later)
     text = str(err.value)
     assert "agent exited" in text
     assert "fail-safe engaged" in text
+    # Fast DDS leaves shared-memory files of the run's participants behind (the killed
+    # agent's, and port files and semaphores of the others); the run removed them, except a
+    # port that a live process elsewhere on the machine listens on too
+    assert run_files, "the run's nodes held no Fast DDS shared-memory files"
+    held_elsewhere = shm.owned_shm(shm.live_pids())
+    left = [p.name for name in run_files - held_elsewhere for p in shm.files_of(name) if p.exists()]
+    assert not left, f"the run's shared-memory files were left in /dev/shm: {left}"
 
 
 def test_bad_parameter_file_makes_agent_exit_1_naming_the_parameter(tmp_path):

@@ -27,6 +27,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kac_tools import shm
+
 ROOT = Path(__file__).resolve().parents[2]
 
 PLANTS = {
@@ -277,6 +279,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     signal.signal(signal.SIGINT, on_sigint)
     signal.signal(signal.SIGTERM, on_sigint)
     recorder = None
+    dds_files: set[str] = set()
+    dds_pids: list[int] = []
     try:
         recorder = Child("recorder", recorder_cmd, env, out / "logs" / "recorder.log", control=True)
         children.append(recorder)
@@ -335,6 +339,11 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 raise RunFailed(f"nodes did not discover each other within 60 s (ROS_DOMAIN_ID "
                                 f"{domain}; recorder matched {counts}); see {out / 'logs'}")
             time.sleep(0.1)
+        # every participant exists now: note its Fast DDS shared-memory files, so those of a
+        # node that dies without cleaning up (SIGKILL, a crash) are removed at the end
+        for c in children:
+            dds_pids.extend(shm.group_pids(c.proc.pid))
+        dds_files.update(shm.owned_shm(dds_pids))
 
         label = spec.run_name()
         bar = Progress(label, spec.episodes * spec.steps) if progress else None
@@ -408,6 +417,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 pass
         for c in reversed(children):
             c.stop()
+        shm.wait_released(dds_pids, 5.0)
+        shm.remove_unused(dds_files)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
