@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import shlex
 import shutil
 import signal
@@ -300,7 +301,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                     if c.name == "agent" and children[1].alive():
                         # let the plant show what it does without commands (its fail-safe)
                         # and the recorder record it before everything is stopped
-                        time.sleep(spec.command_timeout_s + 2.0)
+                        _await_fail_safe_recorded(children[1], recorder, plant["state_topic"],
+                                                  spec.command_timeout_s + 30.0)
                     raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
                                     f"(log: {c.log_path}):\n{c.tail()}")
 
@@ -424,6 +426,30 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
         rclpy.try_shutdown(context=context)
         signal.signal(signal.SIGINT, previous_sigint)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+FAIL_SAFE_LOGGED = re.compile(r"no valid command for .* s at step (\d+):")
+
+
+def _await_fail_safe_recorded(plant: Child, recorder: Child, state_topic: str,
+                              timeout_s: float) -> bool:
+    """After the agent died: wait until the plant has logged its fail-safe at step N and the
+    recorder has received the fail-safe state that follows (states 0..N+1), or ``timeout_s``
+    passes, or the plant or recorder exits. Returns whether it was recorded."""
+    deadline = time.monotonic() + timeout_s
+    first_fail_safe = None
+    while time.monotonic() < deadline and plant.alive() and recorder.alive():
+        if first_fail_safe is None:
+            found = FAIL_SAFE_LOGGED.search(plant.log_path.read_text(errors="replace"))
+            first_fail_safe = int(found.group(1)) + 1 if found else None
+        try:
+            line = recorder.lines.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if (first_fail_safe is not None and line.startswith("progress")
+                and _counts(line).get(state_topic, 0) > first_fail_safe):
+            return True
+    return False
 
 
 def _with_fail_safe_note(message: str, recorder, out: Path) -> str:
