@@ -81,6 +81,37 @@ def pick_domain_id() -> int:
     return 200 + os.getpid() % 30
 
 
+def node_env(domain: int) -> dict[str, str]:
+    """The environment of a node process on ``domain`` (DDS stays on this machine)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
+               # three processes share two cores: threaded BLAS only adds contention here
+               OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "scripts"), env.get("PYTHONPATH", "")])
+    return env
+
+
+def recorder_command(plant: dict, with_status: bool) -> list[str]:
+    """The recorder recording ``plant``'s per-step topics (and the agent's status)."""
+    topics = [f"{plant['state_topic']}={plant['state_type']}",
+              f"{plant['command_topic']}={plant['command_type']}"]
+    if with_status:
+        topics.append(f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus")
+    topics.append("/clock=rosgraph_msgs/msg/Clock")
+    cmd = [sys.executable, "-m", "kac_tools.recorder", "--discover"]
+    for topic in topics:
+        cmd += ["--topic", topic]
+    return cmd
+
+
+def plant_command(plant: dict, params: dict) -> list[str]:
+    """``ros2 run`` of ``plant``'s node with ``params`` as ``-p`` overrides."""
+    cmd = [ros2_executable(), "run", plant["package"], plant["executable"], "--ros-args"]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    return cmd
+
+
 def ros2_executable() -> str:
     exe = shutil.which("ros2")
     if exe is None:
@@ -235,24 +266,14 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     out = Path(spec.out_dir)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     domain = spec.domain_id if spec.domain_id is not None else pick_domain_id()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
-               # three processes share two cores: threaded BLAS only adds contention here
-               OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "scripts"), env.get("PYTHONPATH", "")])
-    ros2 = ros2_executable()
+    env = node_env(domain)
     params_file = spec.agent_params_file or ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"
 
-    recorder_cmd = [sys.executable, "-m", "kac_tools.recorder", "--discover",
-                    "--topic", f"{plant['state_topic']}={plant['state_type']}",
-                    "--topic", f"{plant['command_topic']}={plant['command_type']}",
-                    "--topic", f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus",
-                    "--topic", "/clock=rosgraph_msgs/msg/Clock"]
+    recorder_cmd = recorder_command(plant, with_status=True)
     plant_args = {"lockstep": True, "autostart": False, "max_steps": spec.steps,
                   "command_timeout": spec.command_timeout_s, "seed": spec.seed, **spec.plant_params}
-    plant_cmd = [ros2, "run", plant["package"], plant["executable"], "--ros-args"]
-    for k, v in plant_args.items():
-        plant_cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    plant_cmd = plant_command(plant, plant_args)
+    ros2 = plant_cmd[0]
     agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
                   **spec.agent_params}
     agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]

@@ -1,0 +1,153 @@
+"""Gymnasium environments for the two plants: in-process (the plant cores) and over ROS 2
+(the real plant nodes, lockstep over DDS).
+
+    import gymnasium as gym
+    import kac_tools.gym_envs  # registers the ids below
+    env = gym.make("kac/Tunnel-v0", traffic_mode="realistic")
+    obs, info = env.reset(seed=1)
+
+| id | plant | action | episode |
+|---|---|---|---|
+| ``kac/Tunnel-v0`` | ``tunnel_sim.plant.TunnelPlant`` in this process | ``Discrete(33)``: fans to run | 5,000 one-minute steps |
+| ``kac/Crawler-v0`` | ``crawler_sim.plant.CrawlerPlant`` in this process | ``Discrete(4)``: ``crawler_sim.plant.ACTIONS`` | 20,000 steps |
+| ``kac/TunnelRos-v0``, ``kac/CrawlerRos-v0`` | the plant node, started as its own process (:class:`RosPlantEnv`) | the same | the same |
+
+The observation and the reward are exactly the agent node's: the plant's result is converted
+into its state message as the plant node converts it (``ros_conversions.fill_state``) and read
+by the task profile (``kac_controller.profiles``): a vector in [0, 1] (tunnel: peak CO and, by
+default, the traffic CO source; crawler: the two normalised joint angles) and the reward of the
+transition (tunnel: Eq. 47 of Chu, Jung & Park 2011; crawler: forward motion). The task never
+terminates; episodes end by truncation at ``max_episode_steps``. ``info`` holds the profile's raw
+signals (``co_peak_ppm``, ``energy_kwh``, ... in SI units) and the plant step.
+
+Keyword arguments: the plant's configuration fields (``tunnel_sim.config.TunnelConfig``,
+``crawler_sim.config.CrawlerConfig``; unknown names are refused) and ``profile``, a mapping of
+the profile's settings (``TunnelProfileConfig`` / ``CrawlerProfileConfig``, e.g.
+``{"co_ref": 25.0}``). ``reset(seed=s)`` seeds the plant exactly as ``run_episode`` and the
+plant node do (``plant.reset(s)``); without a seed, the first reset draws one from the env's
+own generator.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from kac_controller import factory
+from kac_tools.inprocess import _blank_message, make_plant
+
+TUNNEL_EPISODE_STEPS = 5000      # the paper's episode: 5,000 one-minute control steps
+CRAWLER_EPISODE_STEPS = 20000    # the crawler experiment's trial length
+SEED_BOUND = 2**31 - 1           # plant seeds drawn when reset() gets none
+
+
+def plant_config(task: str, values: Mapping[str, Any] | None):
+    """The plant's configuration from keyword values; unknown names are refused."""
+    if task == "tunnel":
+        from tunnel_sim.config import TunnelConfig as cls
+    else:
+        from crawler_sim.config import CrawlerConfig as cls
+    values = dict(values or {})
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise TypeError(f"{cls.__name__} has no field {', '.join(map(repr, unknown))} "
+                        f"(fields: {', '.join(sorted(names))})")
+    return cls(**values)
+
+
+def crawler_actions():
+    from crawler_sim.plant import ACTIONS
+    return ACTIONS
+
+
+class _ProfileSpaces:
+    """Spaces, observation and command of a task, shared by the in-process and ROS envs."""
+
+    def _init_task(self, task: str, profile: Mapping[str, Any] | None, n_fans: int):
+        if task not in ("tunnel", "crawler"):
+            raise ValueError(f"task {task!r}: one of tunnel, crawler")
+        self.task = task
+        profile = dict(profile or {})
+        if task == "tunnel":
+            # the profile's action bound is the plant's fan count unless given
+            profile.setdefault("jet_fans_installed", n_fans)
+            if profile["jet_fans_installed"] != n_fans:
+                raise ValueError(f"profile jet_fans_installed = {profile['jet_fans_installed']} "
+                                 f"but the plant has {n_fans} fans installed")
+        self.profile = factory.make_profile(task, {f"profile.{k}": v for k, v in profile.items()})
+        dim = self.profile.state_dim
+        self.observation_space = spaces.Box(0.0, 1.0, shape=(dim,), dtype=np.float64)
+        self.action_space = spaces.Discrete(n_fans + 1 if task == "tunnel" else 4)
+
+    def _observe(self, msg) -> tuple[np.ndarray, float, dict]:
+        obs, reward = self.profile.observe(msg)
+        info = dict(obs.signals, step=int(msg.step))
+        return np.asarray(obs.state, dtype=np.float64), float(reward), info
+
+    def _plant_action(self, action):
+        """The command the plant gets for ``action``: a fan count, or two motor directions."""
+        a = int(action)
+        if not self.action_space.contains(a):
+            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        return a if self.task == "tunnel" else tuple(int(d) for d in crawler_actions()[a])
+
+
+class PlantEnv(_ProfileSpaces, gym.Env):
+    """A plant core in this process, behind the Gymnasium API (see the module docstring)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: str = "tunnel", profile: Mapping[str, Any] | None = None,
+                 **plant_values):
+        config = plant_config(task, plant_values)
+        n_fans = getattr(config, "fans_installed", 0)
+        self._init_task(task, profile, n_fans)
+        self.plant, self._fill_state, self._frame = make_plant(task, 0, config)
+        self._msg = _blank_message()
+        self._episode = 0
+        self._t = 0
+
+    def _state(self, result):
+        msg = self._fill_state(self._msg, result, episode=self._episode,
+                               stamp_ns=self._t * 1_000_000_000, frame_id=self._frame,
+                               fail_safe=False, commands_rejected=0)
+        return self._observe(msg)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        plant_seed = seed if seed is not None else int(self.np_random.integers(SEED_BOUND))
+        self._episode += 1
+        self._t = 0
+        obs, _, info = self._state(self.plant.reset(plant_seed))
+        return obs, dict(info, plant_seed=plant_seed)
+
+    def step(self, action):
+        result = self.plant.step(self._plant_action(action))
+        self._t += 1
+        obs, reward, info = self._state(result)
+        return obs, reward, False, False, info
+
+
+def _register() -> None:
+    for name, task, steps in (("Tunnel", "tunnel", TUNNEL_EPISODE_STEPS),
+                              ("Crawler", "crawler", CRAWLER_EPISODE_STEPS)):
+        for suffix, entry in (("", "PlantEnv"), ("Ros", "RosPlantEnv")):
+            env_id = f"kac/{name}{suffix}-v0"
+            if env_id not in gym.registry:
+                gym.register(env_id, entry_point=f"kac_tools.gym_envs:{entry}",
+                             max_episode_steps=steps, kwargs={"task": task})
+
+
+def __getattr__(name):
+    # the ROS env imports rclpy; loaded only when it is asked for
+    if name == "RosPlantEnv":
+        from kac_tools.gym_ros import RosPlantEnv
+        return RosPlantEnv
+    raise AttributeError(name)
+
+
+_register()
