@@ -111,6 +111,11 @@ class PlantEnv(_ProfileSpaces, gym.Env):
         self._episode = 0
         self._t = 0
 
+    @property
+    def last_state(self):
+        """The plant's last state as its state message (kac_msgs field names), for analysis."""
+        return self._msg
+
     def _state(self, result):
         msg = self._fill_state(self._msg, result, episode=self._episode,
                                stamp_ns=self._t * 1_000_000_000, frame_id=self._frame,

@@ -134,6 +134,11 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
             self._dds_pids.extend(shm.group_pids(c.proc.pid))
         self._dds_files |= shm.owned_shm(self._dds_pids)
 
+    @property
+    def last_state(self):
+        """The plant's last state message (kac_msgs), for analysis."""
+        return self._state
+
     def _on_state(self, msg) -> None:
         self._inbox[(int(msg.episode), int(msg.step))] = msg
 
