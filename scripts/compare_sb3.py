@@ -12,7 +12,8 @@ same seeds and traffic.
     python scripts/compare_sb3.py             # evaluate (seeds 1-5, smooth and realistic traffic)
     python scripts/compare_sb3.py --smoke     # a short check (CI): 300 steps, seed 1, smooth
 
-Needs the optional extra: ``KAC_EXTRAS=sb3 bash scripts/bootstrap.sh``. Each trial is cached
+Needs the optional extra: ``KAC_EXTRAS=sb3 bash scripts/bootstrap.sh``. Trials run on a local
+Ray, ``--jobs`` at a time, or on a cluster with ``--ray-address`` (kac_tools.sweep). Each trial is cached
 as JSON under ``OUT/trials/`` (reused when its settings match), so a stopped run resumes.
 Outputs ``OUT/table.md`` and ``OUT/summary.json`` (default OUT: results/sb3, or
 results/sb3_smoke with --smoke). Compute per episode: wall seconds and this process's CPU
@@ -122,61 +123,48 @@ def project_trial(kind: str, params_file: str, seed: int, mode: str, steps: int)
     return dict(tunnel_metrics(ep, window=min(500, steps)), wall_s=wall, cpu_s=cpu)
 
 
-def cached(path: Path, key: dict, compute):
-    if path.exists():
-        old = json.loads(path.read_text())
-        if old.get("key") == key:
-            return old["metrics"]
-    metrics = compute()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"key": key, "metrics": metrics}, indent=1))
-    return metrics
-
-
-def run_cases(cases: dict, seeds, modes, steps: int, out: Path, jobs: int) -> dict:
+def run_cases(cases: dict, seeds, modes, steps: int, out: Path, jobs: int,
+              ray_address: str | None) -> dict:
     """cases: name -> ("sb3", algo, hp) | ("project", kind, params_file). Returns
     {(name, mode): aggregate}."""
-    from concurrent.futures import ProcessPoolExecutor
+    from kac_tools import sweep
     todo = []
     for name, spec in cases.items():
         for mode in modes:
             for seed in seeds:
                 key = {"case": name, "spec": list(spec), "seed": seed, "mode": mode, "steps": steps}
                 slug = "".join(c if c.isalnum() else "_" for c in name)
-                todo.append((name, mode, out / "trials" / f"{slug}_{mode}_seed{seed}.json", key))
+                fn = sb3_trial if spec[0] == "sb3" else project_trial
+                todo.append((name, mode, (out / "trials" / f"{slug}_{mode}_seed{seed}.json", key,
+                                          fn, (spec[1], spec[2], seed, mode, steps))))
     results: dict = {}
-    done = 0
+    missing = []
+    for name, mode, (path, key, fn, fn_args) in todo:
+        old = json.loads(path.read_text()) if path.exists() else {}
+        if old.get("key") == key:          # resume: this trial is done
+            results.setdefault((name, mode), []).append(old["metrics"])
+        else:
+            missing.append((name, mode, path, key, fn, fn_args))
+    print(f"{len(todo)} trials, {len(todo) - len(missing)} cached", file=sys.stderr)
     t0 = time.monotonic()
-
-    def progress():
-        rate = done / max(time.monotonic() - t0, 1e-9)
-        eta = (len(todo) - done) / rate if rate > 0 else float("nan")
-        print(f"\r{done}/{len(todo)} trials, ETA {eta / 60:.1f} min   ", end="", file=sys.stderr,
-              flush=True)
-
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = []
-        for name, mode, path, key in todo:
-            spec = cases[name]
-            fn = sb3_trial if spec[0] == "sb3" else project_trial
-            futures.append((name, mode, pool.submit(cached, path, key,
-                                                    _Call(fn, spec[1], spec[2], key["seed"], mode, steps))))
-        for name, mode, fut in futures:
-            results.setdefault((name, mode), []).append(fut.result())
-            done += 1
-            progress()
+    try:
+        for done, (i, metrics) in enumerate(sweep.run(_call, [(m[4], m[5]) for m in missing],
+                                                      jobs, ray_address), start=1):
+            name, mode, path, key, _, _ = missing[i]
+            path.parent.mkdir(parents=True, exist_ok=True)   # written here, not on a worker
+            path.write_text(json.dumps({"key": key, "metrics": metrics}, indent=1))
+            results.setdefault((name, mode), []).append(metrics)
+            rate = done / max(time.monotonic() - t0, 1e-9)
+            print(f"\r{done}/{len(missing)} trials, ETA {(len(missing) - done) / rate / 60:.1f} min   ",
+                  end="", file=sys.stderr, flush=True)
+    finally:
+        sweep.shutdown()
     print(file=sys.stderr)
     return {k: aggregate(v) for k, v in results.items()}
 
 
-class _Call:
-    """A picklable deferred call (for the process pool)."""
-
-    def __init__(self, fn, *args):
-        self.fn, self.args = fn, args
-
-    def __call__(self):
-        return self.fn(*self.args)
+def _call(fn, args: tuple) -> dict:
+    return fn(*args)
 
 
 COLUMNS = (("co_mean", "CO mean"), ("co_std", "CO std"), ("co_max", "CO max"),
@@ -210,8 +198,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=None)
     ap.add_argument("--modes", nargs="+", choices=MODES, default=None)
     ap.add_argument("--steps", type=int, default=None)
-    ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
+    from kac_tools import sweep
+    sweep.add_arguments(ap)
     args = ap.parse_args(argv)
     try:
         import stable_baselines3  # noqa: F401
@@ -230,7 +219,7 @@ def main(argv=None) -> int:
         cases = {f"SB3 {algo.upper()} ({setting})": ("sb3", algo, hp)
                  for algo in TUNED for setting, hp in (("defaults", {}), ("tuned", TUNED[algo]))}
         cases.update({name: ("project", kind, pf) for name, (kind, pf) in PROJECT.items()})
-    rows = run_cases(cases, seeds, modes, steps, out, args.jobs)
+    rows = run_cases(cases, seeds, modes, steps, out, args.jobs, args.ray_address)
     text = table(rows, modes)
     if args.tune:
         best = {}

@@ -1,0 +1,124 @@
+"""Sweeps: independent trials on Ray, locally or on a cluster.
+
+    from kac_tools import sweep
+    for index, result in sweep.run(trial_fn, [args0, args1, ...], jobs=2):
+        ...                                    # results as they complete
+
+Every sweep script (tuning, the crawler experiment, the SB3 comparison) runs its trials
+through :func:`run`. By default it starts a local Ray in this process with ``jobs`` CPUs, so
+nothing changes for a user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts'
+``--ray-address``) runs the same trials on a running Ray cluster. ``jobs=1`` without an address
+runs the trials in this process, in order, without Ray (debugging, and the reference the
+tests compare Ray against).
+
+Workers import the project from the same paths as this process: ``src/*`` and ``scripts/`` go
+into their ``PYTHONPATH``. On a cluster every node needs the repository at the same path and
+its ``.venv`` (README, "Sweeps on a Ray cluster").
+
+Ray is kept on this machine unless asked otherwise: a local Ray binds to 127.0.0.1, and usage
+statistics (which Ray would send out) are off.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+ROOT = Path(__file__).resolve().parents[2]
+PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
+                                            "kac_ros_common")] + [ROOT / "scripts"]
+
+
+def add_arguments(parser) -> None:
+    """The sweep options every sweep script takes."""
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="trials at a time on a local Ray (1: in this process, no Ray)")
+    parser.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+                        help="run the trials on this Ray cluster instead of a local Ray")
+
+
+def _init_ray(jobs: int, address: str | None):
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if address is None:
+        # single-node mode: every Ray process binds to the loopback address (Ray's own switch
+        # for it, read when ray is imported; by default Ray binds to the machine's address)
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    import ray
+    if ray.is_initialized():
+        return ray
+    paths = [str(p) for p in PROJECT_PATHS]
+    paths += [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p not in paths]
+    env_vars = {"PYTHONPATH": os.pathsep.join(paths), "OPENBLAS_NUM_THREADS": "1",
+                "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    for name in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"):   # the machine's BLAS settings
+        if name in os.environ:
+            env_vars[name] = os.environ[name]
+    kwargs: dict[str, Any] = dict(runtime_env={"env_vars": env_vars}, log_to_driver=True,
+                                  include_dashboard=False)
+    if address is None:
+        kwargs.update(num_cpus=jobs)
+    else:
+        kwargs.update(address=address)
+    ray.init(**kwargs)
+    return ray
+
+
+def run(fn: Callable, arg_tuples: Sequence[tuple], jobs: int = 2, address: str | None = None,
+        ) -> Iterator[tuple[int, Any]]:
+    """Run ``fn(*args)`` for each tuple of ``arg_tuples``; yield ``(index, result)`` as the
+    trials complete (in order when serial). A trial that raises re-raises here, naming it."""
+    arg_tuples = list(arg_tuples)
+    if not arg_tuples:
+        return
+    if jobs <= 1 and address is None:
+        for i, args in enumerate(arg_tuples):
+            yield i, fn(*args)
+        return
+    ray = _init_ray(jobs, address)
+    remote = ray.remote(num_cpus=1, max_retries=0)(fn)
+    pending = {remote.remote(*args): i for i, args in enumerate(arg_tuples)}
+    try:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            i = pending.pop(done[0])
+            try:
+                result = ray.get(done[0])
+            except ray.exceptions.RayTaskError as exc:
+                raise RuntimeError(f"trial {i} {arg_tuples[i]!r} failed: {exc.cause!r}") from exc
+            yield i, result
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+
+
+def shutdown() -> None:
+    """Stop the local Ray this process started (a no-op without one)."""
+    if "ray" in sys.modules:
+        import ray
+        if ray.is_initialized():
+            ray.shutdown()
+
+
+def run_all(fn: Callable, arg_tuples: Iterable[tuple], jobs: int = 2,
+            address: str | None = None) -> list:
+    """:func:`run`, results in the order of ``arg_tuples``."""
+    arg_tuples = list(arg_tuples)
+    out: list = [None] * len(arg_tuples)
+    for i, result in run(fn, arg_tuples, jobs, address):
+        out[i] = result
+    return out
+
+
+def episode_metrics(task: str, kind: str, steps: int, seed: int, values: dict | None = None,
+                    plant_values: dict | None = None) -> dict:
+    """A ready-made trial: one in-process episode (``kac_tools.inprocess.run_episode``) and its
+    metrics (Table 1's for the tunnel over the last 500 steps, the speed for the crawler)."""
+    from kac_tools.analysis import crawler_metrics, tunnel_metrics
+    from kac_tools.gym_envs import plant_config
+    from kac_tools.inprocess import run_episode
+    ep = run_episode(task, kind, steps, seed=seed, values=values,
+                     plant_config=plant_config(task, plant_values) if plant_values else None)
+    if task == "tunnel":
+        return tunnel_metrics(ep, window=min(500, steps))
+    return crawler_metrics(ep, window=min(1000, steps))
