@@ -16,6 +16,11 @@ critic solve keeps the last good solution (the core does this) and is counted.
 
 Learner state: saved to ``state_file`` on shutdown and on the ``~/save_state`` service, and
 loaded at start when ``restore_state`` is true, so a restarted agent continues where it stopped.
+With ``restore_state`` true, a missing or unreadable file makes the node exit 1 with one line
+naming the file and the parameter (``checks.restore_learner``); it never starts a fresh learner
+that would later overwrite the file. A tunnel state whose cell count is not the plant's
+(``plant_cells``) is rejected like a NaN state, and every check runs before the state's
+(episode, step) is used for anything.
 ``~/reset`` (kac_msgs/ResetEpisode) forgets everything and reseeds, for a new episode.
 
 Parameters: ``controller``, ``task`` and the structural ones are read-only; the learning rate
@@ -47,7 +52,8 @@ from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from kac_controller import factory
 from kac_controller.interface import Action
-from kac_controller.persistence import load_controller_state, save_controller_state
+from kac_controller.checks import check_geometry, restore_learner
+from kac_controller.persistence import save_controller_state
 from kac_controller.profiles import InvalidState
 from kac_controller.status import fill_status
 
@@ -96,7 +102,8 @@ class AgentNode(Node):
         command_topic = self._declare("command_topic", command_topic, "plant command topic")
         status_topic = self._declare("status_topic", "/agent/status", "learner status topic")
         self.state_file = self._declare("state_file", "", "learner state file (.npz); '' = none")
-        restore = self._declare("restore_state", False, "load state_file at start if it exists")
+        restore = self._declare("restore_state", False, "load state_file at start; a missing or "
+                                "unreadable file is an error")
         self.save_on_shutdown = self._declare("save_on_shutdown", True,
                                               "save the learner to state_file on shutdown")
         self.executor_kind = self._declare(
@@ -104,6 +111,16 @@ class AgentNode(Node):
             "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded"))
         self.learning = self._declare("learning", True, "learn online (false: act only)",
                                       read_only=False)
+
+        # the plant's declared geometry: a state with another cell count is refused before
+        # any bookkeeping (a foreign publisher on the state topic); 0 = the first valid state
+        # of each episode fixes it
+        self.plant_cells = (self._declare("plant_cells", 0, "cells of the tunnel plant's states "
+                                          "(its geometry; states with another count are "
+                                          "rejected); 0 = fixed by the first valid state of "
+                                          "each episode", 0, 1_000_000)
+                            if self.task == "tunnel" else 0)
+        self._episode_cells = self.plant_cells
 
         self.values = {}
         for spec in factory.parameter_specs(self.kind, self.task):
@@ -114,8 +131,10 @@ class AgentNode(Node):
                                                       seed=self.seed, profile=self.profile)
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"invalid parameters for controller '{self.kind}': {exc}") from exc
-        if restore and self.state_file and Path(self.state_file).exists():
-            load_controller_state(self.controller, self.state_file)
+        if restore:
+            if not self.state_file:
+                raise ConfigError("parameter 'restore_state' is true but 'state_file' is ''")
+            restore_learner(self.controller, self.state_file)   # RestoreError: one line
             self.get_logger().info(f"restored learner state from {self.state_file}")
         self._set_learning(self.learning)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -199,6 +218,7 @@ class AgentNode(Node):
         self._last = None
         self._last_action = None
         self._wait_for_episode_start = True
+        self._episode_cells = self.plant_cells
         response.success = True
         response.message = f"{self.kind} reset with seed {request.seed}; waiting for step 0"
         return response
@@ -222,6 +242,24 @@ class AgentNode(Node):
 
     # ------------------------------------------------------------------ the control step
     def _on_state(self, msg) -> None:
+        # Validate first, then do bookkeeping: a bad or foreign state carrying the next step
+        # number must not make the real state of that step look like a duplicate.
+        try:
+            if self.task == "tunnel":
+                cells = check_geometry(msg, self._episode_cells)
+            obs, reward = self.profile.observe(msg)
+        except InvalidState as exc:
+            self.states_rejected += 1
+            self.get_logger().warning(f"rejected state episode {msg.episode} step {msg.step}: {exc} "
+                                      f"({self.states_rejected} rejected so far)",
+                                      throttle_duration_sec=5.0)
+            # the plant's own bad state for the awaited step: repeat the last command so the
+            # plant keeps going (the next transition is not learned: it would span two steps)
+            if (self._last_action is not None and self._last is not None
+                    and not self._wait_for_episode_start
+                    and msg.episode == self._last[0] and msg.step == self._last[1] + 1):
+                self._publish_command(msg, self._last_action)
+            return
         key = (msg.episode, msg.step)
         if self._wait_for_episode_start:
             if msg.step != 0:
@@ -232,18 +270,8 @@ class AgentNode(Node):
             if self._last_action is not None:
                 self._publish_command(msg, self._last_action)
             return
-        try:
-            obs, reward = self.profile.observe(msg)
-        except InvalidState as exc:
-            self.states_rejected += 1
-            self.get_logger().warning(f"rejected state episode {msg.episode} step {msg.step}: {exc} "
-                                      f"({self.states_rejected} rejected so far)",
-                                      throttle_duration_sec=5.0)
-            self._chain = False
-            self._last = key
-            if self._last_action is not None:
-                self._publish_command(msg, self._last_action)
-            return
+        if self.task == "tunnel" and self._episode_cells == 0:
+            self._episode_cells = cells
         successor = (self._chain and self._last is not None and msg.episode == self._last[0]
                      and msg.step == self._last[1] + 1)
         t0 = time.perf_counter()

@@ -1,0 +1,120 @@
+"""Fault injection, restoring a learner: every unreadable state file is one line naming the file
+and the parameter, and a missing file with restore_state: true is an error (a real agent
+process for each; the pure check for each kind of damage)."""
+import os
+import subprocess
+import zipfile
+
+import numpy as np
+import pytest
+
+from kac_controller import factory
+from kac_controller.checks import RestoreError, restore_learner
+from kac_controller.interface import Observation
+from kac_controller.persistence import save_controller_state
+
+
+def _defaults(kind="kernel_ac_main"):
+    return {s.name: s.default for s in factory.parameter_specs(kind, "tunnel")}
+
+
+def _learner(kind="kernel_ac_main"):
+    c = factory.make_controller(kind, "tunnel", _defaults(kind), seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        c.act(Observation(rng.random(2)))
+        c.observe(-rng.random(), Observation(rng.random(2)))
+    return c
+
+
+def _good_file(tmp_path):
+    path = tmp_path / "learner.npz"
+    save_controller_state(_learner(), path)
+    return path
+
+
+def _damage(kind, path):
+    """Damage a good state file in one of the ways the issue tried."""
+    data = path.read_bytes()
+    if kind == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "random":
+        path.write_bytes(np.random.default_rng(1).bytes(4096))
+    elif kind == "crc":
+        # flip bytes in the payload of the largest member (its numbers, not its .npy
+        # header): only the zip CRC tells the values are wrong
+        with zipfile.ZipFile(path) as z:
+            info = max(z.infolist(), key=lambda i: i.file_size)
+        b = bytearray(data)
+        o = info.header_offset
+        name_len, extra_len = int.from_bytes(b[o + 26:o + 28], "little"), int.from_bytes(b[o + 28:o + 30], "little")
+        start = o + 30 + name_len + extra_len + info.compress_size // 2
+        for i in range(start, start + 8):
+            b[i] ^= 0xFF
+        path.write_bytes(bytes(b))
+    elif kind == "missing":
+        path.unlink()
+    elif kind == "other_controller":
+        save_controller_state(_learner("nac_rls"), path)
+    return path
+
+
+KINDS = ["truncated", "empty", "random", "crc", "missing", "other_controller"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_unreadable_state_file_is_one_line_naming_file_and_parameter(tmp_path, kind):
+    path = _damage(kind, _good_file(tmp_path))
+    with pytest.raises(RestoreError) as err:
+        restore_learner(factory.make_controller("kernel_ac_main", "tunnel", _defaults(), seed=1), path)
+    text = str(err.value)
+    assert "\n" not in text
+    assert str(path) in text and "state_file" in text
+    assert "pickled" not in text            # numpy's misleading allow_pickle hint is not passed on
+
+
+def test_good_state_file_restores(tmp_path):
+    path = _good_file(tmp_path)
+    fresh = factory.make_controller("kernel_ac_main", "tunnel", _defaults(), seed=1)
+    restore_learner(fresh, path)
+    assert np.array_equal(fresh.theta_, _learner().theta_)
+
+
+@pytest.mark.parametrize("kind", ["truncated", "random", "crc", "missing"])
+def test_agent_process_refuses_to_start_on_an_unreadable_state_file(tmp_path, kind):
+    from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
+    require_ros()
+    path = _damage(kind, _good_file(tmp_path))
+    before = path.read_bytes() if path.exists() else None
+    cmd = ros2_command() + ["run", "kac_controller", "agent", "--ros-args",
+                            "-p", f"state_file:={path}", "-p", "restore_state:=true"]
+    proc = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True,
+                          timeout=120)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out
+    assert "Traceback" not in out, out
+    lines = [line for line in out.splitlines() if "state_file" in line]
+    assert len(lines) == 1 and str(path) in lines[0], out
+    # nothing was written over the file (a fresh learner saved on shutdown would have)
+    assert (path.read_bytes() if path.exists() else None) == before
+
+
+def test_save_is_atomic_a_failed_save_leaves_the_old_file(tmp_path, monkeypatch):
+    """A crash while saving never leaves a half file: the data goes to a temporary file that
+    is renamed over the target only when complete."""
+    path = _good_file(tmp_path)
+    before = path.read_bytes()
+
+    def crash(file, **arrays):
+        with open(file, "wb") as fh:
+            fh.write(b"PK\x03\x04 half")
+        raise OSError("disk full (injected)")
+    monkeypatch.setattr(np, "savez", crash)
+    with pytest.raises(OSError):
+        save_controller_state(_learner(), path)
+    assert path.read_bytes() == before
+    restore_learner(factory.make_controller("kernel_ac_main", "tunnel", _defaults(), seed=1), path)
+    assert [p.name for p in tmp_path.iterdir() if p.name != path.name] in ([], [path.name + ".tmp.npz"])
+    assert os.path.getsize(path) == len(before)
