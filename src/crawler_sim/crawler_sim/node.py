@@ -29,7 +29,9 @@ A thin shell around ``crawler_sim.plant.CrawlerPlant`` (all physics lives there)
   and stays idle until the first reset (so an orchestrator's recorder can be ready first);
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset;
 - invalid commands (size != 2, values other than +-1) are rejected, counted (state field
-  ``commands_rejected``) and logged (throttled).
+  ``commands_rejected``) and logged (throttled); valid commands for another step than the
+  awaited one (stale, future, or after ``max_steps``) are ignored and counted
+  (``commands_ignored``).
 
 Parameters: every one declared with a ParameterDescriptor (description, range, read_only) from
 ``crawler_sim.params`` (the plant's from CrawlerConfig's field metadata). Structural ones are
@@ -118,6 +120,7 @@ class CrawlerSimNode(Node):
         self.sim_ns = 0                       # simulator time, never reset
         self.episode = 0
         self.commands_rejected = 0
+        self.commands_ignored = 0           # valid, but not for the awaited step
         self.armed = False                    # a valid command has been received (lockstep)
         self.commander_since_ns: Optional[int] = None       # a command publisher is matched since
         self.fail_safe = False
@@ -213,6 +216,7 @@ class CrawlerSimNode(Node):
         msg = fill_state(self._state_msg, result, episode=self.episode, stamp_ns=self.sim_ns,
                          frame_id=self.frame_id, fail_safe=self.fail_safe,
                          commands_rejected=self.commands_rejected)
+        msg.commands_ignored = min(self.commands_ignored, 2**32 - 1)
         # the state first: the agent acts on it at once, and the /clock message (same sim
         # time) arrives while the agent computes instead of ahead of the state
         publish_waiting(self.state_pub, msg, self.get_logger())
@@ -257,6 +261,7 @@ class CrawlerSimNode(Node):
             self.last_command_ns = self._now()
             return
         if self.done or msg.step != self.plant.step_count:
+            self.commands_ignored += 1
             self.get_logger().debug(f"ignored command for step {msg.step} "
                                     f"(awaiting {self.plant.step_count})")
             return

@@ -16,3 +16,5 @@ bool tip_contact                    # true: the tip touches the ground at the en
 
 bool fail_safe                      # true: no valid command within command_timeout, motors held
 uint32 commands_rejected            # invalid commands received since the node started
+uint32 commands_ignored             # valid commands not for the awaited step (stale, future, or after
+                                    # max_steps) received since the node started; lockstep only

@@ -25,3 +25,5 @@ float64 energy                      # electrical energy of the fans in the step 
 
 bool fail_safe                      # true: no valid command within command_timeout, nominal fans run
 uint32 commands_rejected            # invalid commands received since the node started
+uint32 commands_ignored             # valid commands not for the awaited step (stale, future, or after
+                                    # max_steps) received since the node started; lockstep only

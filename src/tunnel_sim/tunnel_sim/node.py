@@ -34,7 +34,9 @@ A thin shell around ``tunnel_sim.plant.TunnelPlant`` (all physics lives there):
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset
   (the last published state, ``step == max_steps``, is the final one; it is logged).
 - invalid commands (NaN/inf, fractional, negative, > fans installed) are rejected, counted
-  (state field ``commands_rejected``) and logged (throttled).
+  (state field ``commands_rejected``) and logged (throttled); valid commands for another step
+  than the awaited one (stale, future, or after ``max_steps``) are ignored and counted
+  (``commands_ignored``).
 
 Parameters: every one declared with a ParameterDescriptor (description, range, read_only) from
 ``tunnel_sim.params`` (the plant's from TunnelConfig's field metadata, all read-only).
@@ -131,6 +133,7 @@ class TunnelSimNode(Node):
         self.sim_ns = 0                       # simulator time, never reset
         self.episode = 0
         self.commands_rejected = 0
+        self.commands_ignored = 0           # valid, but not for the awaited step
         self.armed = False                    # a valid command has been received (lockstep)
         self.fail_safe = False
         self.done = self._episode_over()      # max_steps reached in this episode
@@ -223,6 +226,7 @@ class TunnelSimNode(Node):
         msg = fill_state(self._state_msg, result, episode=self.episode, stamp_ns=self.sim_ns,
                          frame_id=self.frame_id, fail_safe=self.fail_safe,
                          commands_rejected=self.commands_rejected)
+        msg.commands_ignored = min(self.commands_ignored, 2**32 - 1)
         # the state first: the agent acts on it at once, and the /clock message (same sim
         # time) arrives while the agent computes instead of ahead of the state
         publish_waiting(self.state_pub, msg, self.get_logger())
@@ -269,6 +273,7 @@ class TunnelSimNode(Node):
             self.last_command_ns = self._now()
             return
         if self.done or msg.step != self.plant.step_index:
+            self.commands_ignored += 1
             self.get_logger().debug(f"ignored command for step {msg.step} "
                                     f"(awaiting {self.plant.step_index})")
             return

@@ -24,7 +24,7 @@ UTF-8 text, ``#`` comment lines and blank lines ignored, one header line, comma 
 
 ``step``: consecutive integers starting at 0, one row per control step (the interval between rows
 is the plant's ``plant_seconds_per_step``); counts: non-negative integers (vehicles entering the
-tube in the step); optional speeds: all three or none, in (0, 150] km/h (default: the free-flow
+tube in the step, at most ``MAX_COUNT_PER_STEP``); optional speeds: all three or none, in (0, 150] km/h (default: the free-flow
 speeds of the config). A bad file raises ``TrafficCSVError`` naming the file, the line and the
 reason.
 """
@@ -37,6 +37,11 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import lfilter
+
+# Upper bound of a CSV count (vehicles of one class entering in one step). A lane carries at
+# most about 2,400 vehicles an hour, so no tube reaches this at any step length the plant
+# allows; it keeps counts far inside the state message's uint32 vehicle_count.
+MAX_COUNT_PER_STEP = 100_000
 
 from .config import TunnelConfig
 
@@ -152,6 +157,9 @@ def load_counts_csv(path: str | Path) -> CountTable:
                                           f"integer") from None
                 if n < 0:
                     raise TrafficCSVError(f"{path}:{lineno}: {k} count {n} is negative")
+                if n > MAX_COUNT_PER_STEP:
+                    raise TrafficCSVError(f"{path}:{lineno}: {k} count {n} is above "
+                                          f"{MAX_COUNT_PER_STEP:,} vehicles per step")
                 c.append(n)
             sp = [math.nan] * 3
             if with_speed:
