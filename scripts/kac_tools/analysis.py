@@ -15,12 +15,13 @@ from __future__ import annotations
 import csv
 import io
 import math
+import warnings
 from pathlib import Path
 from typing import Iterable, Mapping
 
 import numpy as np
 
-from kac_tools.bag import iter_bag, read_metadata
+from kac_tools.bag import iter_bag, read_metadata, recorded_counts
 
 TUNNEL_FIELDS = {  # array name -> TunnelState attribute
     "co_peak": "co_peak", "energy": "energy", "fans_running": "jet_fans_running",
@@ -36,22 +37,166 @@ STATUS_FIELDS = ("reward", "td_error", "value", "critic_solve_time", "window_fil
                  "states_rejected", "solve_failures")
 
 
-def load_episode(bag_dir: str | Path, with_profiles: bool = True) -> dict:
-    """One episode bag as arrays. ``with_profiles`` also loads the CO profile (T+1 x cells)."""
+class BagRefused(ValueError):
+    """A bag the analysis will not use: foreign or conflicting data. The message is one line."""
+
+
+class PartialEpisode(ValueError):
+    """Metrics asked of an episode that is not whole (truncated, damaged, steps missing)."""
+
+
+class PartialBagWarning(UserWarning):
+    """A bag loaded with steps missing against its metadata (or its planned length)."""
+
+
+def _flat(value):
+    """A message (native or mcap_ros2-decoded) as nested tuples, for content comparison."""
+    names = (value.get_fields_and_field_types() if hasattr(value, "get_fields_and_field_types")
+             else getattr(value, "__slots__", None))
+    if names is not None and not isinstance(value, (str, bytes)):
+        return tuple((n, _flat(getattr(value, n))) for n in names)
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        return tuple(_flat(v) for v in (value.tolist() if hasattr(value, "tolist") else value))
+    if isinstance(value, float) and math.isnan(value):
+        return "nan"
+    return value
+
+
+def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag",
+               strict: bool = True) -> tuple[dict, dict, list[str]]:
+    """Keep the plant's own states and the agent's statuses, keyed by step, from everything a
+    bag holds on the state and status topics; refuse what cannot be the plant's.
+
+    The plant's episode is the one of the bag's step-0 state (else the most common one), and
+    its geometry (cells of a tunnel state) that of its states. Refused, with a one-line reason
+    (BagRefused): states of another episode, of another geometry, beyond the planned ``steps``,
+    and two different states (or statuses) for one step. An identical repeat (the plant
+    republishes a state it got no command for) is kept once. With ``strict=False`` foreign
+    states are dropped instead and the reasons returned."""
+    problems: list[str] = []
+    if not states:
+        return {}, {}, problems
+    episodes = [int(m.episode) for m in states]
+    zero = [int(m.episode) for m in states if int(m.step) == 0]
+    own = max(set(zero or episodes), key=(zero or episodes).count)
+
+    def cells(m):
+        return len(m.cell_position) if hasattr(m, "cell_position") else None
+    own_states = [m for m in states if int(m.episode) == own]
+    geometry = max(set(map(cells, own_states)), key=list(map(cells, own_states)).count)
+    foreign = [m for m in states if int(m.episode) != own or cells(m) != geometry
+               or (steps is not None and int(m.step) > steps)]
+    if foreign:
+        m = foreign[0]
+        if int(m.episode) != own:
+            why = f"episode {m.episode}, not the plant's episode {own}"
+        elif cells(m) != geometry:
+            why = f"{cells(m)} cells, the plant's states have {geometry}"
+        else:
+            why = f"step {m.step} beyond the episode's {steps} steps"
+        problems.append(f"{bag}: {len(foreign)} foreign state(s) on the state topic "
+                        f"(first: step {m.step}, {why})")
+    kept: dict = {}
+    conflicts = 0
+    foreign_ids = {id(m) for m in foreign}
+    for m in states:
+        if id(m) in foreign_ids:
+            continue
+        step = int(m.step)
+        if step in kept:
+            if _flat(kept[step]) != _flat(m):
+                conflicts += 1
+                if conflicts == 1:
+                    first_conflict = step
+            continue
+        kept[step] = m
+    if conflicts:
+        problems.append(f"{bag}: {conflicts} duplicate state(s) that differ from the first "
+                        f"one of their step (first: step {first_conflict})")
+    own_status: dict = {}
+    status_conflicts = 0
+    for m in statuses:
+        step = int(m.step)
+        if int(m.episode) != own:
+            status_conflicts += 1
+            continue
+        if step not in kept:
+            continue      # its state was not recorded (a truncated bag): nothing to join
+        if step in own_status:
+            a, b = _flat(own_status[step]), _flat(m)
+            # the wall-clock solve time differs between any two statuses; the rest must not
+            if tuple(x for x in a if x[0] != "critic_solve_time") != \
+                    tuple(x for x in b if x[0] != "critic_solve_time"):
+                status_conflicts += 1
+            continue
+        own_status[step] = m
+    if status_conflicts:
+        problems.append(f"{bag}: {status_conflicts} learner status(es) for no state of the "
+                        "plant's episode, or differing from the first of their step")
+    if problems and strict:
+        raise BagRefused(problems[0] if len(problems) == 1 else "; ".join(problems))
+    return kept, own_status, problems
+
+
+def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool = True) -> dict:
+    """One episode bag as arrays. ``with_profiles`` also loads the CO profile (T+1 x cells).
+
+    Only the plant's own episode and steps are kept; a bag with foreign or conflicting
+    duplicate states is refused (:class:`BagRefused`, see :func:`select_own`; ``strict=False``
+    drops them with a warning). A truncated or damaged bag, or one with steps missing against
+    its metadata or its planned length, loads with a :class:`PartialBagWarning` that says how
+    many steps are missing; ``ep['partial']`` is then true and the metrics refuse it unless
+    asked (``allow_partial``)."""
     bag_dir = Path(bag_dir)
     metadata = read_metadata(bag_dir)
-    states, statuses, status = {}, {}, {}
-    for m in iter_bag(bag_dir, topics=_episode_topics(metadata), status=status):
-        if m.type in ("kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState"):
-            states.setdefault(m.message.step, m.message)
-        elif m.type == "kac_msgs/msg/LearnerStatus":
-            statuses.setdefault(m.message.step, m.message)
-    if not states:
-        raise ValueError(f"{bag_dir}: no plant states recorded")
-    ep = episode_arrays(states, statuses, with_profiles)
     info = metadata.get("rosbag2_bagfile_information") or {}
-    ep.update(meta=dict(info.get("custom_data") or {}), truncated=bool(status.get("truncated")),
-              path=str(bag_dir))
+    custom = dict(info.get("custom_data") or {})
+    planned = int(custom["steps"]) if str(custom.get("steps", "")).isdigit() else None
+    topics = _episode_topics(metadata)
+    states, statuses, status = [], [], {}
+    state_topics = set()
+    for m in iter_bag(bag_dir, topics=topics, status=status):
+        if m.type in ("kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState"):
+            states.append(m.message)
+            state_topics.add(m.topic)
+        elif m.type == "kac_msgs/msg/LearnerStatus":
+            statuses.append(m.message)
+    said = recorded_counts(metadata)
+    said_states = sum(n for t, n in said.items() if t in state_topics) if state_topics else \
+        sum(n for t, n in said.items() if t.endswith("/state"))
+    if not states:
+        size = sum(p.stat().st_size for p in bag_dir.glob("*.mcap"))
+        what = ("the file is truncated" if status.get("truncated") else
+                "the file is damaged" if status.get("damaged") else "none on the state topic")
+        raise ValueError(f"{bag_dir}: no plant states readable ({what}; {size} bytes of MCAP; "
+                         f"metadata.yaml lists {said_states} state messages"
+                         + (f", the episode was planned with {planned} steps" if planned else "")
+                         + ")")
+    kept, own_status, problems = select_own(states, statuses, planned, str(bag_dir), strict)
+    for p in problems:
+        warnings.warn(p, PartialBagWarning, stacklevel=2)
+    ep = episode_arrays(kept, own_status, with_profiles)
+    lost = max(0, said_states - len(states))       # state messages missing against metadata
+    expected = planned + 1 if planned is not None else None
+    steps = ep["step"]
+    holes = int(steps[-1] + 1 - len(steps))         # steps missing inside the range read
+    missing = max(holes, (expected - len(steps)) if expected is not None else 0)
+    partial = bool(status.get("truncated") or status.get("damaged") or missing > 0 or lost > 0)
+    if partial:
+        why = [w for w, on in (("truncated", status.get("truncated")),
+                               ("damaged", status.get("damaged"))) if on]
+        text = f"{bag_dir}: partial episode{' (' + ', '.join(why) + ')' if why else ''}: " \
+               f"{len(steps)} steps read"
+        if expected is not None:
+            text += f", {missing} of the planned {expected} missing"
+        elif holes:
+            text += f", {holes} missing inside steps 0..{steps[-1]}"
+        if said_states:
+            text += f"; {lost} of the {said_states} state messages in metadata.yaml missing"
+        warnings.warn(text, PartialBagWarning, stacklevel=2)
+    ep.update(meta=custom, truncated=bool(status.get("truncated")),
+              damaged=list(status.get("damaged", [])), partial=partial,
+              missing_steps=missing, missing_messages=lost, path=str(bag_dir))
     return ep
 
 
@@ -104,10 +249,21 @@ def load_run(run_dir: str | Path, jobs: int = 1, with_profiles: bool = True) -> 
         return list(pool.map(load_episode, bags, [with_profiles] * len(bags)))
 
 
-def tunnel_metrics(ep: Mapping, window: int = 500) -> dict:
+def _check_whole(ep: Mapping, allow_partial: bool) -> None:
+    if ep.get("partial") and not allow_partial:
+        raise PartialEpisode(f"{ep.get('path', 'episode')}: partial episode "
+                             f"({ep.get('missing_steps', '?')} steps missing"
+                             f"{', truncated' if ep.get('truncated') else ''}"
+                             f"{', damaged' if ep.get('damaged') else ''}); metrics refused "
+                             "(allow_partial=True to compute them anyway)")
+
+
+def tunnel_metrics(ep: Mapping, window: int = 500, allow_partial: bool = False) -> dict:
     """Table 1 of the paper for one episode: peak CO mean/std/max/min [ppm] over the states of
     the last ``window`` steps, the fan energy of those steps [kWh], fan starts per minute,
-    the mean fans running, and the share of those steps above 25 ppm."""
+    the mean fans running, and the share of those steps above 25 ppm. A partial episode
+    (``ep['partial']``) raises PartialEpisode unless ``allow_partial``."""
+    _check_whole(ep, allow_partial)
     co = np.asarray(ep["co_peak"])[-window:]
     energy = np.asarray(ep["energy"])[-window:]
     starts = np.asarray(ep["fans_started"])[-window:]
@@ -119,8 +275,10 @@ def tunnel_metrics(ep: Mapping, window: int = 500) -> dict:
             "fail_safe_steps": int(np.sum(np.asarray(ep["fail_safe"]) > 0))}
 
 
-def crawler_metrics(ep: Mapping, window: int = 1000) -> dict:
-    """Average forward speed over the last ``window`` steps [m/step] and overall."""
+def crawler_metrics(ep: Mapping, window: int = 1000, allow_partial: bool = False) -> dict:
+    """Average forward speed over the last ``window`` steps [m/step] and overall (a partial
+    episode raises PartialEpisode unless ``allow_partial``)."""
+    _check_whole(ep, allow_partial)
     d = np.asarray(ep["displacement"])[1:]
     return {"speed_last": float(d[-window:].mean()), "speed_all": float(d.mean()),
             "distance": float(d.sum())}

@@ -11,8 +11,12 @@ A bag is a directory ``NAME/`` holding ``NAME_0.mcap`` and ``metadata.yaml``
 - Messages are stored as the serialized CDR bytes received from DDS, never re-encoded.
 
 Crash safety: chunks are written (and flushed) as they fill, and ``metadata.yaml`` is written at
-open and again at close, so a bag whose writer was killed stays readable up to its last complete
-chunk; ``read_bag`` reads such a file with a streaming reader and reports ``truncated``.
+open, while recording (``update_metadata``; the recorder does it every 0.5 s) and at close, so a
+bag whose writer was killed stays readable up to its last complete chunk. ``read_bag`` and
+``iter_bag`` read such a file, and files damaged in the middle (every chunk that passes its CRC
+is read), and report ``truncated`` / ``damaged``. ``recover_bag`` (``python -m kac_tools.bag
+recover BAG_DIR``, like ``ros2 bag reindex``) rewrites a crashed or damaged bag into a finished
+MCAP file that every reader opens, with a metadata.yaml that counts what it holds.
 
 Message definitions come from the ament index share directories (``AMENT_PREFIX_PATH``), or
 from a dict given by the caller (tests, foreign types); no rclpy import in this module.
@@ -23,6 +27,7 @@ import json
 import os
 import re
 import struct
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
@@ -239,10 +244,23 @@ class BagWriter:
     def __exit__(self, *exc):
         self.close()
 
+    def update_metadata(self) -> None:
+        """Rewrite metadata.yaml with the counts so far (the recorder calls it while it
+        records, so a killed recorder leaves metadata that says what was written)."""
+        if not self._closed:
+            self._write_metadata()
+
     def _write_metadata(self) -> None:
-        (self.bag_dir / "metadata.yaml").write_text(
-            metadata_yaml(self.file_name, list(self._topics.values()), self._start, self._end,
-                          self._count, self._custom))
+        write_metadata(self.bag_dir, metadata_yaml(self.file_name, list(self._topics.values()),
+                                                   self._start, self._end, self._count,
+                                                   self._custom))
+
+
+def write_metadata(bag_dir: Path, text: str) -> None:
+    """metadata.yaml written to a temporary name and renamed: never half a file."""
+    tmp = Path(bag_dir) / ".metadata.yaml.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, Path(bag_dir) / "metadata.yaml")
 
 
 def _q(text: str) -> str:
@@ -299,6 +317,7 @@ class Bag:
     metadata: dict
     messages: list[BagMessage] = field(default_factory=list)
     truncated: bool = False  # the file ended early (writer killed); messages hold what was readable
+    damaged: list = field(default_factory=list)   # (file, start, end) byte ranges skipped
 
     def topic(self, name: str) -> list[BagMessage]:
         return [m for m in self.messages if m.topic == name]
@@ -330,39 +349,159 @@ def _native_decoder(type_name: str):
     return lambda data: deserialize_message(data, cls)
 
 
+MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
+_KNOWN_OPCODES = frozenset(range(0x01, 0x10))
+
+
+def _parse_record(opcode: int, body: bytes):
+    """One top-level MCAP record from its bytes (mcap's own record classes); chunks are
+    decompressed and CRC-checked here, so a damaged chunk raises."""
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Channel, Chunk, Footer, Message, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    stream = ReadDataStream(BytesIO(body))
+    if opcode == _OP_CHUNK:
+        chunk = Chunk.read(stream)
+        return breakup_chunk(chunk, validate_crc=True)
+    if opcode == _OP_SCHEMA:
+        return [Schema.read(stream)]
+    if opcode == _OP_CHANNEL:
+        return [Channel.read(stream)]
+    if opcode == _OP_MESSAGE:
+        return [Message.read(stream, len(body))]
+    if opcode == _OP_FOOTER:
+        return [Footer.read(stream)]
+    return []   # indexes, statistics, attachments, data end: not needed to read messages
+
+
+def _next_good_chunk(data: bytes, start: int) -> int | None:
+    """Offset of the next chunk record at or after ``start`` that parses and passes its CRC."""
+    n = len(data)
+    p = data.find(b"\x06", start)
+    while p != -1:
+        if p + 9 <= n:
+            length = int.from_bytes(data[p + 1:p + 9], "little")
+            if p + 9 + length <= n and length >= 36:
+                try:
+                    _parse_record(_OP_CHUNK, data[p + 9:p + 9 + length])
+                    return p
+                except Exception:  # noqa: BLE001 - not a chunk start, or a damaged one
+                    pass
+        p = data.find(b"\x06", p + 1)
+    return None
+
+
+def iter_raw(path: str | Path, status: dict | None = None) -> Iterator[tuple]:
+    """(schema, channel, message) of every readable message of one MCAP file, in file order,
+    undecoded. Unlike a stock reader it survives damage:
+
+    - a file that ends early (writer killed) yields everything up to its last complete chunk;
+      ``status['truncated'] = True``;
+    - a damaged record in the middle (bad CRC, bad length, garbage) is skipped up to the next
+      chunk that passes its CRC, and reading goes on; each skipped byte range is appended to
+      ``status['damaged']`` as (file, start, end);
+    - messages whose channel was defined in a damaged chunk are yielded once a later copy of
+      the definition (the summary section) is found, or counted in
+      ``status['orphaned']``."""
+    status = status if status is not None else {}
+    status.setdefault("truncated", False)
+    status.setdefault("damaged", [])
+    status.setdefault("orphaned", 0)
+    data = Path(path).read_bytes()
+    n = len(data)
+    schemas: dict[int, object] = {}
+    channels: dict[int, object] = {}
+    pending: list = []
+
+    def skip(frm: int) -> int | None:
+        nxt = _next_good_chunk(data, frm + 1)
+        status["damaged"].append((str(path), frm, n if nxt is None else nxt))
+        return nxt
+
+    pos = len(MAGIC) if data.startswith(MAGIC) else skip(0)
+    finished = False
+    while pos is not None and pos < n:
+        if pos + 9 > n:
+            status["truncated"] = True
+            break
+        opcode = data[pos]
+        end = pos + 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+        if opcode not in _KNOWN_OPCODES or end > n:
+            nxt = _next_good_chunk(data, pos + 1)
+            if nxt is None and opcode in _KNOWN_OPCODES and not data.endswith(MAGIC):
+                status["truncated"] = True   # the last record was cut short: a killed writer
+                break
+            pos = skip(pos)
+            continue
+        try:
+            records = _parse_record(opcode, data[pos + 9:end])
+        except Exception:  # noqa: BLE001 - damaged record: skip to the next good chunk
+            pos = skip(pos)
+            continue
+        for rec in records:
+            kind = type(rec).__name__
+            if kind == "Schema":
+                schemas[rec.id] = rec
+            elif kind == "Channel":
+                channels[rec.id] = rec
+            elif kind == "Message":
+                channel = channels.get(rec.channel_id)
+                if channel is None or channel.schema_id not in schemas:
+                    pending.append(rec)
+                else:
+                    yield schemas[channel.schema_id], channel, rec
+            elif kind == "Footer":
+                finished = True
+        if finished:
+            break
+        pos = end
+    if not finished and not data.endswith(MAGIC):
+        status["truncated"] = True   # no footer: the writer never finished the file
+    for rec in pending:
+        channel = channels.get(rec.channel_id)
+        if channel is None or channel.schema_id not in schemas:
+            status["orphaned"] += 1
+        else:
+            yield schemas[channel.schema_id], channel, rec
+
+
 def iter_bag(bag_dir: str | Path, topics: Iterable[str] | None = None,
              status: dict | None = None, native: bool = True) -> Iterator[BagMessage]:
-    """Decoded messages in file order. A truncated file (killed writer) yields everything up to
-    its last complete chunk and sets ``status['truncated'] = True``. Without ROS (or with
-    ``native=False``) messages are decoded by mcap_ros2 from the schemas in the bag itself."""
-    from mcap.reader import NonSeekingReader
+    """Decoded messages in file order (see :func:`iter_raw` for truncated and damaged files:
+    ``status`` gets ``truncated``, ``damaged`` and ``orphaned``, plus ``undecodable``, the
+    messages whose bytes did not decode). Without ROS (or with ``native=False``), or when the
+    installed message definition is not the one the bag was recorded with (type hash), messages
+    are decoded by mcap_ros2 from the schemas in the bag itself."""
     from mcap_ros2.decoder import DecoderFactory
 
+    status = status if status is not None else {}
+    status.setdefault("undecodable", 0)
     wanted = set(topics) if topics is not None else None
-    decoders: dict[int, object] = {}
+    decoders: dict[tuple, object] = {}
     fallback = DecoderFactory()
+    installed = MessageDefinitions()
     for path in mcap_files(bag_dir):
-        with open(path, "rb") as stream:
-            reader = NonSeekingReader(stream)
-            # decode only the wanted topics (decoding is the slow part of reading a bag)
-            it = reader.iter_messages(topics=list(wanted) if wanted is not None else None,
-                                      log_time_order=False)
-            while True:
-                try:
-                    schema, channel, message = next(it)
-                    decode = decoders.get(channel.id)
-                    if decode is None:
-                        decode = (_native_decoder(schema.name) if native else None) or \
-                            fallback.decoder_for(channel.message_encoding, schema)
-                        decoders[channel.id] = decode
-                    decoded = decode(message.data)
-                except StopIteration:
-                    break
-                except Exception:  # noqa: BLE001 - any decode/EOF error past the last good chunk
-                    if status is not None:
-                        status["truncated"] = True
-                    break
-                yield BagMessage(channel.topic, schema.name, message.log_time, decoded)
+        for schema, channel, message in iter_raw(path, status):
+            if wanted is not None and channel.topic not in wanted:
+                continue
+            key = (str(path), channel.id)
+            decode = decoders.get(key)
+            if decode is None:
+                recorded_hash = (channel.metadata or {}).get("topic_type_hash", "")
+                same = not recorded_hash or recorded_hash == installed.type_hash(schema.name)
+                decode = (_native_decoder(schema.name) if native and same else None) or \
+                    fallback.decoder_for(channel.message_encoding, schema)
+                decoders[key] = decode
+            try:
+                decoded = decode(message.data)
+            except Exception:  # noqa: BLE001 - one bad message, the others still count
+                status["undecodable"] += 1
+                continue
+            yield BagMessage(channel.topic, schema.name, message.log_time, decoded)
 
 
 def read_metadata(bag_dir: str | Path) -> dict:
@@ -378,4 +517,159 @@ def read_bag(bag_dir: str | Path, topics: Iterable[str] | None = None) -> Bag:
     metadata = read_metadata(bag_dir)
     status: dict = {}
     messages = list(iter_bag(bag_dir, topics, status))
-    return Bag(bag_dir, metadata or {}, messages, bool(status.get("truncated")))
+    return Bag(bag_dir, metadata or {}, messages, bool(status.get("truncated")),
+               list(status.get("damaged", [])))
+
+
+# --------------------------------------------------------------------------------------- recovery
+
+def _topics_from_metadata(metadata: Mapping) -> dict[str, _Topic]:
+    info = (metadata or {}).get("rosbag2_bagfile_information") or {}
+    out = {}
+    for t in info.get("topics_with_message_count") or []:
+        tm = t.get("topic_metadata") or {}
+        if "name" in tm and "type" in tm:
+            out[tm["name"]] = _Topic(tm["name"], tm["type"], tm.get("offered_qos_profiles", ""),
+                                     tm.get("type_description_hash", ""), -1)
+    return out
+
+
+def recorded_counts(metadata: Mapping) -> dict[str, int]:
+    """Messages per topic as metadata.yaml states them."""
+    info = (metadata or {}).get("rosbag2_bagfile_information") or {}
+    return {t["topic_metadata"]["name"]: int(t.get("message_count", 0))
+            for t in info.get("topics_with_message_count") or []}
+
+
+def recover_bag(bag_dir: str | Path) -> dict:
+    """Rebuild a crashed or damaged bag in place, like ``ros2 bag reindex``: every readable
+    message (``iter_raw``) goes into a new, finished MCAP file (summary and indexes included),
+    and metadata.yaml is rewritten to count what it holds (custom_data kept). The original
+    file is kept beside it as ``NAME.mcap.orig``. An intact bag is left alone.
+
+    Returns a report: ``intact``, ``messages`` (now in the bag), ``metadata_messages`` (what
+    the old metadata.yaml said), ``per_topic``, ``truncated``, ``damaged`` (byte ranges), and
+    ``orphaned`` (messages whose channel definition was lost)."""
+    from mcap.writer import CompressionType, Writer
+
+    bag_dir = Path(bag_dir)
+    files = mcap_files(bag_dir)
+    metadata = read_metadata(bag_dir)
+    info = metadata.get("rosbag2_bagfile_information") or {}
+    status: dict = {}
+    tmp_dir = bag_dir / ".recover"
+    if tmp_dir.exists():
+        for f in tmp_dir.iterdir():
+            f.unlink()
+    tmp_dir.mkdir(exist_ok=True)
+    name = f"{bag_dir.name}_0.mcap"
+    topics = _topics_from_metadata(metadata)
+    for t in topics.values():
+        t.count = 0
+    start = end = None
+    count = 0
+    with open(tmp_dir / name, "wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="kac_tools.bag recover")
+        schema_ids: dict[tuple, int] = {}
+        channel_ids: dict[tuple, int] = {}
+        for path in files:
+            for schema, channel, message in iter_raw(path, status):
+                skey = (str(path), schema.id)
+                if skey not in schema_ids:
+                    schema_ids[skey] = writer.register_schema(schema.name, schema.encoding,
+                                                              schema.data)
+                ckey = (str(path), channel.id)
+                if ckey not in channel_ids:
+                    channel_ids[ckey] = writer.register_channel(
+                        channel.topic, channel.message_encoding, schema_ids[skey],
+                        dict(channel.metadata or {}))
+                    meta = channel.metadata or {}
+                    old = topics.get(channel.topic)
+                    topics[channel.topic] = _Topic(
+                        channel.topic, schema.name,
+                        meta.get("offered_qos_profiles", old.qos if old else ""),
+                        meta.get("topic_type_hash", old.type_hash if old else ""), 0, 0)
+                writer.add_message(channel_ids[ckey], message.log_time, message.data,
+                                   message.publish_time, message.sequence)
+                topics[channel.topic].count += 1
+                count += 1
+                start = message.log_time if start is None else min(start, message.log_time)
+                end = message.log_time if end is None else max(end, message.log_time)
+        writer.finish()
+    old_count = int(info.get("message_count", 0) or 0)
+    report = {"bag": str(bag_dir), "messages": count, "metadata_messages": old_count,
+              "per_topic": {t.name: t.count for t in topics.values()},
+              "truncated": bool(status.get("truncated")), "damaged": list(status.get("damaged", [])),
+              "orphaned": int(status.get("orphaned", 0))}
+    report["intact"] = (not report["truncated"] and not report["damaged"]
+                        and not report["orphaned"] and len(files) == 1 and files[0].name == name
+                        and old_count == count)
+    if report["intact"]:
+        (tmp_dir / name).unlink()
+        tmp_dir.rmdir()
+        return report
+    for f in files:
+        os.replace(f, f.with_name(f.name + ".orig"))
+    os.replace(tmp_dir / name, bag_dir / name)
+    tmp_dir.rmdir()
+    custom = dict(info.get("custom_data") or {})
+    write_metadata(bag_dir, metadata_yaml(name, list(topics.values()), start, end, count, custom))
+    return report
+
+
+def recover_summary(report: Mapping) -> str:
+    """One line for a recover report."""
+    if report["intact"]:
+        return f"{report['bag']}: intact, {report['messages']} messages; nothing to do"
+    what = []
+    if report["truncated"]:
+        what.append("truncated (writer killed)")
+    if report["damaged"]:
+        lost = sum(e - s for _, s, e in report["damaged"])
+        what.append(f"{len(report['damaged'])} damaged region(s), {lost} bytes skipped")
+    if report["orphaned"]:
+        what.append(f"{report['orphaned']} messages without a channel definition dropped")
+    return (f"{report['bag']}: recovered {report['messages']} messages (metadata said "
+            f"{report['metadata_messages']}); {', '.join(what) or 'metadata rebuilt'}; "
+            "original kept as *.mcap.orig")
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m kac_tools.bag",
+                                     description="Inspect or recover rosbag2-layout MCAP bags.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("recover", help="rebuild a crashed or damaged bag (like ros2 bag reindex)")
+    rec.add_argument("bags", nargs="+", metavar="BAG_DIR")
+    info = sub.add_parser("info", help="messages per topic, read from the file, and damage")
+    info.add_argument("bags", nargs="+", metavar="BAG_DIR")
+    args = parser.parse_args(argv)
+    code = 0
+    for bag in args.bags:
+        try:
+            if args.command == "recover":
+                print(recover_summary(recover_bag(bag)))
+            else:
+                status: dict = {}
+                counts: dict[str, int] = {}
+                for path in mcap_files(bag):
+                    for _, channel, _ in iter_raw(path, status):
+                        counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                said = recorded_counts(read_metadata(bag))
+                parts = [f"{t}={n}" + (f" (metadata {said[t]})" if said.get(t, n) != n else "")
+                         for t, n in sorted(counts.items())]
+                flags = [k for k in ("truncated",) if status.get(k)]
+                if status.get("damaged"):
+                    flags.append(f"damaged x{len(status['damaged'])}")
+                print(f"{bag}: {' '.join(parts) or 'no messages'}"
+                      + (f" [{', '.join(flags)}]" if flags else ""))
+        except (OSError, ValueError) as exc:
+            print(f"{bag}: {exc}", file=sys.stderr)
+            code = 1
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -18,7 +18,9 @@ Messages arriving while no bag is open are counted as ``dropped`` and reported a
 message is stamped with the sim time from its header (its first field; /clock likewise), read
 from the CDR bytes without decoding; messages without one get the node's (sim) clock.
 ``--discover`` also records any other topic that appears (e.g. /rosout), like `ros2 bag record -a`.
-SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk.
+SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk, and
+its metadata.yaml at most 0.5 s old (it is rewritten with every progress line);
+``python -m kac_tools.bag recover BAG_DIR`` then makes a finished file of it.
 """
 from __future__ import annotations
 
@@ -157,6 +159,13 @@ class Recorder(Node):
             self._first_s = self._last_s = None   # a second close reports no span, not this one
             return count
 
+    def update_metadata(self) -> None:
+        """metadata.yaml of the open bag rewritten with the counts so far (a killed recorder
+        leaves metadata that says what it had written)."""
+        with self._lock:
+            if self._bag is not None:
+                self._bag.update_metadata()
+
     def matched(self) -> str:
         """Publishers matched (at DDS level) per subscribed topic."""
         return " ".join(f"{t}={sub.get_publisher_count()}" for t, sub in sorted(self._subs.items()))
@@ -240,6 +249,7 @@ def main(argv=None) -> int:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last > 0.5 and rec._bag is not None:
                 last = time.monotonic()
+                rec.update_metadata()
                 _say(f"progress {rec.progress()}")
     finally:
         count = rec.close()
