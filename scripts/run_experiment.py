@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, pick_domain_id, run  # noqa: E402
+from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
 
 
 def _value(text: str):
@@ -80,7 +80,6 @@ def main(argv=None) -> int:
         p.error("--name needs exactly one --controller")
 
     agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
-    domain = args.domain_id if args.domain_id is not None else pick_domain_id()
     results = {}
     t0 = time.monotonic()
     for i, controller in enumerate(args.controller):
@@ -88,7 +87,9 @@ def main(argv=None) -> int:
                        seed=args.seed, out_dir=args.out / (args.name or f"{args.task}_{controller}"),
                        name=args.name or "",
                        agent_params_file=args.params_file, agent_params=agent_params,
-                       plant_params=plant_params, domain_id=(domain + i) % 232)
+                       plant_params=plant_params,
+                       # none given: each run reserves a free domain itself (orchestrate.reserve_domain)
+                       domain_id=None if args.domain_id is None else (args.domain_id + i) % 232)
         started, stepping = time.monotonic(), []
         try:
             bags = run(spec, progress=not args.no_progress, step_seconds=stepping)

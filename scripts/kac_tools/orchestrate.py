@@ -9,8 +9,15 @@ episodes, so start-up and discovery are paid once.
 
 Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every other process
 is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
-and whether the plant had fallen back to its fail-safe. Ctrl-C stops everything the same way
+and whether the plant had fallen back to its fail-safe; a bag the recorder could not close is
+recovered and the report says how many steps it saved. Ctrl-C stops everything the same way
 (the open bag is closed and stays readable).
+
+Domains: a run holds its ROS_DOMAIN_ID with a lock file (``reserve_domain``) for as long as it
+runs, so two runs never share one: a run given a domain that another holds fails at once, and
+a run given none takes a free one. Before every episode the ROS graph must hold nothing
+foreign: only the run's own publishers on its topics, no other subscribers, no second node of
+one name; anything else stops the run with a message naming the foreign participant.
 """
 from __future__ import annotations
 
@@ -73,9 +80,118 @@ def _ros_value(value) -> str:
     return str(value)
 
 
+EXPERIMENT_DOMAINS = range(200, 230)   # tests use 101..199, shells 0..99
+LOCK_DIR = Path(os.environ.get("KAC_DOMAIN_LOCK_DIR", "/tmp/kac_ros_domains"))
+
+
+class DomainLease:
+    """A ROS_DOMAIN_ID held by this process: an exclusive flock on LOCK_DIR/domain_N.lock,
+    released by ``release()`` or when the process ends (a killed run frees it too)."""
+
+    def __init__(self, domain: int, fh):
+        self.domain, self._fh = domain, fh
+
+    def release(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def _try_lock(domain: int, lock_dir: Path):
+    """(file handle, None) if ``domain`` was free and is now ours, else (None, holder pid)."""
+    import fcntl
+
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    path = lock_dir / f"domain_{domain}.lock"
+    fh = open(path, "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "?"
+        fh.close()
+        return None, holder
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"{os.getpid()}\n")
+    fh.flush()
+    return fh, None
+
+
+def reserve_domain(domain: int | None = None, domains: range = EXPERIMENT_DOMAINS,
+                   lock_dir: Path | None = None) -> DomainLease:
+    """Hold a ROS_DOMAIN_ID for this process so that no other run (orchestrator or test using
+    this function, in any worktree on this machine) uses it at the same time. ``domain`` given:
+    that one or RunFailed naming the process that holds it; None: the first free one of
+    ``domains``, starting at an offset from the pid."""
+    lock_dir = lock_dir or LOCK_DIR
+    if domain is not None:
+        fh, holder = _try_lock(domain, lock_dir)
+        if fh is None:
+            raise RunFailed(f"ROS_DOMAIN_ID {domain} is in use by another run (pid {holder}, "
+                            f"lock {lock_dir / f'domain_{domain}.lock'}); two runs on one "
+                            "domain corrupt each other: pick another --domain-id or none")
+        return DomainLease(domain, fh)
+    ids = list(domains)
+    start = os.getpid() % len(ids)
+    for d in ids[start:] + ids[:start]:
+        fh, _ = _try_lock(d, lock_dir)
+        if fh is not None:
+            return DomainLease(d, fh)
+    raise RunFailed(f"no free ROS_DOMAIN_ID in {ids[0]}..{ids[-1]} (locks in {lock_dir})")
+
+
 def pick_domain_id() -> int:
-    """200..229 for experiments (tests use 101..199, shells 0..99)."""
-    return 200 + os.getpid() % 30
+    """A domain of EXPERIMENT_DOMAINS that no run holds right now (not reserved: ``run``
+    reserves the one it uses and refuses one that another run holds)."""
+    lease = reserve_domain()
+    lease.release()
+    return lease.domain
+
+
+def foreign_participants(nodes: list[str], publishers: dict[str, list[str]],
+                         subscribers: dict[str, list[str]], own: dict[str, set[str]],
+                         expected_publishers: dict[str, list[str]]) -> list[str]:
+    """What in a ROS graph snapshot does not belong to this run, one line each (empty: none).
+
+    ``nodes``: every node name seen (with duplicates); ``publishers`` / ``subscribers``: node
+    names per topic; ``own``: the run's node names -> role; ``expected_publishers``: per topic,
+    the node names that must publish it; any other publisher is foreign."""
+    out = []
+    seen: dict[str, int] = {}
+    for name in nodes:
+        if name.startswith("_"):
+            continue   # a participant whose node info has not arrived yet: checked by topic
+        seen[name] = seen.get(name, 0) + 1
+    for name, n in sorted(seen.items()):
+        if name not in own:
+            out.append(f"foreign node {name} on this ROS_DOMAIN_ID")
+        elif n > 1:
+            out.append(f"{n} nodes named {name} on this ROS_DOMAIN_ID (another run?)")
+    for topic, want in expected_publishers.items():
+        extra = list(publishers.get(topic, []))
+        for w in want:
+            if w in extra:
+                extra.remove(w)
+        if extra:
+            out.append(f"{topic} has publisher(s) {sorted(extra)} besides the expected {want}")
+    for topic, subs in subscribers.items():
+        extra = sorted({s for s in subs if s not in own})
+        if extra:
+            out.append(f"{topic} has foreign subscriber(s) {extra}")
+    return out
+
+
+def _plant_geometry(spec: RunSpec) -> dict:
+    """The agent's ``plant_cells`` for a tunnel run: the plant's cell count, so that a state of
+    another geometry on the state topic is rejected."""
+    if spec.task != "tunnel":
+        return {}
+    from tunnel_sim.config import TunnelConfig
+
+    keys = ("tunnel_length_m", "cell_length_m")
+    return {"plant_cells": TunnelConfig(**{k: float(spec.plant_params[k]) for k in keys
+                                           if k in spec.plant_params}).n_cells}
 
 
 def ros2_executable() -> str:
@@ -231,7 +347,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     plant = PLANTS[spec.task]
     out = Path(spec.out_dir)
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    domain = spec.domain_id if spec.domain_id is not None else pick_domain_id()
+    lease = reserve_domain(spec.domain_id)   # RunFailed if another run holds it
+    domain = lease.domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
                # three processes share two cores: threaded BLAS only adds contention here
@@ -251,7 +368,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     for k, v in plant_args.items():
         plant_cmd += ["-p", f"{k}:={_ros_value(v)}"]
     agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
-                  **spec.agent_params}
+                  **_plant_geometry(spec), **spec.agent_params}
     agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
     if params_file and Path(params_file).exists():
         agent_cmd += ["--params-file", str(params_file)]
@@ -316,7 +433,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 reply = future.result()
                 if reply.success:
                     return
-                if not retry or time.monotonic() > deadline:
+                if not retry or time.monotonic() > deadline or reply.message.startswith("foreign"):
                     raise RunFailed(f"{what} refused the reset: {reply.message}")
                 time.sleep(0.1)  # e.g. the agent is not matched with the plant yet
 
@@ -336,6 +453,31 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                                 f"{domain}; recorder matched {counts}); see {out / 'logs'}")
             time.sleep(0.1)
 
+        # Nothing foreign on the domain: exactly the run's own publishers on its topics, no
+        # other subscriber, no second node of a name (a second run on the same domain).
+        own = {AGENT_NODE: "agent", plant["node"]: "plant", "kac_recorder": "recorder",
+               "kac_orchestrator": "orchestrator"}
+        expected = {plant["state_topic"]: [plant["node"]], "/clock": [plant["node"]],
+                    plant["command_topic"]: [AGENT_NODE], STATUS_TOPIC: [AGENT_NODE]}
+
+        def check_graph():
+            deadline = time.monotonic() + 30
+            while True:
+                check_children()
+                executor.spin_once(timeout_sec=0.05)
+                pubs = {t: [i.node_name for i in node.get_publishers_info_by_topic(t)] for t in expected}
+                if all(all(w in pubs[t] for w in want) for t, want in expected.items()):
+                    break
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"the run's own publishers did not show in the ROS graph within "
+                                    f"30 s (ROS_DOMAIN_ID {domain}: {pubs})")
+            subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)] for t in expected}
+            nodes = [name for name, _ in node.get_node_names_and_namespaces()]
+            problems = foreign_participants(nodes, pubs, subs, own, expected)
+            if problems:
+                raise RunFailed(f"refusing to start an episode: foreign participants on "
+                                f"ROS_DOMAIN_ID {domain}: " + "; ".join(problems))
+
         label = spec.run_name()
         bar = Progress(label, spec.episodes * spec.steps) if progress else None
         for episode in range(spec.episodes):
@@ -348,6 +490,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                     "agent_params": json.dumps(spec.agent_params, sort_keys=True),
                     "plant_params": json.dumps(spec.plant_params, sort_keys=True)}
             # the recorder splits its command line with shlex: quote (JSON values hold spaces)
+            check_graph()
             recorder.send("open " + " ".join([shlex.quote(str(bag_dir))] +
                                              [shlex.quote(f"{k}={v}") for k, v in meta.items()]))
             recorder.expect("opened", 30)
@@ -398,7 +541,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             bar.finish()
         return bags
     except RunFailed as exc:
-        raise RunFailed(_with_fail_safe_note(str(exc), recorder, out)) from None
+        raise RunFailed(_with_fail_safe_note(str(exc), recorder, out, spec.steps)) from None
     finally:
         if recorder is not None and recorder.alive():
             try:
@@ -411,12 +554,15 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+        lease.release()
         signal.signal(signal.SIGINT, previous_sigint)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _with_fail_safe_note(message: str, recorder, out: Path) -> str:
-    """Add what the last open bag says about the plant's fail-safe (it is closed by now)."""
+def _with_fail_safe_note(message: str, recorder, out: Path, steps: int | None = None) -> str:
+    """Add what the last open bag says about the plant's fail-safe (it is closed by now), and,
+    if the recorder could not close it, how many steps it saved (the bag is then recovered
+    into a finished file, see ``kac_tools.bag.recover_bag``)."""
     if recorder is not None and recorder.alive():
         try:
             recorder.send("close")
@@ -427,10 +573,13 @@ def _with_fail_safe_note(message: str, recorder, out: Path) -> str:
     if not bags:
         return message
     try:
-        from kac_tools.bag import iter_bag
+        from kac_tools.bag import iter_bag, recover_bag
         first_fail_safe, last_step = None, None
-        for m in iter_bag(bags[-1]):
+        status: dict = {}
+        saved: set = set()
+        for m in iter_bag(bags[-1], status=status):
             if m.topic.endswith("/state"):
+                saved.add(m.message.step)
                 last_step = m.message.step
                 if m.message.fail_safe and first_fail_safe is None:
                     first_fail_safe = m.message.step
@@ -439,6 +588,12 @@ def _with_fail_safe_note(message: str, recorder, out: Path) -> str:
                         f"(last recorded step {last_step}); bag: {bags[-1]}")
         elif last_step is not None:
             message += f"\nlast recorded plant step {last_step} in {bags[-1]}"
+        if status.get("truncated") or status.get("damaged"):
+            report = recover_bag(bags[-1])
+            of = f" of {steps + 1}" if steps is not None else ""
+            message += (f"\n{bags[-1]}: truncated (the recorder did not close it): {len(saved)}"
+                        f"{of} steps saved; recovered into a finished MCAP file "
+                        f"({report['messages']} messages; original kept as .mcap.orig)")
     except Exception as exc:  # noqa: BLE001 - the note is a courtesy; never mask the failure
         message += f"\n(could not read {bags[-1]}: {exc})"
     return message

@@ -212,6 +212,17 @@ class AgentNode(Node):
             response.success = False
             response.message = "not connected to the plant yet (state or command topic unmatched)"
             return response
+        # exactly one plant: a second publisher on the state topic (a foreign node, another run
+        # on the same domain) would feed us states that are not our plant's
+        if self.state_sub.get_publisher_count() > 1:
+            topic = self.state_sub.topic_name
+            names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                           for i in self.get_publishers_info_by_topic(topic))
+            response.success = False
+            response.message = (f"foreign publisher on {topic}: {self.state_sub.get_publisher_count()} "
+                                f"publishers ({', '.join(names)}), expected only the plant")
+            self.get_logger().error(response.message)
+            return response
         self.controller.reset(int(request.seed))
         self._set_learning(self.learning)
         self._chain = False
