@@ -461,17 +461,22 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                     plant["command_topic"]: [AGENT_NODE], STATUS_TOPIC: [AGENT_NODE]}
 
         def check_graph():
+            # wait until the graph shows the run's own publishers and names every endpoint (a
+            # participant's node names arrive a moment after its endpoints); then judge it
             deadline = time.monotonic() + 30
             while True:
                 check_children()
                 executor.spin_once(timeout_sec=0.05)
                 pubs = {t: [i.node_name for i in node.get_publishers_info_by_topic(t)] for t in expected}
-                if all(all(w in pubs[t] for w in want) for t, want in expected.items()):
+                subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)] for t in expected}
+                named = not any(n.startswith("_") for v in (*pubs.values(), *subs.values()) for n in v)
+                if named and all(all(w in pubs[t] for w in want) for t, want in expected.items()):
                     break
                 if time.monotonic() > deadline:
-                    raise RunFailed(f"the run's own publishers did not show in the ROS graph within "
-                                    f"30 s (ROS_DOMAIN_ID {domain}: {pubs})")
-            subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)] for t in expected}
+                    if not all(all(w in pubs[t] for w in want) for t, want in expected.items()):
+                        raise RunFailed(f"the run's own publishers did not show in the ROS graph "
+                                        f"within 30 s (ROS_DOMAIN_ID {domain}: {pubs})")
+                    break   # endpoints that never got a node name: judged foreign below
             nodes = [name for name, _ in node.get_node_names_and_namespaces()]
             problems = foreign_participants(nodes, pubs, subs, own, expected)
             if problems:

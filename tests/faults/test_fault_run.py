@@ -1,0 +1,71 @@
+"""Fault injection through an orchestrated run: the recorder process is killed (SIGKILL) in the
+middle of an episode. The run fails naming the recorder, its report says the bag is truncated
+and how many steps were saved, and the bag is left as a finished file that the stock mcap
+reader opens, holding exactly those steps."""
+import os
+import re
+import signal
+import threading
+import time
+
+import pytest
+
+from ros_helpers import new_domain_id, require_ros
+
+require_ros()
+
+from kac_tools.orchestrate import RunFailed, RunSpec, run  # noqa: E402
+
+STEPS = 3000
+
+
+def _recording(out):
+    """States the recorder reports in its latest progress line (its own log)."""
+    try:
+        lines = (out / "logs" / "recorder.log").read_text().splitlines()
+    except OSError:
+        return 0
+    found = [int(m.group(1)) for line in lines if line.startswith("progress")
+             for m in [re.search(r"/tunnel/state=(\d+)", line)] if m]
+    return found[-1] if found else 0
+
+
+def test_killed_recorder_run_reports_steps_saved_and_leaves_a_readable_bag(tmp_path):
+    out = tmp_path / "run"
+    spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=STEPS, seed=2,
+                   out_dir=out, domain_id=new_domain_id())
+    killed = threading.Event()
+
+    def kill_when_recording(pids):
+        def wait_and_kill():
+            deadline = time.monotonic() + 300
+            while _recording(out) < 400:   # a few chunks written
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.05)
+            os.kill(pids["recorder"], signal.SIGKILL)
+            killed.set()
+        threading.Thread(target=wait_and_kill, daemon=True).start()
+
+    with pytest.raises(RunFailed) as err:
+        run(spec, progress=False, on_started=kill_when_recording)
+    assert killed.is_set(), "the recorder was not killed: the run failed for another reason"
+    text = str(err.value)
+    assert "recorder exited with code -9" in text, text
+    m = re.search(r"truncated \(the recorder did not close it\): (\d+) of (\d+) steps saved", text)
+    assert m, text
+    saved, planned = int(m.group(1)), int(m.group(2))
+    assert planned == STEPS + 1 and 0 < saved < planned
+    # the bag is now a finished MCAP file: the stock reader reads exactly the steps reported
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    bag = out / "episode_000"
+    with open(bag / "episode_000_0.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        steps = {msg.step for _, _, _, msg in reader.iter_decoded_messages(topics=["/tunnel/state"])}
+    assert steps == set(range(saved))
+    from kac_tools import analysis
+    with pytest.warns(analysis.PartialBagWarning, match=f"{planned - saved} of the planned {planned} missing"):
+        ep = analysis.load_episode(bag)
+    with pytest.raises(analysis.PartialEpisode):
+        analysis.tunnel_metrics(ep)
