@@ -9,6 +9,11 @@ An episode is a dict of equal-length numpy arrays indexed by plant step 0..T (th
 step t, and the learner status for the state it acted on), plus ``meta`` (the bag's custom_data).
 Table 1 statistics use the peak CO of the states of the last ``window`` steps and the energy of
 those steps.
+
+Nothing partial or foreign passes as whole: ``load_episode`` keeps only the plant's own episode
+and steps and refuses a bag with foreign or conflicting states (``BagRefused``, one line), warns
+(``PartialBagWarning``) when steps are missing against the metadata or the planned length, and
+the metrics refuse a partial episode (``PartialEpisode``) unless ``allow_partial=True``.
 """
 from __future__ import annotations
 

@@ -20,7 +20,8 @@ With ``restore_state`` true, a missing or unreadable file makes the node exit 1 
 naming the file and the parameter (``checks.restore_learner``); it never starts a fresh learner
 that would later overwrite the file. A tunnel state whose cell count is not the plant's
 (``plant_cells``) is rejected like a NaN state, and every check runs before the state's
-(episode, step) is used for anything.
+(episode, step) is used for anything. ``~/reset`` is refused while the state topic has more
+than one publisher (a foreign node or a second run on the domain), naming them.
 ``~/reset`` (kac_msgs/ResetEpisode) forgets everything and reseeds, for a new episode.
 
 Parameters: ``controller``, ``task`` and the structural ones are read-only; the learning rate
