@@ -2,6 +2,8 @@
 refused at load with file:line, and commands for another step than the awaited one (stale or
 future) are counted in the plant's state like rejected ones (real tunnel_sim / crawler_sim
 processes)."""
+import os
+import signal
 import subprocess
 
 import pytest
@@ -25,10 +27,17 @@ def test_csv_count_beyond_bound_is_refused_at_load_with_file_and_line(tmp_path, 
         load_counts_csv(csv)
     cmd = ros2_command() + ["run", "tunnel_sim", "tunnel_sim", "--ros-args", "-p",
                             "traffic_mode:=csv", "-p", f"traffic_csv:={csv}"]
-    r = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=120)
-    out = r.stdout + r.stderr
-    assert r.returncode == 1, out
-    assert "counts.csv:3:" in r.stderr and "Traceback" not in out, out
+    # its own process group: a plant that wrongly starts is stopped with its `ros2` wrapper
+    proc = subprocess.Popen(cmd, env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+    out = stdout + stderr
+    assert proc.returncode == 1, out
+    assert "counts.csv:3:" in stderr and "Traceback" not in out, out
 
 
 def test_csv_count_at_bound_is_accepted(tmp_path):

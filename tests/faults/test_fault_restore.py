@@ -2,6 +2,7 @@
 and the parameter, and a missing file with restore_state: true is an error (a real agent
 process for each; the pure check for each kind of damage)."""
 import os
+import signal
 import subprocess
 import zipfile
 
@@ -90,9 +91,15 @@ def test_agent_process_refuses_to_start_on_an_unreadable_state_file(tmp_path, ki
     before = path.read_bytes() if path.exists() else None
     cmd = ros2_command() + ["run", "kac_controller", "agent", "--ros-args",
                             "-p", f"state_file:={path}", "-p", "restore_state:=true"]
-    proc = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True,
-                          timeout=120)
-    out = proc.stdout + proc.stderr
+    # its own process group: an agent that wrongly starts is stopped with its `ros2` wrapper
+    proc = subprocess.Popen(cmd, env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+    out = stdout + stderr
     assert proc.returncode == 1, out
     assert "Traceback" not in out, out
     lines = [line for line in out.splitlines() if "state_file" in line]
