@@ -130,3 +130,53 @@ def test_an_episode_does_not_start_with_a_foreign_node_on_the_state_topic(tmp_pa
     text = str(err.value)
     assert "foreign" in text and "fault_rogue" in text, text
     assert not list((tmp_path / "r").glob("episode_*/*.mcap")), "no episode was recorded"
+
+
+# ------------------------------------------------------------------ the plant's own check
+
+@pytest.mark.parametrize("task", ["tunnel", "crawler"])
+def test_plant_refuses_a_reset_with_a_second_commander_naming_both(task):
+    from kac_msgs.msg import JetFanCommand, MotorCommand
+    from kac_msgs.srv import ResetEpisode
+    from ros_helpers import ros2_command, ros_env, stop
+    exe, topic, cmd_type = {"tunnel": ("tunnel_sim", "/tunnel/jet_fan_command", JetFanCommand),
+                            "crawler": ("crawler_sim", "/crawler/motor_command", MotorCommand)}[task]
+    domain = new_domain_id()
+    plant = subprocess.Popen(ros2_command() + ["run", exe, exe, "--ros-args", "-p", "autostart:=false"],
+                             env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=ctx)
+    nodes = [rclpy.create_node(name, context=ctx) for name in ("fault_agent", "fault_rogue")]
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = [n.create_publisher(cmd_type, topic, qos) for n in nodes]
+    for n in nodes:
+        executor.add_node(n)
+    client = nodes[0].create_client(ResetEpisode, f"/{exe}/reset")
+    replies = []
+
+    def reset():
+        future = client.call_async(ResetEpisode.Request(seed=3))
+        wait_for(future.done, 30, spin=lambda: executor.spin_once(timeout_sec=0.05), what="reply")
+        replies.append(future.result())
+        return future.result()
+    try:
+        wait_for(lambda: client.wait_for_service(timeout_sec=0.1), 60, what="reset service")
+        wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs), 60,
+                 spin=lambda: executor.spin_once(timeout_sec=0.05), what="both commanders matched")
+        # the plant's view of the graph (node names last) can lag ours: ask until it refuses
+        # naming the rogue
+        wait_for(lambda: not reset().success and "/fault_rogue" in replies[-1].message, 30,
+                 what="a reset refused naming the rogue")
+        text = replies[-1].message
+        assert "foreign publisher on " + topic in text and "/fault_agent" in text and "/fault_rogue" in text, text
+        executor.remove_node(nodes[1])
+        nodes[1].destroy_node()
+        wait_for(lambda: reset().success, 30, what="a reset once the rogue has left")
+    finally:
+        executor.shutdown()
+        nodes[0].destroy_node()
+        rclpy.shutdown(context=ctx)
+        stop(plant)

@@ -66,6 +66,13 @@ _FMAX = sys.float_info.max
 _IMAX = 2**63 - 1
 
 
+def _node_label(info) -> str:
+    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
+    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
+        return "a participant whose node name is not known yet"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+
 class ConfigError(ValueError):
     """A parameter value the node refuses; the message names the parameter."""
 
@@ -217,7 +224,7 @@ class AgentNode(Node):
         # on the same domain) would feed us states that are not our plant's
         if self.state_sub.get_publisher_count() > 1:
             topic = self.state_sub.topic_name
-            names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            names = sorted(_node_label(i)
                            for i in self.get_publishers_info_by_topic(topic))
             response.success = False
             response.message = (f"foreign publisher on {topic}: {self.state_sub.get_publisher_count()} "

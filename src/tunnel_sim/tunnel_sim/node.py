@@ -29,7 +29,8 @@ A thin shell around ``tunnel_sim.plant.TunnelPlant`` (all physics lives there):
   the node started (a simulator started before its agent waits at step 0 instead of running
   off); each expiry is one nominal step, so the node keeps stepping at the timeout pace. In
   free-running mode it counts from the last valid command (or the episode start). 0 disables it.
-- ``~/reset`` (kac_msgs/srv/ResetEpisode): new episode with the given seed (episode counter + 1);
+- ``~/reset`` (kac_msgs/srv/ResetEpisode): refused while the command topic has more than one
+  publisher (naming them); else a new episode with the given seed (episode counter + 1);
   the step-0 state is published at once.
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset
   (the last published state, ``step == max_steps``, is the final one; it is logged).
@@ -71,6 +72,13 @@ from .ros_conversions import fill_state, stamp_from_ns
 
 _NS = 1_000_000_000
 _WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
+
+
+def _node_label(info) -> str:
+    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
+    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
+        return "a participant whose node name is not known yet"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 class ConfigError(ValueError):
@@ -299,7 +307,23 @@ class TunnelSimNode(Node):
         stale = timeout > 0.0 and now - since > timeout * _NS
         self._advance(None if stale or self.held is None else self.held, fail_safe=stale)
 
+    def _foreign_commanders(self) -> str:
+        """Why a reset is refused ('' = it is not): more than one publisher on the command
+        topic (a foreign node, or a second run on the same ROS domain)."""
+        topic = self.values["command_topic"]
+        infos = self.get_publishers_info_by_topic(topic)
+        if len(infos) <= 1:
+            return ""
+        names = sorted(_node_label(i) for i in infos)
+        return (f"foreign publisher on {topic}: {len(infos)} publishers ({', '.join(names)}), "
+                "expected only the agent")
+
     def _on_reset(self, request, response):
+        foreign = self._foreign_commanders()
+        if foreign:
+            response.success, response.episode, response.message = False, self.episode, foreign
+            self.get_logger().error(f"reset refused: {foreign}")
+            return response
         seed = int(request.seed)
         self.last_result = self.plant.reset(seed)
         self.episode += 1
