@@ -86,15 +86,22 @@ LOCK_DIR = Path(os.environ.get("KAC_DOMAIN_LOCK_DIR", "/tmp/kac_ros_domains"))
 
 class DomainLease:
     """A ROS_DOMAIN_ID held by this process: an exclusive flock on LOCK_DIR/domain_N.lock,
-    released by ``release()`` or when the process ends (a killed run frees it too)."""
+    released by ``release()`` or when the process ends (a killed run frees it too). A lease
+    taken on a domain this process already holds borrows it: its release does nothing."""
 
-    def __init__(self, domain: int, fh):
-        self.domain, self._fh = domain, fh
+    def __init__(self, domain: int, fh, key=None):
+        self.domain, self._fh, self._key = domain, fh, key
+        if key is not None:
+            _HELD[key] = self
 
     def release(self) -> None:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+            _HELD.pop(self._key, None)
+
+
+_HELD: dict[tuple, DomainLease] = {}   # (lock dir, domain) -> this process's lease
 
 
 def _try_lock(domain: int, lock_dir: Path):
@@ -119,25 +126,30 @@ def _try_lock(domain: int, lock_dir: Path):
 
 
 def reserve_domain(domain: int | None = None, domains: range = EXPERIMENT_DOMAINS,
-                   lock_dir: Path | None = None) -> DomainLease:
+                   lock_dir: Path | None = None, allow_own: bool = True) -> DomainLease:
     """Hold a ROS_DOMAIN_ID for this process so that no other run (orchestrator or test using
     this function, in any worktree on this machine) uses it at the same time. ``domain`` given:
-    that one or RunFailed naming the process that holds it; None: the first free one of
-    ``domains``, starting at an offset from the pid."""
+    that one or RunFailed naming the process that holds it (a domain this process holds
+    already is lent, unless ``allow_own`` is false: a test helper may hold the domain of the
+    run it starts); None: the first free one of ``domains``, starting at an offset from the
+    pid."""
     lock_dir = lock_dir or LOCK_DIR
     if domain is not None:
+        own = _HELD.get((str(lock_dir), domain))
+        if own is not None and own._fh is not None and allow_own:
+            return DomainLease(domain, None)     # borrowed: released by its owner
         fh, holder = _try_lock(domain, lock_dir)
         if fh is None:
             raise RunFailed(f"ROS_DOMAIN_ID {domain} is in use by another run (pid {holder}, "
                             f"lock {lock_dir / f'domain_{domain}.lock'}); two runs on one "
                             "domain corrupt each other: pick another --domain-id or none")
-        return DomainLease(domain, fh)
+        return DomainLease(domain, fh, (str(lock_dir), domain))
     ids = list(domains)
     start = os.getpid() % len(ids)
     for d in ids[start:] + ids[:start]:
         fh, _ = _try_lock(d, lock_dir)
         if fh is not None:
-            return DomainLease(d, fh)
+            return DomainLease(d, fh, (str(lock_dir), d))
     raise RunFailed(f"no free ROS_DOMAIN_ID in {ids[0]}..{ids[-1]} (locks in {lock_dir})")
 
 

@@ -26,7 +26,11 @@ STEPS = 120
 def test_a_held_domain_is_refused_naming_the_holder_and_skipped_by_the_picker(tmp_path):
     a = reserve_domain(205, lock_dir=tmp_path)
     with pytest.raises(RunFailed, match=r"ROS_DOMAIN_ID 205 is in use by another run \(pid \d+"):
-        reserve_domain(205, lock_dir=tmp_path)
+        reserve_domain(205, lock_dir=tmp_path, allow_own=False)
+    borrowed = reserve_domain(205, lock_dir=tmp_path)   # this process holds it: lent
+    borrowed.release()                                   # a no-op: the owner still holds it
+    with pytest.raises(RunFailed):
+        reserve_domain(205, lock_dir=tmp_path, allow_own=False)
     picked = [reserve_domain(domains=range(205, 208), lock_dir=tmp_path) for _ in range(2)]
     assert sorted(p.domain for p in picked) == [206, 207]
     with pytest.raises(RunFailed, match="no free ROS_DOMAIN_ID"):
