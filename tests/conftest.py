@@ -22,8 +22,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 @pytest.fixture(autouse=True)
-def _remove_dds_files_of_spawned_nodes():
-    """After each test, the Fast DDS shared-memory files its spawned nodes left (by pid)."""
+def _clean_up_after_nodes():
+    """After each test: the Fast DDS shared-memory files its spawned nodes left (by pid), and
+    the ROS domains it held."""
     yield
-    from ros_helpers import dds_files
+    from ros_helpers import dds_files, release_domains
     dds_files.clean()
+    release_domains()

@@ -6,7 +6,6 @@ each test its own ROS_DOMAIN_ID so tests, parallel runs and a developer's shell 
 """
 from __future__ import annotations
 
-import itertools
 import os
 import shutil
 import subprocess
@@ -22,9 +21,11 @@ from kac_tools import shm
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).resolve().parent / "ros_nodes"
 
-# Domain IDs 101..199 for tests (0..99 are left to shells, see scripts/env.sh); the start
-# depends on the pytest process so two concurrent test runs are unlikely to collide.
-_domains = itertools.count(os.getpid() % 50)
+# Domain IDs 101..199 for tests (0..99 are left to shells, see scripts/env.sh, 200.. to
+# experiments). Each is held with the orchestrator's domain lock for the rest of its test, so
+# concurrent test runs (other worktrees, a soak) never share one.
+TEST_DOMAINS = range(101, 200)
+_leases: list = []
 
 
 def require_ros():
@@ -37,7 +38,16 @@ def require_ros():
 
 
 def new_domain_id() -> int:
-    return 101 + (next(_domains) % 99)
+    """A ROS_DOMAIN_ID no other process holds, held until the test ends (release_domains)."""
+    from kac_tools.orchestrate import reserve_domain
+    lease = reserve_domain(domains=TEST_DOMAINS)
+    _leases.append(lease)
+    return lease.domain
+
+
+def release_domains() -> None:
+    while _leases:
+        _leases.pop().release()
 
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:

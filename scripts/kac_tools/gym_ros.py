@@ -22,8 +22,8 @@ when every step of it is recorded. ``close()`` stops the processes and removes t
 shared-memory files.
 
 Keyword arguments: the plant's configuration fields (as ``kac/Tunnel-v0``; given to the node
-as its ROS parameters), ``profile`` (the task profile's settings), ``domain_id`` (default: the
-orchestrator's picker), ``record_dir``, ``step_timeout_s``, ``log_dir`` (default: under
+as its ROS parameters), ``profile`` (the task profile's settings), ``domain_id`` (default: a
+free one, held until ``close()``; a domain another run holds is refused), ``record_dir``, ``step_timeout_s``, ``log_dir`` (default: under
 ``record_dir``, else a temporary folder).
 """
 from __future__ import annotations
@@ -62,7 +62,9 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
         self._init_task(task, profile, getattr(config, "fans_installed", 0))
         self.plant_spec = orchestrate.PLANTS[task]
         self.step_timeout_s = float(step_timeout_s)
-        self.domain_id = orchestrate.pick_domain_id() if domain_id is None else int(domain_id)
+        # held until close(): no other run (orchestrator, test, env) may use this domain
+        self._lease = orchestrate.reserve_domain(domain_id)
+        self.domain_id = self._lease.domain
         self.record_dir = Path(record_dir) if record_dir is not None else None
         if log_dir is None:
             log_dir = (self.record_dir / "logs" if self.record_dir is not None
@@ -291,4 +293,5 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
                 self._node.destroy_node()
                 rclpy.try_shutdown(context=self._context)
                 self._context = None
+            self._lease.release()
         super().close()
