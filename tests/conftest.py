@@ -23,9 +23,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 @pytest.fixture(autouse=True)
 def _clean_up_after_nodes():
-    """After each test: the Fast DDS shared-memory files its spawned nodes left (by pid), and
-    the ROS domains it held."""
-    yield
+    """After each test: the Fast DDS shared-memory files its processes left (by pid), and the
+    ROS domains it held."""
     from ros_helpers import dds_files, release_domains
+    dds_files.start()
+    yield
     dds_files.clean()
     release_domains()

@@ -37,11 +37,16 @@ def require_ros():
         pytest.fail(f"ROS 2 environment missing ({exc}); run the tests via scripts/test.sh")
 
 
-def new_domain_id() -> int:
-    """A ROS_DOMAIN_ID no other process holds, held until the test ends (release_domains)."""
+def new_domain_id(hold: bool = True) -> int:
+    """A ROS_DOMAIN_ID no other process holds, held until the test ends (release_domains).
+    ``hold=False``: released at once, for a child process that reserves it itself (a run of
+    scripts/run_experiment.py given ``--domain-id``)."""
     from kac_tools.orchestrate import reserve_domain
     lease = reserve_domain(domains=TEST_DOMAINS)
-    _leases.append(lease)
+    if hold:
+        _leases.append(lease)
+    else:
+        lease.release()
     return lease.domain
 
 
@@ -68,13 +73,14 @@ def ros2_command() -> list[str]:
 
 
 class _DdsFiles:
-    """The Fast DDS shared-memory files of the processes the tests spawn.
+    """The Fast DDS shared-memory files of the test process and every process it starts.
 
     Fast DDS leaves some of a participant's files in /dev/shm when its process ends (all of
-    them after a SIGKILL; port files and their semaphores even after a clean exit). Each
-    spawned process is watched while it lives, so its files are known by its pid (and its
-    children's: ``ros2 run`` starts the node as a child), and :meth:`clean` removes those that
-    no live process holds once it has ended (kac_tools.shm)."""
+    them after a SIGKILL; port files and their semaphores even after a clean exit). A thread
+    notes, every POLL_S, which files this process and its descendants own (by pid: the lock
+    files they hold, kac_tools.shm), so :meth:`clean` can remove those whose lock no live
+    process holds any more. Processes that live shorter than POLL_S without creating a
+    participant are the only ones it can miss."""
 
     POLL_S = 0.2
 
@@ -82,19 +88,22 @@ class _DdsFiles:
         self._lock = threading.Lock()
         self.names: set[str] = set()
         self.pids: set[int] = set()
+        self._thread = None
 
-    def watch(self, proc: subprocess.Popen) -> None:
-        def poll():
-            while True:
-                pids = shm.descendants(proc.pid)
-                owned = shm.owned_shm(pids)
-                with self._lock:
-                    self.pids.update(pids)
-                    self.names |= owned
-                if proc.poll() is not None:
-                    return
-                time.sleep(self.POLL_S)
-        threading.Thread(target=poll, daemon=True).start()
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._poll, daemon=True)
+            self._thread.start()
+
+    def _poll(self) -> None:
+        root = os.getpid()
+        while True:
+            pids = shm.descendants(root)
+            owned = shm.owned_shm(pids)
+            with self._lock:
+                self.pids.update(p for p in pids if p != root)
+                self.names |= owned
+            time.sleep(self.POLL_S)
 
     def clean(self) -> list[str]:
         with self._lock:
@@ -103,6 +112,7 @@ class _DdsFiles:
         removed = shm.remove_unused(names)
         with self._lock:
             self.names -= set(removed)
+            self.pids = {p for p in self.pids if Path(f"/proc/{p}").exists()}
         return removed
 
 
@@ -110,10 +120,8 @@ dds_files = _DdsFiles()
 
 
 def spawn(cmd: list[str], domain_id: int, **extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen(cmd, env=ros_env(domain_id, **extra), stdout=subprocess.PIPE,
+    return subprocess.Popen(cmd, env=ros_env(domain_id, **extra), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    dds_files.watch(proc)
-    return proc
 
 
 def spawn_python(script: str | Path, args: list[str], domain_id: int, **extra: str) -> subprocess.Popen:

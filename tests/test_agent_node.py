@@ -2,6 +2,7 @@
 from, runtime parameter changes are validated, and the learner state is saved and restored."""
 import math
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -41,18 +42,43 @@ class Peer:
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.node.create_publisher(TunnelState, "/tunnel/state", qos)
         self.commands, self.statuses = [], []
-        self.node.create_subscription(JetFanCommand, "/tunnel/jet_fan_command", self.commands.append, qos)
-        self.node.create_subscription(LearnerStatus, "/agent/status", self.statuses.append, qos)
+        self.command_sub = self.node.create_subscription(
+            JetFanCommand, "/tunnel/jet_fan_command", self.commands.append, qos)
+        self.status_sub = self.node.create_subscription(
+            LearnerStatus, "/agent/status", self.statuses.append, qos)
+
+    def matched(self) -> bool:
+        """Our side of all three topics matched at DDS level (the agent's side of the plant
+        topics is confirmed by a successful reset, see reset())."""
+        return (self.pub.get_subscription_count() > 0 and self.command_sub.get_publisher_count() > 0
+                and self.status_sub.get_publisher_count() > 0)
 
     def spin(self):
         self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, srv_type, name, request):
         client = self.node.create_client(srv_type, name)
-        wait_for(lambda: client.wait_for_service(timeout_sec=0.1), 30, what=name)
+        wait_for(lambda: client.wait_for_service(timeout_sec=0.1), 60, what=f"service {name}")
         future = client.call_async(request)
-        wait_for(future.done, 30, spin=self.spin, what=f"{name} reply")
+        wait_for(future.done, 60, spin=self.spin, what=f"{name} reply")
         return future.result()
+
+    def reset(self, seed, timeout=60):
+        """The agent refuses a reset until its plant link (our state publisher, our command
+        subscription) is matched on its side too; a caller retries, as the orchestrator does."""
+        replies = []
+
+        def accepted():
+            replies.append(self.call(ResetEpisode, "/kac_agent/reset", ResetEpisode.Request(seed=seed)))
+            if not replies[-1].success:
+                time.sleep(0.1)
+            return replies[-1].success
+
+        class What:                  # read when wait_for fails: the last refusal then
+            def __str__(self):
+                return f"an accepted reset (last reply: {replies[-1].message if replies else None!r})"
+        wait_for(accepted, timeout, spin=self.spin, what=What())
+        return replies[-1]
 
     def close(self):
         self.executor.shutdown()
@@ -69,10 +95,10 @@ def agent(tmp_path):
         cmd = ros2_command() + ["run", "kac_controller", "agent", "--ros-args", *sum((["-p", p] for p in params), [])]
         proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(proc)
-        assert "kernel_ac_main on tunnel" in read_until(proc, "kernel_ac_main on tunnel", 60)
+        out = read_until(proc, "kernel_ac_main on tunnel", 120)
+        assert "kernel_ac_main on tunnel" in out, f"no start-up line from the agent in 120 s:\n{out}"
         peer = Peer(domain)
-        wait_for(lambda: peer.pub.get_subscription_count() > 0 and
-                 peer.node.count_publishers("/agent/status") > 0, 30, spin=peer.spin, what="agent")
+        wait_for(peer.matched, 60, spin=peer.spin, what="the agent's topics matched")
         return proc, peer
     yield start
     for proc in procs:
@@ -82,21 +108,21 @@ def agent(tmp_path):
 def test_bad_states_are_rejected_counted_and_never_learned_from(agent):
     proc, peer = agent()
     try:
-        reply = peer.call(ResetEpisode, "/kac_agent/reset", ResetEpisode.Request(seed=5))
+        reply = peer.reset(5)
         assert reply.success, reply.message
         peer.pub.publish(_state(0))
-        wait_for(lambda: len(peer.statuses) == 1, 20, spin=peer.spin, what="status 0")
+        wait_for(lambda: len(peer.statuses) == 1, 60, spin=peer.spin, what="status 0")
         bad = _state(1)
         bad.co_peak = math.nan
         peer.pub.publish(bad)                          # NaN: rejected, last command repeated
-        wait_for(lambda: len(peer.commands) == 2, 20, spin=peer.spin, what="repeated command")
+        wait_for(lambda: len(peer.commands) == 2, 60, spin=peer.spin, what="repeated command")
         assert peer.commands[1].step == 1 and peer.commands[1].fan_count == peer.commands[0].fan_count
         wrong = _state(2)
         wrong.co = [1.0, 2.0]                          # wrong size: rejected
         peer.pub.publish(wrong)
         peer.pub.publish(_state(3))
         peer.pub.publish(_state(4))
-        wait_for(lambda: len(peer.statuses) == 3, 20, spin=peer.spin, what="statuses 3, 4")
+        wait_for(lambda: len(peer.statuses) == 3, 60, spin=peer.spin, what="statuses 3, 4")
         s3, s4 = peer.statuses[1], peer.statuses[2]
         assert (s3.step, s4.step) == (3, 4)
         assert s3.states_rejected == 2
@@ -144,8 +170,8 @@ def test_learner_state_restored_at_start_and_saved_on_request_and_shutdown(agent
         for key in a.files:
             assert np.array_equal(a[key], b[key]), key
     start_file.unlink()
-    stop(proc)                                        # Ctrl-C: saved on shutdown
-    assert proc.returncode == 0
+    out = stop(proc, timeout=60)                      # Ctrl-C: saved on shutdown
+    assert proc.returncode == 0, f"agent exited {proc.returncode} on Ctrl-C:\n{out}"
     assert start_file.exists()
 
 

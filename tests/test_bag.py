@@ -2,9 +2,11 @@
 reader (mcap_ros2), metadata consistent, readable after the writer was killed, and recorded by
 the recorder process from real DDS traffic."""
 import math
+import queue
 import shutil
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -107,18 +109,90 @@ def test_killed_writer_leaves_bag_readable_up_to_last_chunk(tmp_path):
     assert 0.4 * 2000 < len(steps) < 2000
 
 
+class _Recorder:
+    """The recorder process under stdin/stdout control. Its output is read by a thread, so
+    every wait for a line is bounded and fails naming what it waited for (a hung or dead
+    recorder fails the test instead of blocking it)."""
+
+    def __init__(self, domain, *args):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "kac_tools.recorder", *args],
+            env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line)
+        self.lines.put(None)                      # end of output: the recorder exited
+
+    def line(self, prefix: str, what: str, timeout: float = 60.0) -> str:
+        """The next output line starting with ``prefix`` (others are skipped)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                line = self.lines.get(timeout=max(left, 0.0))
+            except queue.Empty:
+                pytest.fail(f"timed out after {timeout} s waiting for the recorder's {what} "
+                            f"(a line starting {prefix!r}); its last lines: {self.seen[-5:]}")
+            if line is None:
+                self.lines.put(None)
+                pytest.fail(f"the recorder exited (code {self.proc.wait()}) before its {what}; "
+                            f"its last lines: {self.seen[-5:]}")
+            self.seen.append(line.rstrip())
+            assert not line.startswith("error"), f"the recorder refused: {line.strip()}"
+            if line.startswith(prefix):
+                return line.strip()
+
+    def ask(self, command: str, prefix: str, timeout: float = 60.0) -> str:
+        """Send one control line and return its first reply starting with prefix."""
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+        return self.line(prefix, f"reply to {command!r}", timeout)
+
+    def wait_matched(self, topics, timeout: float = 60.0) -> None:
+        """Until the recorder's own subscriptions have matched a publisher on every topic:
+        our publisher matching first does not mean the recorder's side has (NOTES.md)."""
+        wait_for(lambda: all(f"{t}=0" not in self.ask("matched", "matched").split()
+                             for t in topics), timeout=timeout,
+                 what=f"the recorder's subscriptions matched on {', '.join(topics)}")
+
+    def wait_progress(self, counts: dict[str, int], what: str, timeout: float = 60.0) -> None:
+        """Until the recorder's progress line counts at least ``counts[topic]`` per topic."""
+        last = [""]
+
+        class Last:                  # read when wait_for fails: the last progress line then
+            def __str__(self):
+                return f"{what} (at least {counts}; the recorder's last report: {last[0]!r})"
+
+        def reached():
+            last[0] = self.ask("progress", "progress")
+            have = dict(w.split("=", 1) for w in last[0].split()[1:])
+            return all(int(have.get(t, 0)) >= n for t, n in counts.items())
+        wait_for(reached, timeout=timeout, what=Last())
+
+    def quit(self):
+        try:
+            if self.proc.poll() is None:
+                self.proc.stdin.write("quit\n")
+                self.proc.stdin.flush()
+            self.proc.wait(30)
+        except (subprocess.TimeoutExpired, BrokenPipeError, OSError):
+            self.proc.kill()
+            self.proc.wait()
+            raise
+
+
 def test_recorder_process_records_dds_traffic(tmp_path):
     domain = new_domain_id()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "kac_tools.recorder", "--topic", "/t/state=kac_msgs/msg/TunnelState",
-         "--topic", "/clock=rosgraph_msgs/msg/Clock"],
-        env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec = _Recorder(domain, "--topic", "/t/state=kac_msgs/msg/TunnelState",
+                    "--topic", "/clock=rosgraph_msgs/msg/Clock")
     try:
-        assert proc.stdout.readline().strip() == "ready"
-        proc.stdin.write(f"open {tmp_path / 'rec'} seed=11\n")
-        proc.stdin.flush()
-        line = proc.stdout.readline().strip()
+        rec.line("ready", "start-up")
+        line = rec.ask(f"open {tmp_path / 'rec'} seed=11", "opened")
         assert line == f"opened {tmp_path / 'rec'}", line
         rclpy.init(domain_id=domain)
         node = rclpy.create_node("bag_test_pub")
@@ -126,47 +200,27 @@ def test_recorder_process_records_dds_traffic(tmp_path):
         pub = node.create_publisher(TunnelState, "/t/state", qos)
         clock = node.create_publisher(Clock, "/clock", qos)
         wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
-                 timeout=30, what="recorder subscription")
+                 timeout=60, what="recorder subscription")
+        rec.wait_matched(["/t/state", "/clock"])
         for step in range(50):
             msg = _state(step)
             clock.publish(Clock(clock=msg.header.stamp))
             pub.publish(msg)
             rclpy.spin_once(node, timeout_sec=0.001)
+        # the publishers live on until the recorder has everything: a reliable writer destroyed
+        # with samples not yet acknowledged takes them with it (a loaded recorder lags)
+        rec.wait_progress({"/t/state": 50, "/clock": 50}, "50 recorded states and clocks")
         node.destroy_node()
         rclpy.shutdown()
-
-        def done():
-            proc.stdin.write("progress\n")
-            proc.stdin.flush()
-            while True:
-                line = proc.stdout.readline()
-                if line.startswith("progress") and "/t/state=" in line:
-                    return "/t/state=50" in line
-        wait_for(done, timeout=30, what="50 recorded states")
-        proc.stdin.write("close\n")
-        proc.stdin.flush()
-        while not (line := proc.stdout.readline()).startswith("closed"):
-            pass
-        assert line.split()[1] == "100"
+        assert rec.ask("close", "closed").split()[1] == "100"
     finally:
-        proc.stdin.write("quit\n")
-        proc.stdin.flush()
-        proc.wait(20)
+        rclpy.try_shutdown()
+        rec.quit()
     bag = read_bag(tmp_path / "rec")
     states = bag.topic("/t/state")
     assert [m.message.step for m in states] == list(range(50))
     assert all(m.log_time_ns == (1000 + m.message.step) * 10**9 + 250_000_000 for m in states)
     assert bag.custom_data == {"seed": "11"}
-
-
-def _ask(proc, command: str, prefix: str) -> str:
-    """Send one control line to the recorder and return its first reply starting with prefix."""
-    proc.stdin.write(command + "\n")
-    proc.stdin.flush()
-    while not (line := proc.stdout.readline()).startswith(prefix):
-        assert line, f"recorder exited before answering {command!r}"
-        assert not line.startswith("error"), f"recorder refused {command!r}: {line.strip()}"
-    return line.strip()
 
 
 def test_recorder_span_covers_only_its_named_topics(tmp_path):
@@ -178,16 +232,12 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
     from std_msgs.msg import String
 
     domain = new_domain_id()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "kac_tools.recorder", "--discover",
-         "--topic", "/t/state=kac_msgs/msg/TunnelState"],
-        env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec = _Recorder(domain, "--discover", "--topic", "/t/state=kac_msgs/msg/TunnelState")
     gap_s = 1.0
     context = None
     try:
-        assert proc.stdout.readline().strip() == "ready"
-        _ask(proc, f"open {tmp_path / 'rec'}", "opened")
+        rec.line("ready", "start-up")
+        rec.ask(f"open {tmp_path / 'rec'}", "opened")
         context = rclpy.Context()
         rclpy.init(domain_id=domain, context=context)
         node = rclpy.create_node("bag_span_pub", context=context)
@@ -196,36 +246,36 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
         extra = node.create_publisher(String, "/t/extra", latched)
         pub = node.create_publisher(TunnelState, "/t/state",
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        wait_for(lambda: pub.get_subscription_count() > 0, timeout=30, what="recorder subscription")
+        wait_for(lambda: pub.get_subscription_count() > 0, timeout=60, what="recorder subscription")
+        # (no rec.wait_matched here: with --discover the recorder's "matched" can fail with
+        # "dictionary changed size during iteration" while it subscribes to a new topic; the
+        # samples are not lost meanwhile: our reliable writer keeps them until acknowledged)
         extra.publish(String(data="before"))
-        wait_for(lambda: "/t/extra=1" in _ask(proc, "progress", "progress"), timeout=30,
-                 what="the discovered topic's first message")
-        time.sleep(gap_s)
+        rec.wait_progress({"/t/extra": 1}, "the discovered topic's first message")
+        time.sleep(gap_s)        # the scenario: quiet time between the extra topic and the states
         t0 = time.monotonic()
         for step in range(20):
             pub.publish(_state(step))
-        wait_for(lambda: "/t/state=20" in _ask(proc, "progress", "progress"), timeout=30,
-                 what="20 recorded states")
+        rec.wait_progress({"/t/state": 20}, "20 recorded states")
         states_s = time.monotonic() - t0     # an upper bound of the states' own span
-        time.sleep(gap_s)
+        time.sleep(gap_s)        # the scenario: quiet time again before the extra topic
         extra.publish(String(data="after"))
-        wait_for(lambda: "/t/extra=2" in _ask(proc, "progress", "progress"), timeout=30,
-                 what="the discovered topic's second message")
+        rec.wait_progress({"/t/extra": 2}, "the discovered topic's second message")
         node.destroy_node()
-        closed = _ask(proc, "close", "closed").split()
-        again = _ask(proc, "close", "closed").split()   # no bag open: no span either
+        closed = rec.ask("close", "closed").split()
+        again = rec.ask("close", "closed").split()   # no bag open: no span either
     finally:
         if context is not None:
             context.try_shutdown()
-        proc.stdin.write("quit\n")
-        proc.stdin.flush()
-        proc.wait(20)
+        rec.quit()
     assert closed[1] == "22"                 # the discovered topic is recorded ...
     fields = dict(w.split("=", 1) for w in closed[2:])
     span, first, last = (float(fields[k]) for k in ("span_s", "first_s", "last_s"))
-    # ... but the span is the states' alone (the old rule gave more than 2 gap_s)
+    # ... but the span is the states' alone: inside the window from before their first publish
+    # to after the recorder counted all 20 (the old rule's span, from the first extra message
+    # to the second, is longer than that window by both gaps). No upper bound in wall seconds:
+    # a loaded machine may stretch the states' own span.
     assert 0.0 < span <= states_s
-    assert span < gap_s
     assert span == pytest.approx(last - first, abs=2e-6)
     assert again[1] == "0" and all(w.endswith("=nan") for w in again[3:])
     # first_s/last_s are on the machine-wide monotonic clock: inside this process's window

@@ -8,9 +8,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
-pytest.importorskip("rclpy")
+from ros_helpers import require_ros
+
+require_ros()       # a missing ROS environment fails, never skips (as in every ROS test here)
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 from kac_msgs.msg import CrawlerState, LearnerStatus, TunnelState  # noqa: E402

@@ -77,7 +77,7 @@ def test_every_message_type_crosses_dds_intact(echo_peer):
     spin = lambda: rclpy.spin_once(node, timeout_sec=0.05)  # noqa: E731
     wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
              and all(node.count_publishers(f"/out/{n}") > 0 for n in pubs),
-             timeout=30, spin=spin, what="echo peer discovery")
+             timeout=60, spin=spin, what="echo peer discovery (its start-up and both sides' topics)")
     # A match seen on our side can precede the peer's side by a moment, and a sample sent in
     # between is dropped (volatile): resend what has not come back yet, every half second.
     last_sent = [-1.0]
@@ -91,20 +91,22 @@ def test_every_message_type_crosses_dds_intact(echo_peer):
                     pubs[type(msg).__name__].publish(msg)
             last_sent[0] = time.monotonic()
         return False
-    wait_for(all_echoed, timeout=20, spin=spin, what="echoed messages")
+    wait_for(all_echoed, timeout=60, spin=spin,
+             what=f"echoed messages (sent {[type(m).__name__ for m in sent]})")
     for msg in sent:
         assert _plain(received[type(msg).__name__]) == _plain(msg), type(msg).__name__
 
     client = node.create_client(ResetEpisode, "/echo/reset")
-    assert client.wait_for_service(timeout_sec=20)
+    wait_for(lambda: client.wait_for_service(timeout_sec=0.05), timeout=60, spin=spin,
+             what="service /echo/reset")
     future = client.call_async(ResetEpisode.Request(seed=2**63 + 11))
-    rclpy.spin_until_future_complete(node, future, timeout_sec=20)
+    wait_for(future.done, timeout=60, spin=spin, what="the reply of /echo/reset")
     reply = future.result()
     assert reply.success and reply.episode == 2**63 + 12 and reply.message == f"seed {2**63 + 11}"
     assert proc.poll() is None, "echo peer died"
 
 
-def _ros2(args, timeout=60):
+def _ros2(args, timeout=120):
     return subprocess.run(ros2_command() + args, env=ros_env(new_domain_id()), capture_output=True,
                           text=True, timeout=timeout)
 

@@ -168,7 +168,8 @@ class Recorder(Node):
 
     def matched(self) -> str:
         """Publishers matched (at DDS level) per subscribed topic."""
-        return " ".join(f"{t}={sub.get_publisher_count()}" for t, sub in sorted(self._subs.items()))
+        subs = dict(self._subs)   # a copy: the executor thread adds discovered topics meanwhile
+        return " ".join(f"{t}={sub.get_publisher_count()}" for t, sub in sorted(subs.items()))
 
     def progress(self) -> str:
         with self._lock:

@@ -62,12 +62,14 @@ def test_lockstep_episode_with_scripted_commander(tmp_path):
         cmd = spawn([sys.executable, str(HERE / "crawler_commander.py"),
                      "--actions", ",".join(map(str, script)), "--steps", str(steps),
                      "--invalid-at", "3", "--reset-seed", "11", "--out", str(out)], domain)
-        try:
-            cmd.wait(timeout=90)
+        try:        # the commander bounds its own waits (120 s) and names what it awaited
+            cmd.wait(timeout=180)
         except subprocess.TimeoutExpired:
             cmd.kill()
+            cmd.wait()
+            pytest.fail(f"crawler_commander hung for 180 s: {cmd.stdout.read()}")
         cmd_out = cmd.stdout.read()
-        assert cmd.returncode == 0, cmd_out
+        assert cmd.returncode == 0, f"crawler_commander exited {cmd.returncode}:\n{cmd_out}"
     finally:
         sim_out = stop(sim)
     assert "rejected command for step 3" in sim_out, sim_out
@@ -115,7 +117,7 @@ def test_lockstep_episode_with_scripted_commander(tmp_path):
 ])
 def test_bad_parameter_exits_1_naming_it(param, expect):
     result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,
-                            text=True, timeout=60)
+                            text=True, timeout=120)
     assert result.returncode == 1, result.stdout + result.stderr
     assert expect in result.stderr, result.stderr
 
@@ -134,10 +136,10 @@ def test_config_yaml_is_accepted_and_matches_defaults():
                             "--params-file", str(path)]
     proc = spawn(cmd, new_domain_id())
     expected = "crawler plant (9x13 joint lattice), lockstep"
-    out = read_until(proc, expected, timeout=60)   # a bad file would make it exit instead
+    out = read_until(proc, expected, timeout=120)  # a bad file would make it exit instead
     assert proc.poll() is None, out + stop(proc)
     stop(proc)
-    assert expected in out, out
+    assert expected in out, f"no start-up line {expected!r} within 120 s:\n{out}"
 
 
 class _Peer:
@@ -159,17 +161,45 @@ class _Peer:
     def wait(self, pred, timeout, what):
         wait_for(pred, timeout, spin=self.spin, what=what)
 
-    def call(self, client, request, timeout=20):
-        assert client.wait_for_service(timeout_sec=timeout)
+    def call(self, client, request, timeout=60):
+        """One service call; start-up and discovery may take many seconds on a loaded machine."""
+        name = client.srv_name
+        self.wait(lambda: client.wait_for_service(timeout_sec=0.05), timeout, f"service {name}")
         fut = client.call_async(request)
-        self.executor.spin_until_future_complete(fut, timeout_sec=timeout)
+        self.wait(fut.done, timeout, f"the reply of {name}")
         return fut.result()
 
-    def send(self, step, direction):
+    def _publisher(self):
         if self.pub is None:
             self.pub = self.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
-        self.wait(lambda: self.pub.get_subscription_count() > 0, 30, "the node's subscription")
-        self.pub.publish(MotorCommand(step=step, direction=list(direction)))
+        self.wait(lambda: self.pub.get_subscription_count() > 0, 60, "the node's subscription")
+        return self.pub
+
+    def send(self, step, direction):
+        """Publish one command, once our side has matched the node's subscription."""
+        self._publisher().publish(MotorCommand(step=step, direction=list(direction)))
+
+    def answer(self, step, direction, until, what, timeout=30):
+        """Send the command for ``step`` and again every 0.25 s until ``until()``: the node's
+        side of the match can lag ours, and a lost command would stall lockstep. In lockstep
+        a repeat for a step already taken is stale and ignored, so this steps exactly once."""
+        pub = self._publisher()
+        last = [-1.0]
+
+        def done():
+            if until():
+                return True
+            if time.monotonic() - last[0] > 0.25:
+                pub.publish(MotorCommand(step=step, direction=list(direction)))
+                last[0] = time.monotonic()
+            return False
+        self.wait(done, timeout, what)
+
+    def spin_for(self, seconds):
+        """Spin for a wall-time window: only for checks that nothing happens in it."""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            self.spin()
 
     def close(self):
         self.node.destroy_node()
@@ -188,33 +218,47 @@ def sim_and_peer(request):
     request.node.sim_output = out
 
 
-@pytest.mark.parametrize("sim_and_peer", [["command_timeout:=0.4", "republish_period:=0.2"]],
+@pytest.mark.parametrize("sim_and_peer", [["command_timeout:=1.0", "republish_period:=0.2"]],
                          indirect=True)
 def test_lockstep_fail_safe_holds_motors_and_recovers(sim_and_peer):
+    """Not armed without a commander; a silent commander gets held (fail-safe) steps; a valid
+    command for the current step clears it. command_timeout is 1 s so that this test process,
+    slowed by a loaded machine, still answers in time; every wait is for a state."""
     sim, peer = sim_and_peer
-    peer.wait(lambda: any(s.step == 0 for s in peer.states), 30, "step-0 state")
-    # no command publisher yet -> not armed: the node waits at step 0 (republishing), no fail-safe
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 1.2:
-        peer.spin()
+    peer.wait(lambda: any(s.step == 0 for s in peer.states), 60, "step-0 state")
+    # No command publisher yet -> not armed: the node waits at step 0, republishing every 0.2 s
+    # of its own clock. 8 copies of step 0 prove it waited more than 7 x 0.2 s = 1.4 s, past
+    # the 1 s timeout, without a fail-safe step (that would have been a step-1 state first).
+    peer.wait(lambda: len(peer.states) >= 8, 60, "8 republished step-0 states")
     assert {s.step for s in peer.states} == {0} and not any(s.fail_safe for s in peer.states)
-    assert len(peer.states) >= 3                                    # republished for late joiners
     for k in range(3):
-        peer.send(k, ACTIONS[3])
-        peer.wait(lambda: any(s.step == k + 1 for s in peer.states), 10, f"step {k + 1}")
+        peer.answer(k, ACTIONS[3], lambda: any(s.step == k + 1 for s in peer.states),
+                    f"step {k + 1}")
     last = [s for s in peer.states if s.step == 3][0]
-    # now silent: after 0.4 s a held step, flagged, joints and body unchanged
-    peer.wait(lambda: any(s.step == 4 for s in peer.states), 5, "fail-safe step")
+    # now silent: after 1 s a held step, flagged, joints and body unchanged
+    peer.wait(lambda: any(s.step == 4 for s in peer.states), 60, "fail-safe step 4")
     held = [s for s in peer.states if s.step == 4][0]
     assert held.fail_safe and held.displacement == 0.0
     assert list(held.joint_angle) == list(last.joint_angle)
     assert held.body_position == last.body_position
-    # a valid command for the current step clears it
-    peer.wait(lambda: True, 1, "")
-    cur = max(s.step for s in peer.states)
-    peer.send(cur, ACTIONS[0])
-    peer.wait(lambda: any(s.step == cur + 1 and not s.fail_safe for s in peer.states), 5,
-              "recovered step")
+    # A valid command for the current step clears it. The node may take another held step
+    # before our command arrives (then that command is stale): answer the newest state until
+    # a step follows that is not fail-safe - and it must be the one we answered.
+    answered = []
+
+    def recovered():
+        ok = [s for s in peer.states if s.step >= 5 and not s.fail_safe]
+        if ok:
+            return True
+        cur = max(s.step for s in peer.states)
+        if not answered or answered[-1][0] != cur or time.monotonic() - answered[-1][1] > 0.25:
+            peer.send(cur, ACTIONS[0])
+            answered.append((cur, time.monotonic()))
+        return False
+    peer.wait(recovered, 30, "a step after the fail-safe that is not flagged")
+    first_ok = [s for s in peer.states if s.step >= 5 and not s.fail_safe][0]
+    assert first_ok.step - 1 in {a[0] for a in answered}, (first_ok.step, answered)
+    assert all(s.fail_safe for s in peer.states if 4 <= s.step < first_ok.step)
     assert sim.poll() is None
 
 
@@ -224,28 +268,38 @@ def test_free_running_holds_last_command_and_stops_at_max_steps(sim_and_peer):
     """Free-running at 20 steps per wall second: steps come without being answered, the last
     command is held, a runtime max_steps stops the episode, a reset starts the next one."""
     sim, peer = sim_and_peer
-    peer.wait(lambda: len(peer.states) >= 3, 30, "free-running states")
+    peer.wait(lambda: len(peer.states) >= 3, 60, "free-running states")
     assert all(s.displacement == 0.0 and not s.fail_safe for s in peer.states)  # no command yet
-    peer.send(0, ACTIONS[0])                    # step field ignored when free-running
+    start = list(peer.states[0].joint_angle)
+    # the one command (step field ignored when free-running), resent until a state shows it
+    # (the node's side of the match may lag ours); from then on it is only held
+    peer.answer(0, ACTIONS[0], lambda: list(peer.states[-1].joint_angle) != start,
+                "the joints moving under (+1,+1)")
     cfg = CrawlerConfig()
     top = [cfg.arm_angle_max, cfg.hand_angle_max]
-    peer.wait(lambda: list(peer.states[-1].joint_angle) == top, 20, "(+1,+1) held to the limits")
+    peer.wait(lambda: list(peer.states[-1].joint_angle) == top, 30, "(+1,+1) held to the limits")
     setp = peer.node.create_client(SetParameters, "/crawler_sim/set_parameters")
-    stop_at = peer.states[-1].step + 10
+    peer.wait(lambda: setp.wait_for_service(timeout_sec=0.05), 60, "service set_parameters")
+    # A runtime max_steps ahead of the current step stops the episode exactly there. 60 steps
+    # ahead is 3 s at 20 steps/s for one call to a discovered service; were the call later
+    # than that, the failure below says so instead of blaming the node.
+    stop_at = peer.states[-1].step + 60
     res = peer.call(setp, SetParameters.Request(parameters=[
         Parameter("max_steps", value=stop_at).to_parameter_msg()])).results[0]
     assert res.successful, res.reason
-    peer.wait(lambda: peer.states[-1].step >= stop_at, 20, "max_steps")
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.5:
-        peer.spin()
-    assert max(s.step for s in peer.states) == stop_at         # stopped at max_steps
-    # reset restarts the episode (its steps count from 0 again, so it runs to max_steps again)
+    assert peer.states[-1].step < stop_at, \
+        f"set_parameters answered after step {peer.states[-1].step} >= max_steps {stop_at}"
+    peer.wait(lambda: peer.states[-1].step >= stop_at, 30, "max_steps")
+    peer.spin_for(0.5)                  # a step beyond it would come within 0.05 s
+    # reset restarts the episode (its steps count from 0 again, so it runs to max_steps again);
+    # its first state comes after every state of episode 0 (one writer, in order), so episode
+    # 0 is complete here however late the node was
     client = peer.node.create_client(ResetEpisode, "/crawler_sim/reset")
     reply = peer.call(client, ResetEpisode.Request(seed=4))
     assert reply.success and reply.episode == 1
-    peer.wait(lambda: any(s.episode == 1 and s.step >= 5 for s in peer.states), 20,
+    peer.wait(lambda: any(s.episode == 1 and s.step >= 5 for s in peer.states), 30,
               "episode 1 running")
+    assert max(s.step for s in peer.states if s.episode == 0) == stop_at   # stopped at max_steps
     stamps = [s.header.stamp.sec for s in peer.states]
     assert stamps == sorted(stamps)                            # sim time never goes back
 
@@ -270,15 +324,20 @@ def test_parameter_descriptors_and_runtime_validation(sim_and_peer):
     res = peer.call(setp, SetParameters.Request(parameters=[
         Parameter("angle_noise_std", value=0.05).to_parameter_msg()])).results[0]
     assert res.successful, res.reason
-    # invalid commands are counted and reported in the state
-    peer.wait(lambda: len(peer.states) > 0, 30, "first state")
-    peer.send(0, [1, 1, 1])
-    peer.send(0, [2, -1])
-    peer.send(0, ACTIONS[1])
-    peer.wait(lambda: any(s.step == 1 for s in peer.states), 10, "step 1")
+    # invalid commands are counted and reported in the state. Step 0 is answered first (resent
+    # until step 1 comes), so the node has matched our command writer both ways; the two
+    # invalid commands and the answer to step 1 then arrive in order, none lost.
+    peer.wait(lambda: len(peer.states) > 0, 60, "first state")
+    peer.answer(0, ACTIONS[1], lambda: any(s.step == 1 for s in peer.states), "step 1")
     s1 = [s for s in peer.states if s.step == 1][0]
-    assert s1.commands_rejected == 2
-    assert math.isfinite(s1.joint_angle[0])
+    assert s1.commands_rejected == 0 and not s1.fail_safe
+    peer.send(1, [1, 1, 1])
+    peer.send(1, [2, -1])
+    peer.send(1, ACTIONS[1])
+    peer.wait(lambda: any(s.step == 2 for s in peer.states), 60, "step 2")
+    s2 = [s for s in peer.states if s.step == 2][0]
+    assert s2.commands_rejected == 2 and not s2.fail_safe
+    assert math.isfinite(s2.joint_angle[0])
 
 
 @pytest.mark.parametrize("sim_and_peer", [["command_timeout:=0.5"]], indirect=True)
@@ -287,26 +346,32 @@ def test_lockstep_present_but_silent_commander_triggers_fail_safe(sim_and_peer):
     command_timeout the node holds the motors for a step instead of deadlocking."""
     sim, peer = sim_and_peer
     peer.pub = peer.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
-    peer.wait(lambda: any(s.step == 1 for s in peer.states), 30, "fail-safe step 1")
+    peer.wait(lambda: any(s.step == 1 for s in peer.states), 60, "fail-safe step 1")
     s1 = [s for s in peer.states if s.step == 1][0]
     assert s1.fail_safe and s1.displacement == 0.0 and list(s1.joint_angle) == [0.0, 0.0]
     assert "fail-safe" in stop(sim)
 
 
-@pytest.mark.parametrize("sim_and_peer", [["autostart:=false", "command_timeout:=0.5"]],
+@pytest.mark.parametrize("sim_and_peer", [["autostart:=false", "command_timeout:=1.0"]],
                          indirect=True)
 def test_autostart_false_idles_until_reset(sim_and_peer):
+    """With a commander present the node publishes nothing until a reset (no fail-safe steps
+    while idle), then steps on commands. command_timeout is 1 s so that this test process,
+    slowed by a loaded machine, still answers step 0 in time."""
     sim, peer = sim_and_peer
     client = peer.node.create_client(ResetEpisode, "/crawler_sim/reset")
-    assert client.wait_for_service(timeout_sec=30)
+    peer.wait(lambda: client.wait_for_service(timeout_sec=0.05), 60, "service /crawler_sim/reset")
     peer.pub = peer.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 1.0:           # a commander is present, yet nothing happens
-        peer.spin()
+    peer.wait(lambda: peer.pub.get_subscription_count() > 0, 60, "the node's subscription")
+    # A commander is present, yet nothing happens: a node armed while idle would take its
+    # first fail-safe step 1 s after seeing us; watch for twice that (a check that nothing
+    # happens can only watch a window; a late node can only make it miss, never fail).
+    peer.spin_for(2.0)
     assert peer.states == []
     reply = peer.call(client, ResetEpisode.Request(seed=2))
     assert reply.success and reply.episode == 1
-    peer.wait(lambda: any(s.episode == 1 and s.step == 0 for s in peer.states), 10, "step 0")
-    peer.send(0, ACTIONS[2])
-    peer.wait(lambda: any(s.episode == 1 and s.step == 1 and not s.fail_safe
-                          for s in peer.states), 10, "step 1")
+    peer.wait(lambda: any(s.episode == 1 and s.step == 0 for s in peer.states), 60, "step 0")
+    peer.answer(0, ACTIONS[2], lambda: any(s.episode == 1 and s.step == 1 for s in peer.states),
+                "step 1")
+    s1 = [s for s in peer.states if s.episode == 1 and s.step == 1][0]
+    assert not s1.fail_safe

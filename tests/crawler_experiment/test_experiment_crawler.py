@@ -23,9 +23,19 @@ sys.path.insert(0, str(ROOT / "tests"))
 from ros_helpers import new_domain_id, require_ros, ros_env  # noqa: E402
 
 
-def _run(args, env=None, timeout=300):
-    result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
-                            timeout=timeout, env=env)
+def _text(data) -> str:
+    return data.decode(errors="replace") if isinstance(data, bytes) else (data or "")
+
+
+def _run(args, env=None, timeout=600):
+    """Run the script to its end. ``timeout`` only catches a hung run (the script bounds its
+    own waits for nodes and services); on it the test fails with the output so far."""
+    try:
+        result = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
+                                text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"experiment_crawler.py {' '.join(args)} still running after {timeout} s; "
+                    f"its output so far:\n{_text(exc.stdout)[-3000:]}\n{_text(exc.stderr)[-3000:]}")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return result
 
@@ -84,7 +94,7 @@ def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
     out = tmp_path / "crawler_ros"
     domain = new_domain_id()
     _run(["--backend", "ros", "--methods", "main", "--trials", "2", "--windows", "10", "--steps", "100",
-          "--out", str(out), "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain), timeout=300)
+          "--out", str(out), "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain))
     bags = sorted((out / "bags" / "main_N10").glob("episode_*"))
     assert len(bags) == 2
     summary = json.loads((out / "summary.json").read_text())

@@ -87,13 +87,14 @@ def _spec(tmp_path, name, domain, steps=STEPS):
 def test_a_second_run_on_the_same_domain_fails_at_once_and_the_first_is_untouched(tmp_path):
     from kac_tools.orchestrate import LOCK_DIR
     from ros_helpers import ROOT, ros_env
-    domain = new_domain_id()
+    env = ros_env(new_domain_id())
+    domain = new_domain_id(hold=False)   # the first run reserves it
     first = subprocess.Popen(
         [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--task", "tunnel",
          "--controller", "fixed", "--episodes", "1", "--steps", "400", "--seed", "4",
          "--domain-id", str(domain), "--out", str(tmp_path), "--name", "a", "--no-summary",
          "--no-progress"],
-        env=ros_env(new_domain_id()), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lock = LOCK_DIR / f"domain_{domain}.lock"
 
     def held_by_first():

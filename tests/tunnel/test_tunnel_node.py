@@ -6,6 +6,7 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAIN_ID from tests/ros
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +37,19 @@ def sim_cmd(*params: str, params_file: str | None = None) -> list:
     return ros2_command() + ["run", "tunnel_sim", "tunnel_sim", "--ros-args", *args]
 
 
-def run_commander(domain, out, *args, timeout=90):
+def run_commander(domain, out, *args, timeout=180):
+    """Run tunnel_commander.py to its end. It bounds its own waits (--timeout, 120 s) and says
+    on a failure what it was waiting for; ``timeout`` only catches a hung process."""
     cmd = spawn([sys.executable, str(HERE / "tunnel_commander.py"), "--out", str(out), *args],
                 domain)
     try:
         cmd.wait(timeout=timeout)
     except subprocess.TimeoutExpired:
         cmd.kill()
+        cmd.wait()
+        pytest.fail(f"tunnel_commander hung for {timeout} s: {cmd.stdout.read()}")
     text = cmd.stdout.read()
-    assert cmd.returncode == 0, text
+    assert cmd.returncode == 0, f"tunnel_commander exited {cmd.returncode}:\n{text}"
     return json.loads(Path(out).read_text())
 
 
@@ -98,23 +103,35 @@ def test_lockstep_episode_with_scripted_commander(tmp_path, executor):
 
 def test_fail_safe_on_silent_commander(tmp_path):
     """The commander answers steps 0..2 with 25 fans and falls silent: the node keeps stepping
-    at the timeout pace with the nominal 15 fans and flags fail_safe."""
+    at the timeout pace with the nominal 15 fans and flags fail_safe.
+
+    command_timeout is 1 s so that a commander slowed by a loaded machine still answers in time
+    (a late answer would rightly give a fail-safe step); the commander waits for the fail-safe
+    states themselves (4 of them), not for a fixed time."""
+    timeout = 1.0
     domain = new_domain_id()
-    sim = spawn(sim_cmd("seed:=2", "command_timeout:=0.3"), domain)
+    sim = spawn(sim_cmd("seed:=2", f"command_timeout:={timeout}"), domain)
     try:
         data = run_commander(domain, tmp_path / "f.json", "--fans", "25", "--steps", "100",
-                             "--silent-after", "2", "--listen", "2.5")
+                             "--silent-after", "2", "--safe-steps", "4")
     finally:
         sim_out = stop(sim)
     ep0 = [s for s in data["states"] if s["episode"] == 0]
     normal = [s for s in ep0 if 1 <= s["step"] <= 3]
-    assert all(s["commanded"] == 25 and not s["fail_safe"] for s in normal)
+    assert len(normal) == 3 and all(s["commanded"] == 25 and not s["fail_safe"]
+                                    for s in normal), ep0
     safe = [s for s in ep0 if s["step"] > 3]
-    assert len(safe) >= 3, ep0
-    assert all(s["fail_safe"] and s["commanded"] == 15 for s in safe)
-    gaps = np.diff([s["wall"] for s in safe])
-    assert np.all(gaps > 0.2)                         # stepping at the timeout pace
-    assert "fail-safe" in sim_out
+    assert len(safe) >= 4, ep0
+    assert all(s["fail_safe"] and s["commanded"] == 15 for s in safe), safe
+    # stepping at the timeout pace (lower bounds: a loaded node is late, never early). The
+    # gaps are measured on arrival here, so one late arrival shortens the next gap: each gap
+    # must exceed a quarter of the timeout and their mean half of it (a node stepping on every
+    # 20 ms watchdog tick gives 0.02 s).
+    walls = [s["wall"] for s in safe]
+    gaps = np.diff(walls)
+    assert np.all(gaps > 0.25 * timeout), gaps
+    assert (walls[-1] - walls[0]) / len(gaps) > 0.5 * timeout, gaps
+    assert "fail-safe" in sim_out, sim_out
 
 
 @pytest.mark.parametrize("param,expect", [
@@ -128,7 +145,7 @@ def test_fail_safe_on_silent_commander(tmp_path):
 ])
 def test_bad_parameter_exits_1_naming_it(param, expect):
     result = subprocess.run(sim_cmd(param), env=ros_env(new_domain_id()), capture_output=True,
-                            text=True, timeout=60)
+                            text=True, timeout=120)
     assert result.returncode == 1, result.stdout + result.stderr
     assert expect in result.stderr, result.stderr
 
@@ -137,12 +154,12 @@ def test_bad_params_file_and_bad_csv_exit_1(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("tunnel_sim:\n  ros__parameters:\n    emission_multiplier: -2.0\n")
     r = subprocess.run(sim_cmd(params_file=str(bad)), env=ros_env(new_domain_id()),
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "emission_multiplier" in r.stderr, r.stderr
     csv = tmp_path / "counts.csv"
     csv.write_text("step,car,bus,truck\n0,1,2,3\n1,1,x,3\n")
     r = subprocess.run(sim_cmd("traffic_mode:=csv", f"traffic_csv:={csv}"),
-                       env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=60)
+                       env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "counts.csv:3:" in r.stderr, r.stderr
 
 
@@ -171,13 +188,25 @@ def test_free_running_holds_last_command():
         node.create_subscription(TunnelState, "/tunnel/state", states.append, QOS)
         pub = node.create_publisher(JetFanCommand, "/tunnel/jet_fan_command", QOS)
         spin = lambda: ex.spin_once(timeout_sec=0.02)  # noqa: E731
-        wait_for(lambda: len(states) >= 3, 30, spin, "free-running states")
+        wait_for(lambda: len(states) >= 3, 60, spin, "free-running states")
         assert all(s.jet_fans_commanded == 15 for s in states)     # nominal before a command
-        wait_for(lambda: pub.get_subscription_count() > 0, 20, spin, "command subscriber")
-        pub.publish(JetFanCommand(step=0, fan_count=21.0))        # step ignored when free
-        n0 = len(states)
-        wait_for(lambda: len(states) > n0 + 5 and states[-1].jet_fans_commanded == 21, 30,
-                 spin, "held command")
+        wait_for(lambda: pub.get_subscription_count() > 0, 60, spin, "command subscriber")
+        # Our side matching first does not mean the node's side has matched: resend the one
+        # command (step ignored when free) every 0.5 s until a state shows it, then send nothing.
+        last_sent = [-1.0]
+
+        def command_applied() -> bool:
+            if any(s.jet_fans_commanded == 21 for s in states):
+                return True
+            if time.monotonic() - last_sent[0] > 0.5:
+                pub.publish(JetFanCommand(step=0, fan_count=21.0))
+                last_sent[0] = time.monotonic()
+            return False
+        wait_for(command_applied, 30, spin, "a state with the commanded 21 fans")
+        first = next(i for i, s in enumerate(states) if s.jet_fans_commanded == 21)
+        wait_for(lambda: len(states) > first + 10, 30, spin, "10 free-running steps after it")
+        assert all(s.jet_fans_commanded == 21 for s in states[first:]), \
+            [s.jet_fans_commanded for s in states[first:]]          # held, never reverted
         steps = [s.step for s in states]
         assert steps == sorted(steps) and not any(s.fail_safe for s in states)
     finally:

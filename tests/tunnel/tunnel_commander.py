@@ -3,10 +3,13 @@
 
 Answers every new TunnelState of episode 0 with the next fan count of a fixed script (cycled).
 At ``--invalid-at`` it first sends the invalid commands NaN, 2.5, -1 and 33 (each must be
-rejected). With ``--silent-after K`` it stops answering after step K and just records states for
-``--listen`` wall seconds (fail-safe test). After the last step (``--steps``) it calls the reset
-service with ``--reset-seed`` and waits for the new episode's step-0 state. Everything it saw
-goes to ``--out`` (JSON); exit 0 on success.
+rejected). With ``--silent-after K`` it stops answering after step K and records states until
+``--safe-steps`` states beyond the first unanswered one have come (fail-safe test). Otherwise it
+waits for the state and the /clock of the last step (``--steps``; it answers that state too, so a
+node that ignored max_steps would step beyond it), calls the reset service with ``--reset-seed``
+and waits for the new episode's step-0 state. Every wait is for an event, bounded by
+``--timeout`` wall seconds in all; on a timeout it says on stderr what it was waiting for and
+exits 1. Everything it saw goes to ``--out`` (JSON), also on a failure; exit 0 on success.
 
     tunnel_commander.py --fans 15,20,10 --steps 12 --invalid-at 3 --reset-seed 9 --out s.json
 """
@@ -44,10 +47,12 @@ def main() -> int:
     ap.add_argument("--steps", type=int, required=True)
     ap.add_argument("--invalid-at", type=int, default=-1)
     ap.add_argument("--silent-after", type=int, default=-1)
-    ap.add_argument("--listen", type=float, default=3.0)
+    ap.add_argument("--safe-steps", type=int, default=3,
+                    help="with --silent-after: states to record beyond the first unanswered one")
     ap.add_argument("--reset-seed", type=int, default=None)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--timeout", type=float, default=120.0,
+                    help="wall seconds for everything (start-up, discovery, stepping, reset)")
     args = ap.parse_args()
     script = [float(a) for a in args.fans.split(",")]
 
@@ -64,7 +69,7 @@ def main() -> int:
         first = key not in seen
         if first:
             seen[key] = state_dict(m, time.monotonic())
-        if silent[0] or m.episode != 0 or m.step >= args.steps:
+        if silent[0] or m.episode != 0 or m.step > args.steps:
             return
         if 0 <= args.silent_after < m.step:
             silent[0] = True
@@ -72,6 +77,8 @@ def main() -> int:
         if m.step == args.invalid_at and first:
             for v in INVALID:
                 pub.publish(JetFanCommand(step=m.step, fan_count=v))
+        # answered again when republished (our first answer may predate the node's match);
+        # the state of the last step is answered too: the node must ignore it (max_steps)
         cmd = JetFanCommand(step=m.step, fan_count=script[m.step % len(script)])
         cmd.header.stamp = m.header.stamp
         pub.publish(cmd)
@@ -80,42 +87,49 @@ def main() -> int:
     node.create_subscription(Clock, "/clock",
                              lambda c: clocks.append(c.clock.sec + 1e-9 * c.clock.nanosec), qos)
     deadline = time.monotonic() + args.timeout
-    ok = True
-    if args.silent_after >= 0:
-        while not silent[0] and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        end = time.monotonic() + args.listen
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        ok = silent[0]
-    else:
-        while (0, args.steps) not in seen:
-            rclpy.spin_once(node, timeout_sec=0.05)
+    failure = []
+
+    def spin_until(pred, what) -> bool:
+        while not pred():
             if time.monotonic() > deadline:
-                ok = False
-                break
-        # nothing beyond max_steps: listen a little longer
+                failure.append(f"tunnel_commander: timed out ({args.timeout} s in all) waiting "
+                               f"for {what}; states seen: {sorted(seen)[-5:]} (last 5), "
+                               f"{len(clocks)} clocks")
+                return False
+            rclpy.spin_once(node, timeout_sec=0.05)
+        return True
+
+    reply = None
+    if args.silent_after >= 0:
+        last = args.silent_after + 1 + args.safe_steps
+        spin_until(lambda: (0, last) in seen,
+                   f"state (0, {last}): {args.safe_steps} states after falling silent")
+    elif spin_until(lambda: (0, args.steps) in seen, f"the last state (0, {args.steps})") and \
+            spin_until(lambda: float(args.steps) in clocks, f"the /clock of step {args.steps}"):
+        # A node that ignored max_steps would answer our command for the last step at once with
+        # a state beyond it; any such state is published (same writer, in order) before the
+        # reset's step-0 state we wait for below, so it cannot go unseen. The short spin only
+        # gives our command for the last step a head start on the reset request.
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
-    reply = None
-    if ok and args.reset_seed is not None:
-        cli = node.create_client(ResetEpisode, "/tunnel_sim/reset")
-        if not cli.wait_for_service(timeout_sec=20):
-            ok = False
-        else:
-            fut = cli.call_async(ResetEpisode.Request(seed=args.reset_seed))
-            rclpy.spin_until_future_complete(node, fut, timeout_sec=20)
-            r = fut.result()
-            reply = {"success": r.success, "episode": r.episode, "message": r.message}
-            while (1, 0) not in seen and time.monotonic() < deadline:
-                rclpy.spin_once(node, timeout_sec=0.05)
+        if args.reset_seed is not None:
+            cli = node.create_client(ResetEpisode, "/tunnel_sim/reset")
+            if spin_until(lambda: cli.wait_for_service(timeout_sec=0.1), "the reset service"):
+                fut = cli.call_async(ResetEpisode.Request(seed=args.reset_seed))
+                if spin_until(fut.done, "the reset reply"):
+                    r = fut.result()
+                    reply = {"success": r.success, "episode": r.episode, "message": r.message}
+                    spin_until(lambda: (1, 0) in seen, "state (1, 0) after the reset")
     with open(args.out, "w") as fh:
         json.dump({"states": sorted(seen.values(), key=lambda s: (s["episode"], s["step"])),
                    "clocks": clocks, "reset_reply": reply}, fh)
     node.destroy_node()
     rclpy.try_shutdown()
-    return 0 if ok else 1
+    if failure:
+        print(failure[0], file=sys.stderr, flush=True)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
