@@ -26,7 +26,10 @@ BASELINES = {"fixed": baselines.FixedFans, "threshold": baselines.ThresholdContr
              "pi": baselines.PIController}
 DEEP_KINDS = {"dqn": ("dqn", "DQNConfig", "DQNAgent"),
               "sac_discrete": ("sac", "SACDiscreteConfig", "SACDiscreteAgent")}
-CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES)
+# Beyond the paper: the residual kernel actor-critic on top of the PI (residual.py, tunnel only).
+RESIDUAL_KINDS = ("kernel_ac_residual",)
+CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES) + \
+    RESIDUAL_KINDS
 TASKS = tuple(PROFILES)
 # Parameters a user may change while the agent runs (validated by the node's on-set callback).
 RUNTIME = {"actor.alpha", "actor.sigma_a", "actor.temperature", "nac.alpha", "dqn.lr",
@@ -59,14 +62,14 @@ def _specs_of(prefix: str, config_cls, skip=()) -> list[ParamSpec]:
     return out
 
 
-def _baseline_specs(kind: str) -> list[ParamSpec]:
+def _baseline_specs(kind: str, prefix: str = "baseline") -> list[ParamSpec]:
     cls = BASELINES[kind]
     doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else kind
     out = []
     for name, p in inspect.signature(cls.__init__).parameters.items():
         if name == "self" or p.default is inspect.Parameter.empty or p.default is None:
             continue
-        out.append(ParamSpec(f"baseline.{name}", p.default,
+        out.append(ParamSpec(f"{prefix}.{name}", p.default,
                              f"{cls.__name__} argument '{name}' ({doc}); range checked by the "
                              "controller", -1e9, 1e9))
     return out
@@ -84,8 +87,10 @@ def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
         raise ValueError(f"controller = {kind!r} is not one of {', '.join(CONTROLLERS)}")
     if task not in TASKS:
         raise ValueError(f"task = {task!r} is not one of {', '.join(TASKS)}")
+    if kind in RESIDUAL_KINDS and task != "tunnel":
+        raise ValueError(f"controller = {kind!r} is for task 'tunnel' only")
     specs = _specs_of("profile", PROFILES[task][1])
-    if kind in KERNEL_KINDS:
+    if kind in KERNEL_KINDS or kind in RESIDUAL_KINDS:
         specs += _specs_of("critic", cfg.CriticConfig, skip=("method",))
     if kind == "nac_rls":
         specs += _specs_of("nac", cfg.NACConfig)
@@ -104,6 +109,10 @@ def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
         specs += wrapper_specs()
     if kind in BASELINES:
         specs += _baseline_specs(kind)
+    if kind in RESIDUAL_KINDS:
+        from kac_controller.residual import ResidualConfig
+        specs += _specs_of("residual", ResidualConfig)
+        specs += _baseline_specs("pi", prefix="base")
     return specs
 
 
@@ -180,6 +189,14 @@ def make_controller(kind: str, task: str, values: Mapping[str, Any] | None = Non
     if actor_cls is cfg.GaussianActorConfig and task == "tunnel":
         actor_kwargs.setdefault("high", float(profile.config.jet_fans_installed))
     actor = actor_cls(**actor_kwargs)
+    if kind in RESIDUAL_KINDS:
+        from kac_controller.residual import ResidualConfig, ResidualKernelAC
+        critic = cfg.CriticConfig(method="main",
+                                  **_coerce(cfg.CriticConfig, _sub(values, "critic")))
+        residual = ResidualConfig(**_coerce(ResidualConfig, _sub(values, "residual")))
+        return ResidualKernelAC(profile.state_dim, critic=critic, actor=actor, features=features,
+                                residual=residual, base=_sub(values, "base"), seed=seed,
+                                n_max=int(profile.config.jet_fans_installed))
     if kind in KERNEL_KINDS:
         from kac_controller.kernel_ac import KernelActorCritic
         critic = cfg.CriticConfig(method=KERNEL_KINDS[kind],

@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""The physical limit of the tunnel plant per episode (beyond the paper; tunnel_sim.limit).
+
+For each traffic mode and evaluation seed: the all-fans episode (the exact lowest CO max) and
+the receding-horizon foresight search for each price ``lam`` of a minute above 25 ppm. It knows
+the future traffic and the plant: a bound for comparison, not a controller.
+
+    python scripts/tunnel_limit.py --modes smooth realistic --seeds 1-10 \
+        --out results/pareto/limit.json
+
+Progress goes to stderr; the result is one JSON file of per-episode metrics (last 500 steps).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for sub in ("src/tunnel_sim", "src/kac_controller", "scripts"):
+    sys.path.insert(0, str(ROOT / sub))
+
+from tunnel_sim import limit  # noqa: E402
+from tunnel_sim.config import TunnelConfig  # noqa: E402
+
+LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
+
+
+def seeds_arg(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--modes", nargs="+", default=["smooth", "realistic"])
+    p.add_argument("--seeds", type=seeds_arg, default=seeds_arg("1-10"))
+    p.add_argument("--lams", type=float, nargs="+", default=list(LAMS),
+                   help="price of a minute above 25 ppm [kWh]")
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--horizon", type=int, default=10, help="search horizon [min]")
+    p.add_argument("--out", default=str(ROOT / "results/pareto/limit.json"))
+    args = p.parse_args(argv)
+    out = {"steps": args.steps, "horizon": args.horizon, "modes": {}}
+    t0 = time.time()
+    for mode in args.modes:
+        cfg = TunnelConfig(traffic_mode=mode)
+        res = {"all_fans": {}, "foresight": {str(lam): {} for lam in args.lams}}
+        for seed in args.seeds:
+            res["all_fans"][str(seed)] = limit.all_fans_episode(cfg, seed, args.steps).metrics()
+            for lam in args.lams:
+                traj, _ = limit.foresight_episode(cfg, seed, lam, steps=args.steps,
+                                                  horizon=args.horizon)
+                m = traj.metrics()
+                res["foresight"][str(lam)][str(seed)] = m
+                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} lam {lam:g}: "
+                      f"{m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%} > 25 ppm, "
+                      f"max {m['co_max']:.2f}", file=sys.stderr, flush=True)
+        out["modes"][mode] = res
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

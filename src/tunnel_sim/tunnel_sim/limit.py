@@ -1,0 +1,175 @@
+"""The physical limit of the tunnel plant: what a controller that knows the future could do.
+
+Beyond the paper. This is a *reference*, not a controller anyone could deploy: it searches fan
+counts on copies of the plant itself, so it knows the future traffic, the future natural
+ventilation pressure and the exact plant. Pure Python/numpy (no rclpy).
+
+Two results per episode:
+
+* **Lowest achievable CO max** (exact): the plant's air velocity rises with the fan count
+  (thrust n * dp0 (1 - u/u_jet) > 0 for every running fan while u < u_jet) and the CO along the
+  tube is a convex combination of the entering air and the uniform traffic source integrated
+  along the air's path, so more air never raises the peak. All 32 fans from the first minute is
+  therefore the pointwise lowest CO trajectory (no switching, no start-ups): its CO max over
+  the scored window is the floor. :func:`all_fans_episode` runs it.
+* **Least energy at a given exceedance** (a search, an achievable point): a receding-horizon
+  search with perfect foresight (:func:`foresight_episode`). At every minute it tries a set of
+  fan counts, each held for ``horizon`` minutes on a copy of the plant, and applies the first
+  minute of the cheapest under the Lagrangian cost
+
+      J = sum over the horizon of  E_kWh + lam * (1[CO > co_ref] + excess_weight * max(CO - co_ref, 0))
+
+  Sweeping ``lam`` traces energy against the share of minutes above co_ref. Every point is a
+  trajectory of the real plant (replayed, not predicted), so the true limit is at least as good
+  as each point; the search is not proven optimal (the held-count candidates and the finite
+  horizon can miss better schedules), so the front is an upper bound on the limit's energy.
+
+The scored window is the last ``window`` states of an episode of ``steps`` steps (the Table 1
+convention of kac_tools.analysis.tunnel_metrics). The search starts ``lead_in`` steps before
+the window from the state that ``prefix_controller`` (a function step -> fan count) left; the
+lead-in is searched with the same cost, so the window does not start from a state the search
+could not have prepared.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .config import TunnelConfig
+from .plant import TunnelPlant
+
+
+def clone_plant(p: TunnelPlant) -> TunnelPlant:
+    """A copy of the plant whose future equals the original's for the same commands.
+
+    About 10 times cheaper than copy.deepcopy: the read-only arrays (cell positions, traffic
+    chunk arrays, which the plant and traffic replace and never change in place) are shared;
+    the CO buffers, the allocator and both random generators are copied.
+    (tests/tunnel/test_tunnel_limit.py checks it against deepcopy over chunk boundaries.)
+    """
+    q = copy.copy(p)
+    q._g = p._g.copy()
+    q._c = q._g[1:p.n + 1]
+    q._d = p._d.copy()
+    q._src = p._src.copy()
+    q.allocator = copy.deepcopy(p.allocator)
+    q.rng_nat = copy.deepcopy(p.rng_nat)
+    t = copy.copy(p.traffic)
+    t.rng = copy.deepcopy(p.traffic.rng)
+    q.traffic = t
+    return q
+
+
+@dataclass
+class Trajectory:
+    """Per step t = 1..steps: peak CO of the state after the step [ppm], energy of the step
+    [kWh], fans started and running in the step, fans commanded."""
+
+    co_peak: np.ndarray
+    energy: np.ndarray
+    fans_started: np.ndarray
+    fans_running: np.ndarray
+    fans_commanded: np.ndarray
+
+    def metrics(self, window: int = 500, co_ref: float = 25.0) -> dict:
+        """The Table 1 columns over the last ``window`` steps, plus the time-weighted excess
+        [ppm min] (same definitions as kac_tools.analysis.tunnel_metrics)."""
+        co = self.co_peak[-window:]
+        return {"co_mean": float(co.mean()), "co_std": float(co.std()),
+                "co_max": float(co.max()), "co_min": float(co.min()),
+                "energy_kwh": float(self.energy[-window:].sum()),
+                "starts_per_min": float(self.fans_started[-window:].mean()),
+                "fans_mean": float(self.fans_running[-window:].mean()),
+                "over_limit": float(np.mean(co > co_ref)),
+                "excess_ppm_min": float(np.maximum(co - co_ref, 0.0).sum())}
+
+
+def _record(plant: TunnelPlant, commands: Sequence[int] | Callable[[int, float], int],
+            steps: int, out: Trajectory | None = None, start: int = 0) -> Trajectory:
+    co = np.zeros(steps)
+    en = np.zeros(steps)
+    st = np.zeros(steps)
+    run = np.zeros(steps)
+    cmd = np.zeros(steps)
+    for k in range(steps):
+        n = commands[k] if not callable(commands) else commands(start + k, 0.0)
+        r = plant.step(int(n))
+        co[k], en[k], st[k], run[k], cmd[k] = (r.co_peak_ppm, r.energy_kwh, r.fans_started,
+                                               r.fans_running, r.fans_commanded)
+    return Trajectory(co, en, st, run, cmd)
+
+
+def replay(config: TunnelConfig, seed: int, commands: Sequence[int]) -> Trajectory:
+    """Run a fresh plant (reset with ``seed``) through a fixed command sequence."""
+    plant = TunnelPlant(config, seed=seed)
+    plant.reset(seed)
+    return _record(plant, list(commands), len(commands))
+
+
+def all_fans_episode(config: TunnelConfig, seed: int, steps: int = 5000) -> Trajectory:
+    """Every installed fan on for the whole episode: the lowest CO trajectory the plant has."""
+    return replay(config, seed, [config.fans_installed] * steps)
+
+
+def default_candidates(n_prev: int, n_max: int) -> list[int]:
+    """Fan counts tried at each minute: near the last command, coarse steps, and all fans."""
+    c = {n_prev + d for d in (-6, -3, -2, -1, 0, 1, 2, 3, 6)} | {0, n_max}
+    return sorted(x for x in c if 0 <= x <= n_max)
+
+
+def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 5000,
+                      window: int = 500, lead_in: int = 30, horizon: int = 10,
+                      co_ref: float = 25.0, excess_weight: float = 0.5,
+                      prefix_commands: Sequence[int] | None = None,
+                      candidates: Callable[[int, int], list[int]] = default_candidates,
+                      ) -> tuple[Trajectory, list[int]]:
+    """The receding-horizon foresight search of the module docstring for one episode.
+
+    ``lam`` [kWh per minute above co_ref] prices exceedance against energy. The first
+    ``steps - window - lead_in`` steps replay ``prefix_commands`` (default: the nominal fan
+    count); the rest are searched. Returns the trajectory (all ``steps``) and the commands.
+    """
+    n_max = config.fans_installed
+    n_pre = steps - window - lead_in
+    if n_pre < 0:
+        raise ValueError(f"steps={steps} < window + lead_in = {window + lead_in}")
+    if prefix_commands is None:
+        prefix_commands = [config.fans_nominal] * n_pre
+    prefix_commands = [int(c) for c in prefix_commands[:n_pre]]
+    plant = TunnelPlant(config, seed=seed)
+    plant.reset(seed)
+    pre = _record(plant, prefix_commands, n_pre)
+    commands = list(prefix_commands)
+    n_prev = commands[-1] if commands else config.fans_nominal
+    rec = {k: [] for k in ("co", "en", "st", "run", "cmd")}
+    for k in range(n_pre, steps):
+        h = min(horizon, steps - k)
+        best, best_cost = n_prev, None
+        for n in candidates(n_prev, n_max):
+            q = clone_plant(plant)
+            cost = 0.0
+            for _ in range(h):
+                r = q.step(n)
+                c = r.co_peak_ppm
+                cost += r.energy_kwh
+                if c > co_ref:
+                    cost += lam * (1.0 + excess_weight * (c - co_ref))
+                if best_cost is not None and cost >= best_cost:
+                    break
+            if best_cost is None or cost < best_cost:
+                best, best_cost = n, cost
+        r = plant.step(best)
+        commands.append(best)
+        n_prev = best
+        for key, v in (("co", r.co_peak_ppm), ("en", r.energy_kwh), ("st", r.fans_started),
+                       ("run", r.fans_running), ("cmd", r.fans_commanded)):
+            rec[key].append(v)
+    traj = Trajectory(np.concatenate([pre.co_peak, rec["co"]]),
+                      np.concatenate([pre.energy, rec["en"]]),
+                      np.concatenate([pre.fans_started, rec["st"]]),
+                      np.concatenate([pre.fans_running, rec["run"]]),
+                      np.concatenate([pre.fans_commanded, rec["cmd"]]))
+    return traj, commands
