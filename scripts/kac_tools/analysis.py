@@ -191,3 +191,11 @@ def summarize_runs(task: str, runs: Mapping[str, list]) -> str:
         return markdown_table(rows)
     return markdown_table(rows, columns=(("speed_last", "speed, last 1000 steps [m/step]"),
                                          ("speed_all", "speed, all steps [m/step]")))
+
+
+def excess_metrics(ep: Mapping, window: int = 500, limit_ppm: float = 25.0) -> dict:
+    """Beyond Table 1: the time-weighted excess over the last ``window`` steps, the sum over the
+    minutes of max(peak CO - limit, 0) [ppm min], and the share of minutes above the limit."""
+    co = np.asarray(ep["co_peak"])[-window:]
+    return {"excess_ppm_min": float(np.maximum(co - limit_ppm, 0.0).sum()),
+            "over_limit": float(np.mean(co > limit_ppm))}

@@ -1,0 +1,192 @@
+#!/usr/bin/env python3
+"""The operator's comparison (beyond the paper): every tunnel controller with its own trade-off
+knob swept, energy against the share of minutes above 25 ppm and against the CO max, beside the
+physical limit (scripts/tunnel_limit.py), in smooth and realistic traffic.
+
+    python scripts/tunnel_limit.py --seeds 1-10                 # results/pareto/limit.json
+    python scripts/experiment_pareto.py run --seeds 1-10        # results/pareto/sweep.json
+    python scripts/experiment_pareto.py report                  # figures + table in docs/
+
+In-process runs (kac_tools.inprocess.run_episode: the agent node's loop without ROS), 5,000
+steps per episode, the last 500 scored. Evaluation seeds 1-10 were used by no tuning (the
+baselines were tuned on seeds 1-10 by scripts/tune_baselines.py before this study: that
+favours the PI, not the learner). Progress goes to stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "scripts"):
+    sys.path.insert(0, str(ROOT / sub))
+
+CONFIG = ROOT / "src/kac_controller/config"
+OUT = ROOT / "results/pareto"
+FIG = ROOT / "docs/figures/tunnel"
+
+# controller -> (kind, parameter file or None, knob parameter, knob values, extra values)
+SWEEPS = {
+    "fixed": ("fixed", None, "baseline.n", [12, 14, 16, 18, 20, 24], {}),
+    "threshold": ("threshold", None, "baseline.co_high", [24.0, 24.5, 25.0, 25.5], {}),
+    "pi": ("pi", None, "baseline.setpoint", [23.5, 24.0, 24.5, 24.75, 25.0], {}),
+    "kernel_ac_tuned": ("kernel_ac_main", "tunnel_tuned.yaml", "profile.co_ref",
+                        [23.5, 24.5, 25.0], {}),
+    "residual": ("kernel_ac_residual", "tunnel_residual.yaml", "base.setpoint",
+                 [24.25, 24.5, 24.75, 25.0], {}),
+}
+
+
+def seeds_arg(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def _job(job):
+    name, knob_value, mode, seed, steps = job
+    from kac_tools.analysis import excess_metrics, tunnel_metrics
+    from kac_tools.inprocess import params_file_values, run_episode
+    from tunnel_sim.config import TunnelConfig
+    kind, pfile, knob, _, extra = SWEEPS[name]
+    values = params_file_values(CONFIG / pfile) if pfile else {}
+    values.update(extra)
+    values[knob] = knob_value
+    if name == "threshold":
+        values["baseline.co_low"] = knob_value - 0.5
+    ep = run_episode("tunnel", kind, steps, seed, values=values,
+                     plant_config=TunnelConfig(traffic_mode=mode))
+    m = tunnel_metrics(ep)
+    m.update(excess_metrics(ep))
+    ctl = ep["controller"]
+    if hasattr(ctl, "shield"):
+        m["interventions"] = int(ctl.shield.interventions)
+        m["intervention_rate"] = float(ctl.shield.intervention_rate)
+    return name, knob_value, mode, seed, m
+
+
+def run(args) -> int:
+    jobs = [(name, kv, mode, seed, args.steps) for name in args.controllers
+            for kv in SWEEPS[name][3] for mode in args.modes for seed in args.seeds]
+    path = Path(args.out)
+    res = json.loads(path.read_text()) if path.exists() else {}
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for i, (name, kv, mode, seed, m) in enumerate(pool.map(_job, jobs)):
+            res.setdefault(mode, {}).setdefault(name, {}).setdefault(str(kv), {})[str(seed)] = m
+            print(f"[{time.time() - t0:6.0f} s] {i + 1}/{len(jobs)} {mode} {name} {kv} seed "
+                  f"{seed}: {m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%}, max "
+                  f"{m['co_max']:.2f}", file=sys.stderr, flush=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(res, indent=1))
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+KEYS = ("energy_kwh", "over_limit", "co_max", "co_std", "excess_ppm_min", "starts_per_min")
+
+
+def mean_row(per_seed: dict) -> dict:
+    rows = list(per_seed.values())
+    out = {k: float(np.mean([r[k] for r in rows])) for k in KEYS if k in rows[0]}
+    out["co_max_worst"] = float(max(r["co_max"] for r in rows))
+    if "interventions" in rows[0]:
+        out["intervention_rate"] = float(np.mean([r["intervention_rate"] for r in rows]))
+    out["episodes"] = len(rows)
+    return out
+
+
+def load_limit(path: Path) -> dict:
+    """limit.json -> {mode: {"foresight": {lam: mean_row}, "all_fans": mean_row}}."""
+    d = json.loads(path.read_text())
+    out = {}
+    for mode, r in d["modes"].items():
+        out[mode] = {"all_fans": mean_row(r["all_fans"]),
+                     "foresight": {lam: mean_row(v) for lam, v in r["foresight"].items()},
+                     "per_seed": r}
+    return out
+
+
+def report(args) -> int:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sweep = json.loads(Path(args.out).read_text())
+    lim = load_limit(Path(args.limit))
+    FIG.mkdir(parents=True, exist_ok=True)
+    lines = ["| traffic | controller | knob | energy kWh | > 25 ppm | excess ppm min | CO max "
+             "(mean / worst) | CO std | fan starts/min | shield |", "|---" * 10 + "|"]
+    styles = {"fixed": "s:", "threshold": "^:", "pi": "o-", "kernel_ac_tuned": "v--",
+              "residual": "D-"}
+    for mode in args.modes:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        L = lim.get(mode)
+        if L:
+            pts = sorted(L["foresight"].items(), key=lambda kv: float(kv[0]))
+            e = [p["energy_kwh"] for _, p in pts]
+            for ax, key in zip(axes, ("over_limit", "co_max")):
+                y = [p[key] * (100 if key == "over_limit" else 1) for _, p in pts]
+                ax.plot(e, y, "k*-", label="limit (foresight search)")
+                a = L["all_fans"]
+                ax.plot([a["energy_kwh"]], [a[key] * (100 if key == "over_limit" else 1)], "kX",
+                        ms=10, label="all 32 fans (CO-max floor)")
+            for lam, p in pts:
+                lines.append(_row(mode, "limit (foresight)", f"lam {lam}", p))
+            lines.append(_row(mode, "limit: all 32 fans", "-", L["all_fans"]))
+        for name, by_knob in sweep.get(mode, {}).items():
+            pts = sorted(((float(k), mean_row(v)) for k, v in by_knob.items()))
+            e = [p["energy_kwh"] for _, p in pts]
+            for ax, key in zip(axes, ("over_limit", "co_max")):
+                ax.plot(e, [p[key] * (100 if key == "over_limit" else 1) for _, p in pts],
+                        styles.get(name, ".-"), label=f"{name} ({SWEEPS[name][2]})")
+            for k, p in pts:
+                lines.append(_row(mode, name, f"{SWEEPS[name][2]} = {k:g}", p))
+        axes[0].set_ylabel("minutes above 25 ppm [%]")
+        axes[1].set_ylabel("CO max [ppm] (mean over episodes)")
+        for ax in axes:
+            ax.set_xlabel("energy, last 500 min [kWh] (mean over episodes)")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"{mode} traffic, evaluation seeds {args.seeds_text}")
+        fig.tight_layout()
+        fig.savefig(FIG / f"pareto_{mode}.png", dpi=110)
+        plt.close(fig)
+    table = "\n".join(lines)
+    (FIG / "pareto_table.md").write_text(table + "\n")
+    print(table)
+    return 0
+
+
+def _row(mode, name, knob, p) -> str:
+    shield = f"{p['intervention_rate']:.1%}" if "intervention_rate" in p else ""
+    return (f"| {mode} | {name} | {knob} | {p['energy_kwh']:.0f} | {p['over_limit']:.1%} | "
+            f"{p.get('excess_ppm_min', float('nan')):.0f} | {p['co_max']:.2f} / "
+            f"{p['co_max_worst']:.2f} | {p['co_std']:.2f} | {p['starts_per_min']:.2f} | {shield} |")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("what", choices=("run", "report"))
+    p.add_argument("--modes", nargs="+", default=["smooth", "realistic"])
+    p.add_argument("--seeds", default="1-10")
+    p.add_argument("--controllers", nargs="+", default=list(SWEEPS), choices=list(SWEEPS))
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", default=str(OUT / "sweep.json"))
+    p.add_argument("--limit", default=str(OUT / "limit.json"))
+    args = p.parse_args(argv)
+    args.seeds_text = args.seeds
+    args.seeds = seeds_arg(args.seeds)
+    return run(args) if args.what == "run" else report(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
