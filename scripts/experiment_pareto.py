@@ -160,9 +160,75 @@ def report(args) -> int:
         fig.savefig(FIG / f"pareto_{mode}.png", dpi=110)
         plt.close(fig)
     table = "\n".join(lines)
-    (FIG / "pareto_table.md").write_text(table + "\n")
-    print(table)
+    text = table + "\n\n" + targets(sweep, lim, args.modes) + "\n"
+    (FIG / "pareto_table.md").write_text(text)
+    print(text)
     return 0
+
+
+def _interp_energy(front: list[tuple[float, float]], share: float) -> float:
+    """Energy of a front [(share, energy)] at ``share``, linear between its points (nan outside)."""
+    pts = sorted(front)
+    for (s0, e0), (s1, e1) in zip(pts, pts[1:]):
+        if s0 <= share <= s1:
+            return e0 if s1 == s0 else e0 + (e1 - e0) * (share - s0) / (s1 - s0)
+    return float("nan")
+
+
+def _lower_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The non-dominated (share, energy) points: less energy for every higher share."""
+    out, best = [], float("inf")
+    for s, e in sorted(points):
+        if e < best:
+            out.append((s, e))
+            best = e
+    return out
+
+
+def targets(sweep: dict, lim: dict, modes, pi_knob: str = "24.75",
+            learner: str = "residual", learner_knob: str = "24.75") -> str:
+    """Item 3 of issue 14, measured: the learner's front against the PI's and the limit."""
+    out = ["Targets (means over the evaluation episodes; energy of the last 500 min):", ""]
+    for mode in modes:
+        if mode not in sweep or "pi" not in sweep[mode]:
+            continue
+        pi = mean_row(sweep[mode]["pi"][pi_knob])
+        share = pi["over_limit"]
+        L = lim.get(mode)
+        lim_front = _lower_front([(p["over_limit"], p["energy_kwh"])
+                                  for p in L["foresight"].values()]) if L else []
+        e_lim = _interp_energy(lim_front, share)
+        e_lim_dom = min((e for s, e in lim_front if s <= share), default=float("nan"))
+        out.append(f"- {mode}: PI (setpoint {pi_knob}) {pi['energy_kwh']:.0f} kWh, "
+                   f"{share:.1%} above 25 ppm, CO max {pi['co_max']:.2f} (worst "
+                   f"{pi['co_max_worst']:.2f}); limit at that share {e_lim:.0f} kWh "
+                   f"(interpolated on the foresight front; best searched point with no more "
+                   f"exceedance {e_lim_dom:.0f} kWh); all-fans CO-max floor "
+                   f"{L['all_fans']['co_max']:.2f}" if L else "")
+        if learner not in sweep[mode]:
+            continue
+        lf = {k: mean_row(v) for k, v in sweep[mode][learner].items()}
+        front = _lower_front([(p["over_limit"], p["energy_kwh"]) for p in lf.values()])
+        e_l = _interp_energy(front, share)
+        saving = 1.0 - e_l / pi["energy_kwh"]
+        closed = (pi["energy_kwh"] - e_l) / (pi["energy_kwh"] - e_lim)
+        out.append(f"  - {learner} at the PI's share: {e_l:.0f} kWh (saving {saving:+.1%} vs PI; "
+                   f"target >= 5 %), share of the PI-to-limit gap closed {closed:+.0%} "
+                   f"(target >= 50 %)")
+        for k, p in sorted(lf.items(), key=lambda kv: float(kv[0])):
+            out.append(f"  - {learner} knob {k}: {p['energy_kwh']:.0f} kWh, {p['over_limit']:.1%}, "
+                       f"CO max {p['co_max']:.2f} (worst {p['co_max_worst']:.2f}), "
+                       f"shield {p.get('intervention_rate', float('nan')):.1%} of the minutes")
+        per_pi = sweep[mode]["pi"][pi_knob]
+        per_l = sweep[mode][learner].get(learner_knob, {})
+        seeds = sorted(set(per_pi) & set(per_l), key=int)
+        worse_max = [s for s in seeds if per_l[s]["co_max"] > per_pi[s]["co_max"] + 1e-9]
+        worse_share = [s for s in seeds if per_l[s]["over_limit"] > per_pi[s]["over_limit"] + 1e-9]
+        out.append(f"  - per episode, {learner} {learner_knob} vs PI {pi_knob}: CO max higher in "
+                   f"{len(worse_max)}/{len(seeds)} (seeds {', '.join(worse_max) or '-'}), share "
+                   f"above higher in {len(worse_share)}/{len(seeds)} "
+                   f"(seeds {', '.join(worse_share) or '-'})")
+    return "\n".join(out)
 
 
 def _row(mode, name, knob, p) -> str:

@@ -10,7 +10,8 @@ Cases (each one run of E episodes; episode e uses seed + e, so every case sees t
 uncontrolled (15 fixed fans), threshold, PI, controller 1 (RLS natural actor-critic), controller 2
 (kernel actor-critic, alternative Eq. 29), controller 3 (main Eq. 27), and DQN (deep RL), at the
 paper's settings (config/tunnel.yaml), and controllers 2, 3 and DQN tuned beyond the paper
-(config/tunnel_tuned.yaml, docs/tuning.md) as the *_tuned cases.
+(config/tunnel_tuned.yaml, docs/tuning.md) as the *_tuned cases, and the residual kernel
+actor-critic beyond the paper (config/tunnel_residual.yaml) as residual_beyond.
 ``--backend ros`` (default) runs each case through real ROS 2 nodes with MCAP recording
 (scripts/run_experiment.py, up to --jobs cases at a time, each on its own ROS_DOMAIN_ID);
 ``--backend inprocess`` runs the same loop without ROS (no bags) for quick studies.
@@ -46,13 +47,16 @@ CASES = {  # case name -> controller kind
     "controller2_alternative_tuned": "kernel_ac_alternative",
     "controller3_main_tuned": "kernel_ac_main",
     "dqn_tuned": "dqn",
+    "residual_beyond": "kernel_ac_residual",   # beyond the paper: config/tunnel_residual.yaml
 }
-PAPER_CASES = [name for name in CASES if not name.endswith("_tuned")]
+PAPER_CASES = [name for name in CASES if not name.endswith(("_tuned", "_beyond"))]
 CONFIG = ROOT / "src" / "kac_controller" / "config"
 
 
 def params_file(name: str) -> Path:
     """The agent parameter file of a case: the paper's settings, or the tuned ones."""
+    if name.endswith("_beyond"):
+        return CONFIG / "tunnel_residual.yaml"
     return CONFIG / ("tunnel_tuned.yaml" if name.endswith("_tuned") else "tunnel.yaml")
 
 
