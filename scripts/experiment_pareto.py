@@ -210,13 +210,21 @@ def targets(sweep: dict, lim: dict, modes, pi_knob: str = "24.75",
         lf = {k: mean_row(v) for k, v in sweep[mode][learner].items()}
         front = _lower_front([(p["over_limit"], p["energy_kwh"]) for p in lf.values()])
         e_l = _interp_energy(front, share)
-        saving = 1.0 - e_l / pi["energy_kwh"]
-        closed = (pi["energy_kwh"] - e_l) / (pi["energy_kwh"] - e_lim)
-        out.append(f"  - {learner} at the PI's share: {e_l:.0f} kWh (saving {saving:+.1%} vs PI; "
-                   f"target >= 5 %), share of the PI-to-limit gap closed {closed:+.0%} "
-                   f"(target >= 50 %)")
+        if e_l == e_l:
+            saving = 1.0 - e_l / pi["energy_kwh"]
+            closed = (pi["energy_kwh"] - e_l) / (pi["energy_kwh"] - e_lim_dom)
+            out.append(f"  - {learner} at the PI's share: {e_l:.0f} kWh (saving {saving:+.1%} vs "
+                       f"PI; target >= 5 %), share of the PI-to-limit gap closed {closed:+.0%} "
+                       f"(against the best searched limit point; target >= 50 %)")
+        else:
+            out.append(f"  - {learner} does not reach the PI's share on its swept knob (its "
+                       f"shares: {min(s for s, _ in front):.1%} to {max(s for s, _ in front):.1%})")
+        pi_front = _lower_front([(mean_row(v)["over_limit"], mean_row(v)["energy_kwh"])
+                                 for v in sweep[mode]["pi"].values()])
         for k, p in sorted(lf.items(), key=lambda kv: float(kv[0])):
+            e_pi = _interp_energy(pi_front, p["over_limit"])
             out.append(f"  - {learner} knob {k}: {p['energy_kwh']:.0f} kWh, {p['over_limit']:.1%}, "
+                       f"PI front at that share {e_pi:.0f} kWh (saving {1 - p["energy_kwh"] / e_pi:+.1%}), "
                        f"CO max {p['co_max']:.2f} (worst {p['co_max_worst']:.2f}), "
                        f"shield {p.get('intervention_rate', float('nan')):.1%} of the minutes")
         per_pi = sweep[mode]["pi"][pi_knob]
