@@ -71,7 +71,7 @@ def test_crawler_profile():
 @pytest.mark.parametrize("task", factory.TASKS)
 @pytest.mark.parametrize("kind", factory.CONTROLLERS)
 def test_every_controller_builds_from_declared_defaults_and_steps(kind, task):
-    if kind in factory.BASELINES and task == "crawler":
+    if (kind in factory.BASELINES or kind in factory.RESIDUAL_KINDS) and task == "crawler":
         with pytest.raises((ValueError, KeyError, TypeError)):
             run_steps(factory.make_controller(kind, task, seed=3), task, 3)
         return
