@@ -224,7 +224,7 @@ def targets(sweep: dict, lim: dict, modes, pi_knob: str = "24.75",
         for k, p in sorted(lf.items(), key=lambda kv: float(kv[0])):
             e_pi = _interp_energy(pi_front, p["over_limit"])
             out.append(f"  - {learner} knob {k}: {p['energy_kwh']:.0f} kWh, {p['over_limit']:.1%}, "
-                       f"PI front at that share {e_pi:.0f} kWh (saving {1 - p["energy_kwh"] / e_pi:+.1%}), "
+                       f"PI front at that share {e_pi:.0f} kWh (saving {1 - p['energy_kwh'] / e_pi:+.1%}), "
                        f"CO max {p['co_max']:.2f} (worst {p['co_max_worst']:.2f}), "
                        f"shield {p.get('intervention_rate', float('nan')):.1%} of the minutes")
         per_pi = sweep[mode]["pi"][pi_knob]
