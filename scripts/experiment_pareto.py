@@ -111,6 +111,7 @@ def load_limit(path: Path) -> dict:
     for mode, r in d["modes"].items():
         out[mode] = {"all_fans": mean_row(r["all_fans"]),
                      "foresight": {lam: mean_row(v) for lam, v in r["foresight"].items()},
+                     "cap": {dl: mean_row(v) for dl, v in r.get("cap", {}).items()},
                      "per_seed": r}
     return out
 
@@ -140,6 +141,14 @@ def report(args) -> int:
                         ms=10, label="all 32 fans (CO-max floor)")
             for lam, p in pts:
                 lines.append(_row(mode, "limit (foresight)", f"lam {lam}", p))
+            caps = sorted(L["cap"].items(), key=lambda kv: float(kv[0]))
+            if caps:
+                for ax, key in zip(axes, ("over_limit", "co_max")):
+                    ax.plot([p["energy_kwh"] for _, p in caps],
+                            [p[key] * (100 if key == "over_limit" else 1) for _, p in caps],
+                            "kP--", label="limit, CO max within 0.25/0.5/1 ppm of the floor")
+                for dl, p in caps:
+                    lines.append(_row(mode, "limit (CO-max cap)", f"floor + {dl} ppm", p))
             lines.append(_row(mode, "limit: all 32 fans", "-", L["all_fans"]))
         for name, by_knob in sweep.get(mode, {}).items():
             pts = sorted(((float(k), mean_row(v)) for k, v in by_knob.items()))

@@ -7,6 +7,8 @@ the future traffic and the plant: a bound for comparison, not a controller.
 
     python scripts/tunnel_limit.py --modes smooth realistic --seeds 1-10 \
         --out results/pareto/limit.json
+    python scripts/tunnel_limit.py --only-caps --max-deltas 0.25 0.5 1.0 --modes smooth   # adds
+        # the least energy holding the CO max within 0.25 / 0.5 / 1 ppm of the all-fans floor
 
 Progress goes to stderr; the result is one JSON file of per-episode metrics (last 500 steps).
 """
@@ -44,10 +46,37 @@ def main(argv=None) -> int:
                    help="price of a minute above 25 ppm [kWh]")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--horizon", type=int, default=10, help="search horizon [min]")
+    p.add_argument("--max-deltas", type=float, nargs="*", default=[],
+                   help="also search for the least energy holding the CO max within this many "
+                        "ppm of the episode's all-fans floor (price 30 kWh per minute above the "
+                        "cap plus 300 kWh per ppm above it); written to --out as 'cap'")
+    p.add_argument("--only-caps", action="store_true",
+                   help="run only the --max-deltas searches and merge them into --out")
     p.add_argument("--out", default=str(ROOT / "results/pareto/limit.json"))
     args = p.parse_args(argv)
     out = {"steps": args.steps, "horizon": args.horizon, "modes": {}}
     t0 = time.time()
+    if args.only_caps:
+        out = json.loads(Path(args.out).read_text())
+        for mode in args.modes:
+            cfg = TunnelConfig(traffic_mode=mode)
+            res = out["modes"].setdefault(mode, {})
+            caps = res.setdefault("cap", {})
+            for seed in args.seeds:
+                floor = limit.all_fans_episode(cfg, seed, args.steps).metrics()["co_max"]
+                for delta in args.max_deltas:
+                    traj, _ = limit.foresight_episode(cfg, seed, 30.0, steps=args.steps,
+                                                      horizon=args.horizon,
+                                                      co_ref=floor + delta, excess_weight=10.0)
+                    m = traj.metrics()
+                    m["cap_ppm"] = floor + delta
+                    caps.setdefault(str(delta), {})[str(seed)] = m
+                    print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} cap floor+{delta:g}: "
+                          f"{m['energy_kwh']:.0f} kWh, max {m['co_max']:.2f} (cap "
+                          f"{floor + delta:.2f})", file=sys.stderr, flush=True)
+        Path(args.out).write_text(json.dumps(out, indent=1))
+        print(f"wrote {args.out}", file=sys.stderr)
+        return 0
     for mode in args.modes:
         cfg = TunnelConfig(traffic_mode=mode)
         res = {"all_fans": {}, "foresight": {str(lam): {} for lam in args.lams}}
