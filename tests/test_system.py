@@ -29,9 +29,17 @@ def _run(tmp_path, task, controller="kernel_ac_main", steps=STEPS, episodes=1, s
     return run(spec, progress=False)
 
 
-def _decoded(bag_dir, topic):
+def _decoded(bag_dir, topic, republished: bool = False):
+    """A topic's messages from a bag, with the republished copies dropped unless
+    ``republished``: the plant republishes a state it got no answer to within
+    republish_period (with its /clock), and the agent answers it again, so on a loaded machine
+    a step can appear twice. A copy repeats the message before it exactly; anything else
+    repeated is a real duplicate and stays."""
     files = sorted(bag_dir.glob("*.mcap"))
-    return [m.ros_msg for m in read_ros2_messages(str(files[0]), topics=[topic])]
+    msgs = [m.ros_msg for m in read_ros2_messages(str(files[0]), topics=[topic])]
+    if republished:
+        return msgs
+    return [m for i, m in enumerate(msgs) if i == 0 or m != msgs[i - 1]]
 
 
 def _replay_tunnel(states, commands, seed):
@@ -121,7 +129,9 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
         info = read_metadata(bag)["rosbag2_bagfile_information"]
         counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
         for topic in ("/tunnel/state", "/tunnel/jet_fan_command", "/agent/status", "/clock"):
-            assert counts[topic] == steps + 1, (episode, topic, counts)
+            # every message in the bag is in the metadata; republished copies count too
+            assert counts[topic] == len(_decoded(bag, topic, republished=True)), (episode, topic)
+            assert len(_decoded(bag, topic)) == steps + 1, (episode, topic, counts)
         states = _decoded(bag, "/tunnel/state")
         assert [s.step for s in states] == list(range(steps + 1))
         assert len({s.episode for s in states}) == 1
