@@ -42,22 +42,24 @@ TUNE_SEEDS = (101, 102, 103)
 MODES = ("smooth", "realistic")
 
 # Tuned settings: chosen by --tune on TUNE_SEEDS (smooth traffic) by the mean CO std of the
-# scored window, among TUNE_CANDIDATES. A shorter horizon (gamma 0.9: Eq. 47's cost is
-# immediate), smaller rollouts and an early start of learning suit a 5,000-step budget.
+# scored window, among TUNE_CANDIDATES (results/sb3_tune/table.md; docs/results.md has the
+# numbers). Short rollouts, a short horizon (Eq. 47's cost is immediate) and an early start
+# of learning suit a 5,000-step budget.
 TUNED = {
-    "ppo": {"n_steps": 256, "batch_size": 64, "learning_rate": 1e-3, "gamma": 0.9},
-    "a2c": {"n_steps": 8, "learning_rate": 1e-3, "gamma": 0.9},
+    "ppo": {"n_steps": 512, "batch_size": 64, "learning_rate": 1e-3, "gamma": 0.5},
+    "a2c": {"n_steps": 5, "learning_rate": 7e-4, "gamma": 0.5},
     "dqn": {"learning_starts": 200, "buffer_size": 5000, "exploration_fraction": 0.2,
             "target_update_interval": 250, "learning_rate": 1e-3, "gamma": 0.9},
 }
 TUNE_CANDIDATES = {
-    "ppo": [TUNED["ppo"],
+    "ppo": [{"n_steps": 256, "batch_size": 64, "learning_rate": 1e-3, "gamma": 0.9},
             {"n_steps": 128, "batch_size": 32, "learning_rate": 3e-4, "gamma": 0.9},
             {"n_steps": 512, "batch_size": 64, "learning_rate": 1e-3, "gamma": 0.5}],
-    "a2c": [TUNED["a2c"],
+    "a2c": [{"n_steps": 8, "learning_rate": 1e-3, "gamma": 0.9},
             {"n_steps": 5, "learning_rate": 7e-4, "gamma": 0.5},
             {"n_steps": 16, "learning_rate": 3e-3, "gamma": 0.9}],
-    "dqn": [TUNED["dqn"],
+    "dqn": [{"learning_starts": 200, "buffer_size": 5000, "exploration_fraction": 0.2,
+             "target_update_interval": 250, "learning_rate": 1e-3, "gamma": 0.9},
             {"learning_starts": 100, "buffer_size": 5000, "exploration_fraction": 0.1,
              "target_update_interval": 100, "learning_rate": 5e-4, "gamma": 0.5},
             {"learning_starts": 500, "buffer_size": 5000, "exploration_fraction": 0.3,

@@ -5,7 +5,7 @@ The ros-* wheels' ``share/*/cmake/export_*__rosidl_generator_pyExport.cmake`` fi
 wheel builder's Python and NumPy include directories (``/opt/python/cp3NN-cp3NN/...``); building
 any rosidl interface package against them fails with "includes non-existent path". This points
 them at this interpreter's include dir and this NumPy's include dir. Idempotent; exits 1 if any
-``/opt/python`` reference survives (../shared/notes/ros2_on_pypi.md, "The one build pitfall").
+``/opt/python`` reference survives.
 
 Usage: python fix_ros_wheels.py VENV   (run with the venv's own python)
 """

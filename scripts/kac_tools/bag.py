@@ -2,7 +2,7 @@
 
 A bag is a directory ``NAME/`` holding ``NAME_0.mcap`` and ``metadata.yaml``
 (``rosbag2_bagfile_information`` version 9), so ``ros2 bag info/play``, Foxglove, PlotJuggler and
-``mcap_ros2.reader`` open it. Layout facts (../shared/notes/ros2_on_pypi.md):
+``mcap_ros2.reader`` open it. Layout facts (rosbag2's storage_mcap plugin and metadata format):
 
 - MCAP profile ``ros2``; schema name ``pkg/msg/Type``; schema encoding ``ros2msg`` with the
   type's .msg text followed, for each dependency (depth first, each once), by

@@ -52,7 +52,7 @@ class TunnelProfileConfig(_Validated):
       2. if use_source: the total traffic CO source (sum over cells) over [0, source_high] ppm/s;
          it acts as feed-forward: CO reaches the portal minutes after the traffic emits it;
       3. if use_fans: the fans running over [0, jet_fans_installed] (off by default: with it
-         the policy learned period-2 flip-flops, see ../shared/notes/tunnel_plant.md).
+         the policy learned period-2 flip-flops of the fan count).
 
     Reward, Eq. 47 with E_JF = energy / energy_unit_kwh:
       r = -((CO - CO_ref) + K E_JF)  if CO > CO_ref,   r = -E_JF  otherwise.
