@@ -92,7 +92,7 @@ def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
     from kac_tools.inprocess import run_episode
 
     out = tmp_path / "crawler_ros"
-    domain = new_domain_id()
+    domain = new_domain_id(hold=False)   # the experiment's run reserves it
     _run(["--backend", "ros", "--methods", "main", "--trials", "2", "--windows", "10", "--steps", "100",
           "--out", str(out), "--jobs", "1", "--domain-id", str(domain)], env=ros_env(domain))
     bags = sorted((out / "bags" / "main_N10").glob("episode_*"))

@@ -59,7 +59,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.msg import CrawlerState, MotorCommand
 from kac_msgs.srv import ResetEpisode
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
+from kac_ros_common.runtime import (publish_waiting, refuse_undeclared_overrides,
+                                    spin_until_shutdown)
 
 from .params import (RUNTIME_PARAMS, ParamSpec, all_param_specs, check_value,
                      plant_config_from_values)
@@ -102,6 +103,10 @@ class CrawlerSimNode(Node):
         super().__init__("crawler_sim", **kwargs)
         self.specs = {s.name: s for s in all_param_specs()}
         self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
+        try:
+            refuse_undeclared_overrides(self, known=("use_sim_time",))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         try:
             config = plant_config_from_values(self.values)
         except ValueError as exc:

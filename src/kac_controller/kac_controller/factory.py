@@ -116,6 +116,19 @@ def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
     return specs
 
 
+def all_parameter_names() -> set[str]:
+    """The parameters of every controller on every task it runs on: what a shared parameter
+    file (config/tunnel.yaml serves every controller) may hold beyond the running one's."""
+    names = set()
+    for kind in CONTROLLERS:
+        for task in TASKS:
+            try:
+                names.update(spec.name for spec in parameter_specs(kind, task))
+            except ValueError:      # a combination that does not exist (tunnel-only kinds)
+                continue
+    return names
+
+
 # Ranges of the decision_period.* wrapper parameters (kac_controller/decision_period.py,
 # docs/tuning.md); their defaults and descriptions come from decision_period.WRAPPER_PARAMS.
 _WRAPPER_RANGES = {"period": (1, 1000), "reward_gamma": (0.0, 1.0), "sigma_start": (0.0, 1000.0),
