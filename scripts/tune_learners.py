@@ -90,12 +90,11 @@ def case(name: str, kind: str, base: str = "paper", over: dict | None = None,
          wrap: dict | None = None, inherit_wrap: bool = True) -> dict:
     """A case: ``base`` parameter file ('paper' or 'tuned') + overrides + wrapper settings.
     The wrapper settings of a 'tuned' base are used unless ``inherit_wrap`` is False."""
+    from kac_controller import factory
     flat, fwrap = load_params(PAPER_YAML if base == "paper" else TUNED_YAML)
     flat.update(over or {})
-    w = dict(fwrap) if (inherit_wrap and kind in LEARNERS) else {}
-    # per-kind wrapper overrides in the file: decision_period.<kind>.<key>
-    w = {k: v for k, v in w.items() if "." not in k} | \
-        {k.split(".", 1)[1]: v for k, v in w.items() if k.startswith(kind + ".")}
+    # the file's wrappers apply where the factory applies them: the kernel actor-critics
+    w = dict(fwrap) if (inherit_wrap and kind in factory.KERNEL_KINDS) else {}
     w.update(wrap or {})
     w = _file_form(w)
     return {"name": name, "kind": kind, "values": values_for(kind, flat), "wrap": w}

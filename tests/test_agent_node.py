@@ -149,6 +149,24 @@ def test_runtime_parameters_are_validated(agent):
         peer.close()
 
 
+def test_a_value_owned_by_the_exploration_schedule_refuses_a_runtime_change(agent):
+    """With the sigma_a schedule on, a runtime sigma_a would be overwritten within steps: the
+    agent refuses it naming the schedule, and takes parameters nothing else owns."""
+    proc, peer = agent("decision_period.sigma_start:=2.5", "decision_period.sigma_end:=1.0",
+                       "decision_period.sigma_steps:=4000")
+    try:
+        from rcl_interfaces.srv import SetParameters
+        owned = peer.call(SetParameters, "/kac_agent/set_parameters", SetParameters.Request(
+            parameters=[Parameter("actor.sigma_a", value=0.5).to_parameter_msg()]))
+        assert not owned.results[0].successful
+        assert "owned by the exploration schedule" in owned.results[0].reason
+        free = peer.call(SetParameters, "/kac_agent/set_parameters", SetParameters.Request(
+            parameters=[Parameter("learning", value=True).to_parameter_msg()]))
+        assert free.results[0].successful, free.results[0].reason
+    finally:
+        peer.close()
+
+
 def test_learner_state_restored_at_start_and_saved_on_request_and_shutdown(agent, tmp_path):
     # a learner that has learned something (theta != 0)
     learned = factory.make_controller("kernel_ac_main", "tunnel", factory_defaults(), seed=3)

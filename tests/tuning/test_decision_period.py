@@ -219,3 +219,20 @@ def test_wrap_from_values_and_errors():
         DecisionPeriod(Scripted(), 2, aggregate="max")
     with pytest.raises(RuntimeError):
         DecisionPeriod(Scripted(), 2).observe(0.0, Observation(np.zeros(1)))
+
+
+def test_values_the_schedule_owns_refuse_a_runtime_change_and_others_do_not():
+    """The tuned kernel AC anneals sigma_a: a runtime sigma_a or alpha would be overwritten by
+    the schedule, so they are refused naming it; without the schedule they are taken."""
+    from kac_tools.inprocess import params_file_values
+    from pathlib import Path
+    config = Path(__file__).resolve().parents[2] / "src" / "kac_controller" / "config"
+    for name, owned in (("tunnel_tuned.yaml", True), ("tunnel.yaml", False)):
+        values = params_file_values(config / name)
+        ctl = factory.make_controller("kernel_ac_main", "tunnel", values, seed=1)
+        for param in ("actor.sigma_a", "actor.alpha"):
+            if owned:
+                with pytest.raises(ValueError, match="owned by the exploration schedule"):
+                    factory.check_runtime_value(ctl, param, 0.5)
+            else:
+                factory.check_runtime_value(ctl, param, 0.5)

@@ -2,8 +2,8 @@
 # file serves every controller (the node declares only the parameters of the one it runs).
 # Chosen on tuning seeds 101-105 (5000 steps, last 500 scored), reported on seeds 1-10:
 # docs/tuning.md, scripts/tune_learners.py (stages sweep / final).
-# Needs the decision_period.* parameters in factory.py (docs/tuning.md, "Factory integration");
-# until then scripts/tune_learners.py applies them with kac_controller.decision_period.
+# The decision_period.* wrappers apply to the kernel actor-critics only (factory.py), in ROS
+# runs and in scripts/tune_learners.py alike.
 kac_agent:
   ros__parameters:
     task: tunnel
@@ -48,10 +48,6 @@ kac_agent:
       alpha_power: 2.0         # starts 1.22 -> 0.78/min, std 0.57 -> 0.53
       explore_off_after: -1    # online to the end (the paper's protocol); greedy evaluation is
                                # reported separately in docs/tuning.md
-      nac_rls:
-        sigma_start: 0.0       # controller 1: no annealing (not tuned: nothing tried helped)
-      dqn:
-        sigma_start: 0.0       # DQN has no sigma_a (epsilon-greedy): no wrapper
     nac:                       # controller 1: unchanged (alpha 0.02, period 2 were worse on J)
       gamma: 0.5
       alpha: 0.05

@@ -97,6 +97,12 @@ class _Wrapper:
             raise AttributeError(item)
         return getattr(self.inner, item)
 
+    def owned_parameters(self) -> Dict[str, str]:
+        """Runtime parameters a wrapper sets itself, by name, with the owner's description: a
+        runtime change of one would be overwritten, so the agent refuses it (factory)."""
+        inner = getattr(self.inner, "owned_parameters", None)
+        return dict(inner()) if inner is not None else {}
+
     def learner(self):
         """The innermost (non-wrapper) controller."""
         c = self.inner
@@ -266,6 +272,17 @@ class ExplorationSchedule(_Wrapper):
         self.update_every = max(1, int(update_every))
         self._base = self._read_base()
         self.t_ = 0
+
+    def owned_parameters(self) -> Dict[str, str]:
+        owned = super().owned_parameters()
+        if self.sigma_schedule is not None and "sigma_a" in self._base:
+            owner = ("the exploration schedule decision_period.sigma_start/sigma_end/"
+                     "sigma_steps (it sets sigma_a and alpha every few steps)")
+            owned.update({"actor.sigma_a": owner, "actor.alpha": owner})
+        if self.explore_off_after is not None and "eps_end" in self._base:
+            owner = "decision_period.explore_off_after (it sets epsilon)"
+            owned.update({"dqn.eps_start": owner, "dqn.eps_end": owner})
+        return owned
 
     def _read_base(self) -> dict:
         ctl = self.learner()

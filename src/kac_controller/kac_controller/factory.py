@@ -239,7 +239,13 @@ def _runtime_target(controller, name: str):
 
 
 def check_runtime_value(controller, name: str, value) -> None:
-    """Raise ValueError (naming the parameter and its range) if ``value`` is not allowed."""
+    """Raise ValueError (naming the parameter and its range) if ``value`` is not allowed, or
+    naming the owner if a wrapper sets that value itself (it would overwrite the change)."""
+    owners = getattr(controller, "owned_parameters", None)
+    owner = owners().get(name) if owners is not None else None
+    if owner is not None:
+        raise ValueError(f"parameter '{name}' is owned by {owner}: a runtime change would be "
+                         "overwritten; change the owner's parameters instead")
     holder, field_name = _runtime_target(controller, name)
     try:
         dataclasses.replace(holder.config, **{field_name: value})  # validates in __post_init__
