@@ -18,7 +18,10 @@ Three solutions for A_t = [alpha_{t-N+1} .. alpha_{t+1}]:
 * ``alternative`` (Eq. 29)  A = (K + c I)^{-1} (DH)^+ D R, with (K + c I)^{-1} maintained
   recursively (Eqs. 33-38 in the regularised sliding-window form of Van Vaerenbergh et al.
   2006; c -> 0 is the paper's form, which breaks down on repeated states) and the constant
-  (DH)^+ D (= H^+, beta drops out) precomputed.
+  (DH)^+ D (= H^+, beta drops out) precomputed. The rounding error of the recursion grows like
+  1/c, so every step checks the residual of (K + cI) A = Y (O(N^2)); when it bounds the window's
+  values to worse than INVERSE_TOL the inverse is recomputed directly (``recoveries_``,
+  ``drift_recoveries_``), which makes every c > 0 usable (small c costs O(N^3) steps).
 * ``lstd``        (beyond the paper)  A = (Phi^T D^2 H K + eps I)^{-1} Phi^T D^2 R with
   Phi = the first N rows of K: the windowed kernel LSTD fixed point.
 
@@ -41,7 +44,7 @@ from time import perf_counter
 from typing import Dict
 
 import numpy as np
-from scipy.linalg import get_blas_funcs, get_lapack_funcs, solveh_banded
+from scipy.linalg import cho_factor, cho_solve, get_blas_funcs, get_lapack_funcs, solveh_banded
 
 from .config import CriticConfig, validate
 from .kernels import gaussian_kernel_matrix, gaussian_kernel_vector
@@ -87,6 +90,11 @@ def min_norm_bellman_solution(R: np.ndarray, gamma: float) -> np.ndarray:
     return Y
 
 
+#: Relative accuracy (to ||Y||_2) the alternative's values at the window states must keep (see
+#: SlidingWindowCritic._alpha_accurate); a step whose recursively updated (K + cI)^-1 misses it
+#: recomputes the inverse directly.
+INVERSE_TOL = 1e-6
+
 _SCRATCH = ("_xw", "_work", "_work_diag", "_tmpS", "_tmpS2", "_tmpN", "_tmpN2", "_rhs",
             "_W2", "_P2", "_bS", "_A_buf", "_A_buf2")
 
@@ -130,6 +138,8 @@ class SlidingWindowCritic:
         self._eps = float(c.epsilon)
         self._one_plus_c = 1.0 + float(c.inverse_reg)
         self._half_c = 0.5 * float(c.inverse_reg)
+        self._c = float(c.inverse_reg)
+        self._check_inverse = self._alt
         self._scale = self.beta != 1.0
         # W2[k] = beta^(2((N-1-k) mod N)); the row weights beta^(2 age) are a view of it.
         k = np.arange(2 * N)
@@ -184,7 +194,8 @@ class SlidingWindowCritic:
         self.admitted_ = False
         self.steps_ = 0
         self._solve_time = 0.0
-        self.recoveries_ = 0    # alternative: direct re-inversions after a recursion breakdown
+        self.recoveries_ = 0    # alternative: direct re-inversions (breakdown or drift)
+        self.drift_recoveries_ = 0  # ... of them, those the accuracy check of A triggered
         self._gscale = 1.0      # main/LSTD: the true G (L) is _gscale * _G (_L)
 
     # ------------------------------------------------------------------ inspection
@@ -516,7 +527,37 @@ class SlidingWindowCritic:
             Y[:] = 0.0
             Y[: n + 1] = min_norm_bellman_solution(self.rewards_, self.gamma)
         A = self._A_buf if self._A is not self._A_buf else self._A_buf2
-        self._A = Kinv.dot(Y, out=A)
+        Kinv.dot(Y, out=A)
+        if self._check_inverse and not self._alpha_accurate(A, Y):
+            # the recursion has drifted (rounding grows like 1/c): recompute the inverse
+            # directly and solve again
+            self.rebuild()
+            self.recoveries_ += 1
+            self.drift_recoveries_ += 1
+            # a backward-stable solve for this step's A (the product with a computed inverse
+            # is not); the recursion continues from the directly computed inverse
+            sl = self._time_slots()
+            A[:] = 0.0
+            A[sl] = cho_solve(cho_factor(self._K[np.ix_(sl, sl)] + self._c * np.eye(len(sl))),
+                              Y[sl])
+            if not self._alpha_accurate(A, Y):      # c too small even for a direct solve
+                self.solve_failed_ = True
+        self._A = A
+
+    def _alpha_accurate(self, A: np.ndarray, Y: np.ndarray) -> bool:
+        """Whether A = (K + cI)^-1 Y (Eq. 29) gives the window's values to INVERSE_TOL.
+
+        With res = (K + cI) A - Y and e = A - A* the error of A, (K + cI) e = res and
+        ||(K + cI)^-1||_2 <= 1/c (K is positive semi-definite), so the error of the values at
+        the window states, K e = res - c e, is at most 2 ||res||_2. The test
+        ||res||_2 <= INVERSE_TOL ||Y||_2 / 2 therefore bounds ||V - V*||_2 on the window by
+        INVERSE_TOL ||Y||_2 without knowing A*. O(N^2).
+        """
+        res = self._K.dot(A, out=self._tmpS2)
+        res += self._c * A
+        res -= Y
+        bound = 0.5 * INVERSE_TOL
+        return float(res.dot(res)) <= bound * bound * float(Y.dot(Y))
 
     def rebuild(self) -> None:
         """Recompute K, U, G/L and (K + cI)^-1 from the stored states (removes drift)."""
@@ -546,7 +587,8 @@ class SlidingWindowCritic:
             self._L[:] = Phi.T @ (w[:, None] * U)
 
     # ------------------------------------------------------------------ persistence
-    _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_")
+    _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_",
+                "drift_recoveries_")
     _FLOATS = ("_gscale",)
 
     def state_dict(self) -> Dict[str, object]:
