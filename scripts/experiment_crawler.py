@@ -71,7 +71,8 @@ WINDOWS = (5, 10, 15, 25, 40, 60)
 METRIC_WINDOW = 1000     # steps at the end of a trial that the metric averages
 GAIT_THRESHOLD = 0.5     # a trial "found a gait" above this fraction of the optimum
 BLOCK = 100              # learning curves are stored as means over blocks of this many steps
-PARAMS_FILE = ROOT / "src" / "kac_controller" / "config" / "crawler.yaml"
+CONFIG_DIR = ROOT / "src" / "kac_controller" / "config"
+PARAMS_FILE = CONFIG_DIR / "crawler.yaml"
 
 # Historical (the bug below is fixed in critic.py and tested; kept so the published runs
 # reproduce bit for bit). Work-around for a bug in kac_controller/critic.py (c691ccf): in
@@ -94,8 +95,14 @@ METHODS = {
     "alternative_skip": ("alternative + skip_repeats", "kernel_ac_alternative",
                          {"critic.skip_repeats": True}, True),
     "dqn": ("DQN (numpy, peer)", "dqn", {}, False),
+    "main_tuned": ("main, tuned", "kernel_ac_main", {}, True),
+    "alternative_tuned": ("alternative, tuned", "kernel_ac_alternative", {}, True),
 }
+# Methods whose base parameters come from another agent YAML than crawler.yaml (the tuned
+# crawler configurations, src/kac_controller/config/crawler_tuned_*.yaml; docs/results_crawler.md).
+METHOD_CONFIG = {"main_tuned": "crawler_tuned_main", "alternative_tuned": "crawler_tuned_alternative"}
 PAPER_METHODS = ("main", "alternative")
+TUNED_METHODS = ("main_tuned", "alternative_tuned")
 LEARNING_CURVE_N = (15, 25, 60)  # settings shown in the learning-curve figure
 
 
@@ -118,11 +125,19 @@ def yaml_params(path: Path = PARAMS_FILE) -> dict:
     return _flatten(doc["kac_agent"]["ros__parameters"])
 
 
+def config_params(name: str) -> dict:
+    """The flat agent parameters of src/kac_controller/config/<name>.yaml."""
+    return yaml_params(CONFIG_DIR / f"{name}.yaml")
+
+
 def agent_values(method: str, window: int | None, overrides: dict, base: dict) -> dict:
     """Flat parameters for ``method`` at window ``window``: YAML < method < --set < window,
-    restricted to the names the controller kind declares (factory.parameter_specs)."""
+    restricted to the names the controller kind declares (factory.parameter_specs). The YAML
+    is ``base`` (crawler.yaml) unless the method names its own (METHOD_CONFIG)."""
     from kac_controller import factory
     kind = METHODS[method][1]
+    if method in METHOD_CONFIG:
+        base = config_params(METHOD_CONFIG[method])
     names = {s.name for s in factory.parameter_specs(kind, TASK)}
     values = {k: v for k, v in base.items() if k in names}
     values.update(METHODS[method][2])
@@ -472,6 +487,12 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         figs.append(fig_window(paper, args.out / "fig1_speed_vs_window.png", opt, rnd))
     if len(results) > len(paper):
         figs.append(fig_window(results, args.out / "fig1_all_methods.png", opt, rnd))
+    tuned = {METHODS[m][0]: results[METHODS[m][0]] for m in PAPER_METHODS + TUNED_METHODS
+             if METHODS[m][0] in results}
+    if any(METHODS[m][0] in results for m in TUNED_METHODS):
+        peer = next((r for r in rows if r["method"] == "dqn"), None)
+        figs.append(fig_tuned(tuned, args.out / "fig1_tuned_vs_paper.png", opt,
+                              peer["mean"] if peer else None, args.steps))
     figs.append(fig_learning_curves(recs, args.out / "fig_learning_curves.png", opt))
 
     summary = {
@@ -497,6 +518,47 @@ def fig_window(results: dict, path: Path, optimum: float, random_speed: float) -
     """Fig. 1 (figures.fig_crawler_window)."""
     from kac_tools import figures
     return figures.fig_crawler_window(results, path, optimum, random_speed)
+
+
+def fig_tuned(results: dict, path: Path, optimum: float, peer_fraction, steps: int) -> Path:
+    """Fig. 1 with the paper-setting and the tuned rows: mean fraction of the optimum vs N
+    (markers), interquartile range (bars), every trial (dots), the DQN peer's mean (dashed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    styles = {"main": ("C0", "o", ":"), "alternative": ("C1", "s", ":"),
+              "main, tuned": ("C0", "o", "-"), "alternative, tuned": ("C1", "s", "-")}
+    for k, (label, by_n) in enumerate(results.items()):
+        color, marker, ls = styles.get(label, (f"C{k + 2}", "^", "-"))
+        ns = sorted(by_n)
+        fr = [np.asarray(by_n[n]) / optimum for n in ns]
+        mean = np.array([f.mean() for f in fr])
+        q1 = np.array([np.percentile(f, 25) for f in fr])
+        q3 = np.array([np.percentile(f, 75) for f in fr])
+        off = (k - 1.5) * 0.6
+        x = np.array(ns, float) + off
+        ax.errorbar(x, mean, yerr=[np.clip(mean - q1, 0, None), np.clip(q3 - mean, 0, None)],
+                    color=color, marker=marker, ls=ls, lw=1.4, capsize=3,
+                    label=f"{label} (mean, IQR; {len(fr[0])} trials)")
+        for xi, f in zip(x, fr):
+            ax.plot(np.full(len(f), xi), f, ".", color=color, alpha=0.25, ms=3)
+    if peer_fraction is not None:
+        ax.axhline(peer_fraction, color="C3", ls="--", lw=1.2,
+                   label=f"DQN (numpy, peer): {peer_fraction:.2f}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="exact optimum")
+    ax.axhline(0.0, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("window size N [transitions]")
+    ax.set_ylabel(f"speed / optimum, last 1,000 of {steps:,} steps")
+    ax.set_title("Crawler, Fig. 1: paper setting (dotted) and tuned configuration (solid)",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def fig_learning_curves(recs: dict, path: Path, optimum: float, smooth: int = 10) -> Path:
