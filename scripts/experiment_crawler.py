@@ -5,13 +5,19 @@
     python scripts/experiment_crawler.py --methods main alternative main_skip alternative_skip dqn
     python scripts/experiment_crawler.py --trials 2 --windows 5 25 --steps 300 --out /tmp/c   # a quick look
     python scripts/experiment_crawler.py --analyze-only        # tables and figures from finished trials
+    python scripts/experiment_crawler.py --methods main_tuned alternative_tuned dqn --windows 15 25 40 60 \
+        --reference docs/figures/crawler/summary.json          # the tuned Fig. 1 beside the paper rows
     python scripts/experiment_crawler.py --backend ros --trials 2 --windows 25 --steps 500 --out /tmp/cr
 
 Settings: method x window size N (default N in 5 10 15 25 40 60). Methods: ``main``
 (kernel_ac_main, Eq. 27) and ``alternative`` (kernel_ac_alternative, Eq. 29) as in the paper;
 beyond the paper ``main_skip`` / ``alternative_skip`` (the same with critic.skip_repeats=true, the
-corner-trap remedy of docs/learning_core.md) and ``dqn`` (the project's numpy DQN; it has no
-window, so it is one setting). Each setting runs ``--trials`` independent trials; trial i uses
+corner-trap remedy of docs/learning_core.md), ``dqn`` (the project's numpy DQN; it has no
+window, so it is one setting), and ``main_tuned`` / ``alternative_tuned``: the tuned crawler
+configurations, whose base parameters are src/kac_controller/config/crawler_tuned_main.yaml and
+crawler_tuned_alternative.yaml instead of crawler.yaml (docs/results_crawler.md). ``--reference
+SUMMARY`` adds the rows of a stored summary.json (same steps) for selected settings that have no
+trials in this run, marked "(stored)" in the tables, e.g. the published 20-trial paper rows. Each setting runs ``--trials`` independent trials; trial i uses
 seed ``--seed`` + i for plant and agent, the same seeds for every setting; every trial starts with
 all links horizontal (the plant's reset) and a fresh learner. Agent parameters: the crawler YAML
 (src/kac_controller/config/crawler.yaml: gamma 0.95, 7 x 7 RBF actor features of width 1/6 + bias,
@@ -435,6 +441,8 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         k = curves[:, : nb * per].reshape(len(rs), nb, per).mean(axis=2) / opt
         row["by_steps"] = {int((i + 1) * METRIC_WINDOW): float(k[:, i].mean()) for i in range(nb)}
         rows.append(row)
+    if getattr(args, "reference", None):
+        rows += reference_rows(args, {(r["method"], r["window"]) for r in rows})
     order = {m: i for i, m in enumerate(METHODS)}
     rows.sort(key=lambda r: (order[r["method"]], r["window"] or 0))
 
@@ -443,7 +451,8 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
             "| trapped | mean speed [mm/step] |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['label']} | {r['window'] if r['window'] is not None else '-'} | {r['trials']} | "
+        lines.append(f"| {r['label']}{' (stored)' if r.get('stored') else ''} | "
+                     f"{r['window'] if r['window'] is not None else '-'} | {r['trials']} | "
                      f"{r['mean']:.3f} | {r['sd']:.3f} | {r['median']:.3f} | "
                      f"{round(r['found_gait'] * r['trials'])}/{r['trials']} | {r['trapped']}/{r['trials']} | "
                      f"{1000 * r['speed_mean_m']:.2f} ± {1000 * r['speed_sd_m']:.2f} |")
@@ -468,7 +477,7 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
     bl = ["| method | N | " + " | ".join(f"steps {s - METRIC_WINDOW + 1:,}-{s:,}" for s in show) + " |",
           "|---|---|" + "---|" * len(show)]
     for r in rows:
-        bl.append(f"| {r['label']} | {r['window'] if r['window'] is not None else '-'} | " +
+        bl.append(f"| {r['label']}{' (stored)' if r.get('stored') else ''} | {r['window'] if r['window'] is not None else '-'} | " +
                   " | ".join(f"{r['by_steps'].get(s, float('nan')):.3f}" for s in show) + " |")
     by_steps = "\n".join(bl) if show else "(trials shorter than 1,000 steps: no blocks)"
     (args.out / "table_by_steps.md").write_text(
@@ -512,6 +521,23 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
     print()
     print(by_steps)
     return summary
+
+
+def reference_rows(args, have: set) -> list:
+    """Rows of a stored summary.json (``--reference``) for the selected methods and windows
+    that this run has no trials of, marked ``stored``; they must share steps and metric."""
+    ref = json.loads(Path(args.reference).read_text())
+    if ref.get("steps") != args.steps:
+        raise SystemExit(f"experiment_crawler: --reference {args.reference} has {ref.get('steps')} "
+                         f"steps per trial, this run {args.steps}")
+    out = []
+    wanted = {(m, n) for m, n in settings(args.methods, args.windows)}
+    for r in ref["rows"]:
+        key = (r["method"], r["window"])
+        if key in wanted and key not in have:
+            out.append({**r, "stored": str(args.reference),
+                        "by_steps": {int(k): v for k, v in r.get("by_steps", {}).items()}})
+    return out
 
 
 def fig_window(results: dict, path: Path, optimum: float, random_speed: float) -> Path:
@@ -647,6 +673,8 @@ def main(argv=None) -> int:
                    help="agent parameter override for every setting, e.g. critic.gamma=0.9")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the first ROS run")
     p.add_argument("--analyze-only", action="store_true", help="no new trials: tables and figures")
+    p.add_argument("--reference", type=Path, help="a stored summary.json whose rows fill in "
+                   "selected settings that have no trials here (e.g. the published paper rows)")
     args = p.parse_args(argv)
     if args.trials < 1 or args.steps < METRIC_WINDOW // 10 or args.jobs < 1:
         p.error("--trials and --jobs must be >= 1, --steps >= 100")
