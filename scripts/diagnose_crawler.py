@@ -73,7 +73,7 @@ def run_trial(job) -> dict:
     res = plant.reset(seed)
     table = plant.table
     lattice = np.clip(normalize_angles(cfg, table.angles), 0.0, 1.0)
-    phis = np.array([ctl.features(x) for x in lattice])
+    phis = np.array([ctl.features(x).copy() for x in lattice])   # features() reuses its buffer
     rpm = float(values.get("profile.reward_per_m", 100.0))
     gamma = ctl.critic.gamma
     critic = ctl.critic
