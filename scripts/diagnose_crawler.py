@@ -114,6 +114,11 @@ def run_trial(job) -> dict:
         rec["adv"].append(float(r + gamma * vpi[s2] - vpi[s_idx]))
         s_idx = s2
     arr = {k: np.asarray(v, float) for k, v in rec.items()}
+    # steps whose window (the last N transitions) holds no reward at all: then R = 0, A = 0,
+    # V = 0 on the whole lattice and the TD error is the bare reward (0 here)
+    nz = np.concatenate([[0], np.cumsum(np.abs(arr["reward"]) > 1e-12)])
+    idx = np.arange(1, steps + 1)
+    zero_window = (nz[idx] - nz[np.maximum(idx - window, 0)]) == 0
     nb = steps // every
     blocks = []
     for b in range(nb):
@@ -141,6 +146,7 @@ def run_trial(job) -> dict:
             "entropy_lattice": float(ent.mean()),
             "distinct_visited": int(len(set(st.tolist()))),
             "window_distinct": float(arr["win_distinct"][sl].mean()),
+            "zero_reward_window": float(zero_window[sl].mean()),
             "critic_value_range": float(np.ptp(snaps[b]["V_critic"])),
             "true_value_range": float(np.ptp(snaps[b]["V_pi"])),
         })
@@ -165,9 +171,10 @@ def fig_curves(trials, path: Path, title: str) -> None:
             ("corr_td_used_adv", "corr(TD used, true advantage)"),
             ("entropy_visited", "policy entropy at visited states [nat]"),
             ("distinct_visited", "distinct states visited per block"),
-            ("window_distinct", "distinct states in the window")]
+            ("window_distinct", "distinct states in the window"),
+            ("zero_reward_window", "fraction of steps with no reward in the window")]
     settings = sorted({(t["method"], t["window"]) for t in trials})
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    fig, axes = plt.subplots(2, 4, figsize=(19, 8))
     colors = {s: f"C{i}" for i, s in enumerate(settings)}
     for ax, (k, lab) in zip(axes.ravel(), keys):
         for t in trials:
@@ -180,6 +187,8 @@ def fig_curves(trials, path: Path, title: str) -> None:
         ax.set_title(lab, fontsize=10)
         ax.set_xlabel("control step")
         ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(keys):]:
+        ax.axis("off")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title + " (one line per trial)", fontsize=11)
     fig.tight_layout()
@@ -252,8 +261,8 @@ def main(argv=None) -> int:
     # a compact table: per setting, means over trials of early (blocks 1-5) and late blocks
     print("| config | method | N | block | speed/opt | abs TD used | abs TD in-window | abs TD pre-update "
           "| abs r | corr(TD used, A) | corr(TD in-window, A) | corr(TD pre-update, A) | corr(r, A) "
-          "| entropy visited [nat] | distinct states in window |")
-    print("|" + "---|" * 15)
+          "| entropy visited [nat] | distinct states in window | steps with a reward-free window |")
+    print("|" + "---|" * 16)
     for m in args.methods:
         for n in args.windows:
             ts = [t for t in trials if t["method"] == m and t["window"] == n]
@@ -265,7 +274,8 @@ def main(argv=None) -> int:
                       f"{mean('abs_td_used'):.3f} | {mean('abs_td_in'):.3f} | {mean('abs_td_pre'):.3f} | "
                       f"{mean('abs_reward'):.3f} | {mean('corr_td_used_adv'):.2f} | {mean('corr_td_in_adv'):.2f} | "
                       f"{mean('corr_td_pre_adv'):.2f} | {mean('corr_reward_adv'):.2f} | "
-                      f"{mean('entropy_visited'):.2f} | {mean('window_distinct'):.1f} |")
+                      f"{mean('entropy_visited'):.2f} | {mean('window_distinct'):.1f} | "
+                      f"{mean('zero_reward_window'):.2f} |")
     return 0
 
 
