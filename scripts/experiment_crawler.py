@@ -103,12 +103,18 @@ METHODS = {
     "dqn": ("DQN (numpy, peer)", "dqn", {}, False),
     "main_tuned": ("main, tuned", "kernel_ac_main", {}, True),
     "alternative_tuned": ("alternative, tuned", "kernel_ac_alternative", {}, True),
+    "main_tuned_skip": ("main, tuned + skip_repeats", "kernel_ac_main",
+                        {"critic.skip_repeats": True}, True),
+    "alternative_tuned_skip": ("alternative, tuned + skip_repeats", "kernel_ac_alternative",
+                               {"critic.skip_repeats": True}, True),
 }
 # Methods whose base parameters come from another agent YAML than crawler.yaml (the tuned
 # crawler configurations, src/kac_controller/config/crawler_tuned_*.yaml; docs/results_crawler.md).
-METHOD_CONFIG = {"main_tuned": "crawler_tuned_main", "alternative_tuned": "crawler_tuned_alternative"}
+METHOD_CONFIG = {"main_tuned": "crawler_tuned_main", "alternative_tuned": "crawler_tuned_alternative",
+                 "main_tuned_skip": "crawler_tuned_main",
+                 "alternative_tuned_skip": "crawler_tuned_alternative"}
 PAPER_METHODS = ("main", "alternative")
-TUNED_METHODS = ("main_tuned", "alternative_tuned")
+TUNED_METHODS = ("main_tuned", "alternative_tuned", "main_tuned_skip", "alternative_tuned_skip")
 LEARNING_CURVE_N = (15, 25, 60)  # settings shown in the learning-curve figure
 
 
@@ -524,17 +530,16 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
 
 
 def reference_rows(args, have: set) -> list:
-    """Rows of a stored summary.json (``--reference``) for the selected methods and windows
+    """Rows of a stored summary.json (``--reference``) at the selected windows for settings
     that this run has no trials of, marked ``stored``; they must share steps and metric."""
     ref = json.loads(Path(args.reference).read_text())
     if ref.get("steps") != args.steps:
         raise SystemExit(f"experiment_crawler: --reference {args.reference} has {ref.get('steps')} "
                          f"steps per trial, this run {args.steps}")
     out = []
-    wanted = {(m, n) for m, n in settings(args.methods, args.windows)}
     for r in ref["rows"]:
         key = (r["method"], r["window"])
-        if key in wanted and key not in have:
+        if (r["window"] is None or r["window"] in args.windows) and key not in have:
             out.append({**r, "stored": str(args.reference),
                         "by_steps": {int(k): v for k, v in r.get("by_steps", {}).items()}})
     return out
@@ -554,7 +559,9 @@ def fig_tuned(results: dict, path: Path, optimum: float, peer_fraction, steps: i
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     styles = {"main": ("C0", "o", ":"), "alternative": ("C1", "s", ":"),
-              "main, tuned": ("C0", "o", "-"), "alternative, tuned": ("C1", "s", "-")}
+              "main, tuned": ("C0", "o", "-"), "alternative, tuned": ("C1", "s", "-"),
+              "main, tuned + skip_repeats": ("C2", "o", "--"),
+              "alternative, tuned + skip_repeats": ("C4", "s", "--")}
     for k, (label, by_n) in enumerate(results.items()):
         color, marker, ls = styles.get(label, (f"C{k + 2}", "^", "-"))
         ns = sorted(by_n)
@@ -562,7 +569,7 @@ def fig_tuned(results: dict, path: Path, optimum: float, peer_fraction, steps: i
         mean = np.array([f.mean() for f in fr])
         q1 = np.array([np.percentile(f, 25) for f in fr])
         q3 = np.array([np.percentile(f, 75) for f in fr])
-        off = (k - 1.5) * 0.6
+        off = (k - (len(results) - 1) / 2) * 0.5
         x = np.array(ns, float) + off
         ax.errorbar(x, mean, yerr=[np.clip(mean - q1, 0, None), np.clip(q3 - mean, 0, None)],
                     color=color, marker=marker, ls=ls, lw=1.4, capsize=3,
@@ -576,7 +583,7 @@ def fig_tuned(results: dict, path: Path, optimum: float, peer_fraction, steps: i
     ax.axhline(0.0, color="gray", ls=":", lw=0.8)
     ax.set_xlabel("window size N [transitions]")
     ax.set_ylabel(f"speed / optimum, last 1,000 of {steps:,} steps")
-    ax.set_title("Crawler, Fig. 1: paper setting (dotted) and tuned configuration (solid)",
+    ax.set_title("Crawler, Fig. 1: paper setting (dotted), tuned (solid), tuned + skip_repeats (dashed)",
                  fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="center right")
