@@ -15,7 +15,8 @@ beyond the paper ``main_skip`` / ``alternative_skip`` (the same with critic.skip
 corner-trap remedy of docs/learning_core.md), ``dqn`` (the project's numpy DQN; it has no
 window, so it is one setting), and ``main_tuned`` / ``alternative_tuned``: the tuned crawler
 configurations, whose base parameters are src/kac_controller/config/crawler_tuned_main.yaml and
-crawler_tuned_alternative.yaml instead of crawler.yaml (docs/results_crawler.md). ``--reference
+crawler_tuned_alternative.yaml instead of crawler.yaml (docs/results_crawler.md), and
+``main_tuned_skip`` / ``alternative_tuned_skip`` (the same with critic.skip_repeats=true). ``--reference
 SUMMARY`` adds the rows of a stored summary.json (same steps) for selected settings that have no
 trials in this run, marked "(stored)" in the tables, e.g. the published 20-trial paper rows. Each setting runs ``--trials`` independent trials; trial i uses
 seed ``--seed`` + i for plant and agent, the same seeds for every setting; every trial starts with
