@@ -5,13 +5,20 @@
     python scripts/experiment_crawler.py --methods main alternative main_skip alternative_skip dqn
     python scripts/experiment_crawler.py --trials 2 --windows 5 25 --steps 300 --out /tmp/c   # a quick look
     python scripts/experiment_crawler.py --analyze-only        # tables and figures from finished trials
+    python scripts/experiment_crawler.py --methods main_tuned alternative_tuned dqn --windows 15 25 40 60 \
+        --reference docs/figures/crawler/summary.json          # the tuned Fig. 1 beside the paper rows
     python scripts/experiment_crawler.py --backend ros --trials 2 --windows 25 --steps 500 --out /tmp/cr
 
 Settings: method x window size N (default N in 5 10 15 25 40 60). Methods: ``main``
 (kernel_ac_main, Eq. 27) and ``alternative`` (kernel_ac_alternative, Eq. 29) as in the paper;
 beyond the paper ``main_skip`` / ``alternative_skip`` (the same with critic.skip_repeats=true, the
-corner-trap remedy of docs/learning_core.md) and ``dqn`` (the project's numpy DQN; it has no
-window, so it is one setting). Each setting runs ``--trials`` independent trials; trial i uses
+corner-trap remedy of docs/learning_core.md), ``dqn`` (the project's numpy DQN; it has no
+window, so it is one setting), and ``main_tuned`` / ``alternative_tuned``: the tuned crawler
+configurations, whose base parameters are src/kac_controller/config/crawler_tuned_main.yaml and
+crawler_tuned_alternative.yaml instead of crawler.yaml (docs/results_crawler.md), and
+``main_tuned_skip`` / ``alternative_tuned_skip`` (the same with critic.skip_repeats=true). ``--reference
+SUMMARY`` adds the rows of a stored summary.json (same steps) for selected settings that have no
+trials in this run, marked "(stored)" in the tables, e.g. the published 20-trial paper rows. Each setting runs ``--trials`` independent trials; trial i uses
 seed ``--seed`` + i for plant and agent, the same seeds for every setting; every trial starts with
 all links horizontal (the plant's reset) and a fresh learner. Agent parameters: the crawler YAML
 (src/kac_controller/config/crawler.yaml: gamma 0.95, 7 x 7 RBF actor features of width 1/6 + bias,
@@ -71,7 +78,8 @@ WINDOWS = (5, 10, 15, 25, 40, 60)
 METRIC_WINDOW = 1000     # steps at the end of a trial that the metric averages
 GAIT_THRESHOLD = 0.5     # a trial "found a gait" above this fraction of the optimum
 BLOCK = 100              # learning curves are stored as means over blocks of this many steps
-PARAMS_FILE = ROOT / "src" / "kac_controller" / "config" / "crawler.yaml"
+CONFIG_DIR = ROOT / "src" / "kac_controller" / "config"
+PARAMS_FILE = CONFIG_DIR / "crawler.yaml"
 
 # Historical (the bug below is fixed in critic.py and tested; kept so the published runs
 # reproduce bit for bit). Work-around for a bug in kac_controller/critic.py (c691ccf): in
@@ -94,8 +102,20 @@ METHODS = {
     "alternative_skip": ("alternative + skip_repeats", "kernel_ac_alternative",
                          {"critic.skip_repeats": True}, True),
     "dqn": ("DQN (numpy, peer)", "dqn", {}, False),
+    "main_tuned": ("main, tuned", "kernel_ac_main", {}, True),
+    "alternative_tuned": ("alternative, tuned", "kernel_ac_alternative", {}, True),
+    "main_tuned_skip": ("main, tuned + skip_repeats", "kernel_ac_main",
+                        {"critic.skip_repeats": True}, True),
+    "alternative_tuned_skip": ("alternative, tuned + skip_repeats", "kernel_ac_alternative",
+                               {"critic.skip_repeats": True}, True),
 }
+# Methods whose base parameters come from another agent YAML than crawler.yaml (the tuned
+# crawler configurations, src/kac_controller/config/crawler_tuned_*.yaml; docs/results_crawler.md).
+METHOD_CONFIG = {"main_tuned": "crawler_tuned_main", "alternative_tuned": "crawler_tuned_alternative",
+                 "main_tuned_skip": "crawler_tuned_main",
+                 "alternative_tuned_skip": "crawler_tuned_alternative"}
 PAPER_METHODS = ("main", "alternative")
+TUNED_METHODS = ("main_tuned", "alternative_tuned", "main_tuned_skip", "alternative_tuned_skip")
 LEARNING_CURVE_N = (15, 25, 60)  # settings shown in the learning-curve figure
 
 
@@ -118,11 +138,19 @@ def yaml_params(path: Path = PARAMS_FILE) -> dict:
     return _flatten(doc["kac_agent"]["ros__parameters"])
 
 
+def config_params(name: str) -> dict:
+    """The flat agent parameters of src/kac_controller/config/<name>.yaml."""
+    return yaml_params(CONFIG_DIR / f"{name}.yaml")
+
+
 def agent_values(method: str, window: int | None, overrides: dict, base: dict) -> dict:
     """Flat parameters for ``method`` at window ``window``: YAML < method < --set < window,
-    restricted to the names the controller kind declares (factory.parameter_specs)."""
+    restricted to the names the controller kind declares (factory.parameter_specs). The YAML
+    is ``base`` (crawler.yaml) unless the method names its own (METHOD_CONFIG)."""
     from kac_controller import factory
     kind = METHODS[method][1]
+    if method in METHOD_CONFIG:
+        base = config_params(METHOD_CONFIG[method])
     names = {s.name for s in factory.parameter_specs(kind, TASK)}
     values = {k: v for k, v in base.items() if k in names}
     values.update(METHODS[method][2])
@@ -420,6 +448,8 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         k = curves[:, : nb * per].reshape(len(rs), nb, per).mean(axis=2) / opt
         row["by_steps"] = {int((i + 1) * METRIC_WINDOW): float(k[:, i].mean()) for i in range(nb)}
         rows.append(row)
+    if getattr(args, "reference", None):
+        rows += reference_rows(args, {(r["method"], r["window"]) for r in rows})
     order = {m: i for i, m in enumerate(METHODS)}
     rows.sort(key=lambda r: (order[r["method"]], r["window"] or 0))
 
@@ -428,7 +458,8 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
             "| trapped | mean speed [mm/step] |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['label']} | {r['window'] if r['window'] is not None else '-'} | {r['trials']} | "
+        lines.append(f"| {r['label']}{' (stored)' if r.get('stored') else ''} | "
+                     f"{r['window'] if r['window'] is not None else '-'} | {r['trials']} | "
                      f"{r['mean']:.3f} | {r['sd']:.3f} | {r['median']:.3f} | "
                      f"{round(r['found_gait'] * r['trials'])}/{r['trials']} | {r['trapped']}/{r['trials']} | "
                      f"{1000 * r['speed_mean_m']:.2f} ± {1000 * r['speed_sd_m']:.2f} |")
@@ -453,7 +484,7 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
     bl = ["| method | N | " + " | ".join(f"steps {s - METRIC_WINDOW + 1:,}-{s:,}" for s in show) + " |",
           "|---|---|" + "---|" * len(show)]
     for r in rows:
-        bl.append(f"| {r['label']} | {r['window'] if r['window'] is not None else '-'} | " +
+        bl.append(f"| {r['label']}{' (stored)' if r.get('stored') else ''} | {r['window'] if r['window'] is not None else '-'} | " +
                   " | ".join(f"{r['by_steps'].get(s, float('nan')):.3f}" for s in show) + " |")
     by_steps = "\n".join(bl) if show else "(trials shorter than 1,000 steps: no blocks)"
     (args.out / "table_by_steps.md").write_text(
@@ -472,6 +503,12 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         figs.append(fig_window(paper, args.out / "fig1_speed_vs_window.png", opt, rnd))
     if len(results) > len(paper):
         figs.append(fig_window(results, args.out / "fig1_all_methods.png", opt, rnd))
+    tuned = {METHODS[m][0]: results[METHODS[m][0]] for m in PAPER_METHODS + TUNED_METHODS
+             if METHODS[m][0] in results}
+    if any(METHODS[m][0] in results for m in TUNED_METHODS):
+        peer = next((r for r in rows if r["method"] == "dqn"), None)
+        figs.append(fig_tuned(tuned, args.out / "fig1_tuned_vs_paper.png", opt,
+                              peer["mean"] if peer else None, args.steps))
     figs.append(fig_learning_curves(recs, args.out / "fig_learning_curves.png", opt))
 
     summary = {
@@ -493,10 +530,69 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
     return summary
 
 
+def reference_rows(args, have: set) -> list:
+    """Rows of a stored summary.json (``--reference``) at the selected windows for settings
+    that this run has no trials of, marked ``stored``; they must share steps and metric."""
+    ref = json.loads(Path(args.reference).read_text())
+    if ref.get("steps") != args.steps:
+        raise SystemExit(f"experiment_crawler: --reference {args.reference} has {ref.get('steps')} "
+                         f"steps per trial, this run {args.steps}")
+    out = []
+    for r in ref["rows"]:
+        key = (r["method"], r["window"])
+        if (r["window"] is None or r["window"] in args.windows) and key not in have:
+            out.append({**r, "stored": str(args.reference),
+                        "by_steps": {int(k): v for k, v in r.get("by_steps", {}).items()}})
+    return out
+
+
 def fig_window(results: dict, path: Path, optimum: float, random_speed: float) -> Path:
     """Fig. 1 (figures.fig_crawler_window)."""
     from kac_tools import figures
     return figures.fig_crawler_window(results, path, optimum, random_speed)
+
+
+def fig_tuned(results: dict, path: Path, optimum: float, peer_fraction, steps: int) -> Path:
+    """Fig. 1 with the paper-setting and the tuned rows: mean fraction of the optimum vs N
+    (markers), interquartile range (bars), every trial (dots), the DQN peer's mean (dashed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    styles = {"main": ("C0", "o", ":"), "alternative": ("C1", "s", ":"),
+              "main, tuned": ("C0", "o", "-"), "alternative, tuned": ("C1", "s", "-"),
+              "main, tuned + skip_repeats": ("C2", "o", "--"),
+              "alternative, tuned + skip_repeats": ("C4", "s", "--")}
+    for k, (label, by_n) in enumerate(results.items()):
+        color, marker, ls = styles.get(label, (f"C{k + 2}", "^", "-"))
+        ns = sorted(by_n)
+        fr = [np.asarray(by_n[n]) / optimum for n in ns]
+        mean = np.array([f.mean() for f in fr])
+        q1 = np.array([np.percentile(f, 25) for f in fr])
+        q3 = np.array([np.percentile(f, 75) for f in fr])
+        off = (k - (len(results) - 1) / 2) * 0.5
+        x = np.array(ns, float) + off
+        ax.errorbar(x, mean, yerr=[np.clip(mean - q1, 0, None), np.clip(q3 - mean, 0, None)],
+                    color=color, marker=marker, ls=ls, lw=1.4, capsize=3,
+                    label=f"{label} (mean, IQR; {len(fr[0])} trials)")
+        for xi, f in zip(x, fr):
+            ax.plot(np.full(len(f), xi), f, ".", color=color, alpha=0.25, ms=3)
+    if peer_fraction is not None:
+        ax.axhline(peer_fraction, color="C3", ls="--", lw=1.2,
+                   label=f"DQN (numpy, peer): {peer_fraction:.2f}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="exact optimum")
+    ax.axhline(0.0, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("window size N [transitions]")
+    ax.set_ylabel(f"speed / optimum, last 1,000 of {steps:,} steps")
+    ax.set_title("Crawler, Fig. 1: paper setting (dotted), tuned (solid), tuned + skip_repeats (dashed)",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def fig_learning_curves(recs: dict, path: Path, optimum: float, smooth: int = 10) -> Path:
@@ -585,6 +681,8 @@ def main(argv=None) -> int:
                    help="agent parameter override for every setting, e.g. critic.gamma=0.9")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the first ROS run")
     p.add_argument("--analyze-only", action="store_true", help="no new trials: tables and figures")
+    p.add_argument("--reference", type=Path, help="a stored summary.json whose rows fill in "
+                   "selected settings that have no trials here (e.g. the published paper rows)")
     args = p.parse_args(argv)
     if args.trials < 1 or args.steps < METRIC_WINDOW // 10 or args.jobs < 1:
         p.error("--trials and --jobs must be >= 1, --steps >= 100")
