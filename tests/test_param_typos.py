@@ -40,3 +40,20 @@ def test_another_controllers_parameters_in_the_shared_file_are_accepted(tmp_path
         assert "fixed on tunnel" in out, out
     finally:
         stop(proc)
+
+
+def test_every_shipped_parameter_file_holds_only_parameters_a_node_takes():
+    """Each key of every config/*.yaml is a parameter of the agent (of some controller), key
+    by key, so none of them is refused at start or silently ignored."""
+    from ros_helpers import ROOT
+    from kac_controller import factory
+    from kac_tools.inprocess import params_file_values
+    node_own = {"controller", "task", "seed", "state_topic", "command_topic", "status_topic",
+                "state_file", "restore_state", "save_on_shutdown", "executor", "learning",
+                "plant_cells", "use_sim_time"}
+    known = factory.all_parameter_names() | node_own
+    files = sorted((ROOT / "src" / "kac_controller" / "config").glob("*.yaml"))
+    assert len(files) >= 4
+    for path in files:
+        unknown = sorted(set(params_file_values(path)) - known)
+        assert not unknown, f"{path.name}: {unknown}"

@@ -1,6 +1,6 @@
 # Agent parameters for the crawling robot (paper section 3, Fig. 1): Gibbs policy over the four
 # joint actions, reward = forward body motion. gamma 0.95 and the 7 x 7 RBF actor features
-# follow ../shared/notes/critic_actor_crawler.md (gamma 0.9 mostly failed there).
+# were chosen in exploratory runs, where gamma 0.9 mostly failed (docs/results_crawler.md).
 kac_agent:
   ros__parameters:
     task: crawler
