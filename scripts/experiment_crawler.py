@@ -359,8 +359,7 @@ def _ros_job(job):
 
 def run_ros(args, jobs, optimum: float) -> None:
     from kac_tools import analysis
-    from kac_tools.orchestrate import pick_domain_id, recorded_steps
-    base_domain = args.domain_id if args.domain_id is not None else pick_domain_id()
+    from kac_tools.orchestrate import recorded_steps
     groups: dict = {}
     for m, n, s, v, p in jobs:
         groups.setdefault((m, n), (v, []))[1].append((s, p))
@@ -376,7 +375,9 @@ def run_ros(args, jobs, optimum: float) -> None:
         futures = {}
         for i, (m, n, v) in enumerate(todo):
             run_dir = args.out / "bags" / setting_name(m, n)
-            job = (m, n, args.trials, args.steps, args.seed, v, str(run_dir), (base_domain + i) % 230)
+            # each run reserves a free domain itself unless the first one is given
+            domain = None if args.domain_id is None else args.domain_id + i
+            job = (m, n, args.trials, args.steps, args.seed, v, str(run_dir), domain)
             futures[pool.submit(_ros_job, job)] = (m, n, v, run_dir)
         pending = set(futures)
         while pending:

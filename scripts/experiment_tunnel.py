@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from kac_tools import analysis, figures  # noqa: E402
-from kac_tools.orchestrate import ROOT, pick_domain_id, recorded_steps  # noqa: E402
+from kac_tools.orchestrate import ROOT, recorded_steps  # noqa: E402
 
 CASES = {  # case name -> controller kind
     "uncontrolled": "fixed",
@@ -71,7 +71,6 @@ PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
 
 
 def run_ros(cases, args) -> None:
-    base_domain = args.domain_id if args.domain_id is not None else pick_domain_id()
     pending = list(cases.items())
     running: dict[str, subprocess.Popen] = {}
     total = len(cases) * args.episodes * args.steps
@@ -85,7 +84,9 @@ def run_ros(cases, args) -> None:
                    "--controller", kind, "--name", f"tunnel_{name}", "--params-file", str(params_file(name)),
                    "--episodes", str(args.episodes), "--steps", str(args.steps),
                    "--seed", str(args.seed), "--out", str(args.out / "bags"), "--no-progress",
-                   "--domain-id", str((base_domain + index) % 230), "--no-summary"]
+                   "--no-summary"]
+            if args.domain_id is not None:     # else each run reserves a free domain itself
+                cmd += ["--domain-id", str(args.domain_id + index)]
             for item in args.set:
                 cmd += ["--set", item]
             index += 1

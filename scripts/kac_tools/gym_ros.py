@@ -203,9 +203,18 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
             self._open_bag(plant_seed)
         self._wait(lambda: self._reset_client.wait_for_service(timeout_sec=0.05),
                    DISCOVERY_TIMEOUT_S, f"the service {self._reset_client.srv_name}")
-        future = self._reset_client.call_async(ResetEpisode.Request(seed=plant_seed))
-        self._wait(future.done, self.step_timeout_s, "the plant's reset answer")
-        reply = future.result()
+        # a request or its reply can be lost right after discovery: ask again every
+        # RESET_RESEND_S (the plant answers a repeated reset without resetting twice)
+        futures = [self._reset_client.call_async(ResetEpisode.Request(seed=plant_seed))]
+        sent = [time.monotonic()]
+
+        def answered():
+            if time.monotonic() - sent[0] > orchestrate.RESET_RESEND_S:
+                futures.append(self._reset_client.call_async(ResetEpisode.Request(seed=plant_seed)))
+                sent[0] = time.monotonic()
+            return any(f.done() for f in futures)
+        self._wait(answered, max(self.step_timeout_s, 60.0), "the plant's reset answer")
+        reply = next(f for f in futures if f.done()).result()
         if not reply.success:
             raise PlantGone(f"the plant refused the reset: {reply.message}")
         self._episode = int(reply.episode)

@@ -51,6 +51,9 @@ STATUS_TOPIC = "/agent/status"
 AGENT_NODE = "kac_agent"
 
 
+RESET_RESEND_S = 10.0   # a reset request unanswered this long is sent again [s]
+
+
 class RunFailed(RuntimeError):
     """The run could not finish; the message says which process failed, where and why."""
 
@@ -463,13 +466,20 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 if time.monotonic() > deadline:
                     raise RunFailed(f"{what} service {client.srv_name} not available after 60 s")
             while True:
-                future = client.call_async(ResetEpisode.Request(seed=seed))
-                while not future.done():
+                # a request (or its reply) sent right after discovery can be lost: ask again
+                # every RESET_RESEND_S; the plants answer a repeated reset without resetting twice
+                futures = [client.call_async(ResetEpisode.Request(seed=seed))]
+                sent = time.monotonic()
+                while not any(f.done() for f in futures):
                     check_children()
                     executor.spin_once(timeout_sec=0.05)
                     if time.monotonic() > deadline:
-                        raise RunFailed(f"{what} reset did not answer within 60 s")
-                reply = future.result()
+                        raise RunFailed(f"{what} reset did not answer within 60 s "
+                                        f"({len(futures)} requests)")
+                    if time.monotonic() - sent > RESET_RESEND_S:
+                        futures.append(client.call_async(ResetEpisode.Request(seed=seed)))
+                        sent = time.monotonic()
+                reply = next(f for f in futures if f.done()).result()
                 if reply.success:
                     return
                 if not retry or time.monotonic() > deadline or reply.message.startswith("foreign"):

@@ -109,8 +109,7 @@ def test_truncated_bag_loads_what_was_recorded(tmp_path):
 def test_tunnel_experiment_command_end_to_end(tmp_path):
     out = tmp_path / "tunnel"
     cmd = [sys.executable, str(ROOT / "scripts" / "experiment_tunnel.py"), "--episodes", "2", "--steps", "120",
-           "--cases", "uncontrolled", "pi", "controller3_main", "--out", str(out),
-           "--domain-id", str(new_domain_id())]
+           "--cases", "uncontrolled", "pi", "controller3_main", "--out", str(out)]
     result = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     for case in ("uncontrolled", "pi", "controller3_main"):

@@ -79,3 +79,27 @@ def test_dead_plant_raises_instead_of_hanging(tmp_path):
                 env.step(10)
     finally:
         env.close()
+
+
+def test_a_repeated_reset_request_does_not_reset_twice(tmp_path):
+    """A caller that got no answer in time sends the reset again; the plant answers the repeat
+    (same seed, still at step 0) without a second reset, and the episode goes on unchanged."""
+    from kac_msgs.srv import ResetEpisode
+    env = gym.make("kac/TunnelRos-v0", domain_id=new_domain_id(), log_dir=tmp_path)
+    local = gym.make("kac/Tunnel-v0")
+    try:
+        env.reset(seed=5)
+        inner = env.unwrapped
+        first_episode = inner._episode
+        future = inner._reset_client.call_async(ResetEpisode.Request(seed=5))
+        inner._wait(future.done, 60, "the repeated reset's answer")
+        reply = future.result()
+        assert reply.success and reply.episode == first_episode, reply.message
+        assert "already started" in reply.message
+        local.reset(seed=5)
+        for a in (3, 30, 12):
+            obs, reward, *_ = env.step(a)
+            want_obs, want_reward, *_ = local.step(a)
+            assert np.array_equal(obs, want_obs) and reward == want_reward
+    finally:
+        env.close()

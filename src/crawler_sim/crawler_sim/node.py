@@ -103,6 +103,7 @@ class CrawlerSimNode(Node):
         super().__init__("crawler_sim", **kwargs)
         self.specs = {s.name: s for s in all_param_specs()}
         self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
+        self._reset_seed = None     # the seed of the last reset (a repeated request is answered)
         try:
             refuse_undeclared_overrides(self, known=("use_sim_time",))
         except ValueError as exc:
@@ -325,6 +326,14 @@ class CrawlerSimNode(Node):
             self.get_logger().error(f"reset refused: {foreign}")
             return response
         seed = int(request.seed)
+        if self.started and seed == self._reset_seed and self.plant.step_count == 0:
+            # a caller that got no answer in time asks again (a request or reply can be lost
+            # right after discovery): the episode it asked for is waiting at step 0
+            response.success, response.episode = True, self.episode
+            response.message = f"episode {self.episode} already started with seed {seed}"
+            self.get_logger().info(response.message + " (repeated request)")
+            return response
+        self._reset_seed = seed
         result = self.plant.reset(seed)
         self.episode += 1
         self.started = True
