@@ -64,6 +64,14 @@ def test_killed_recorder_run_reports_steps_saved_and_leaves_a_readable_bag(tmp_p
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         steps = {msg.step for _, _, _, msg in reader.iter_decoded_messages(topics=["/tunnel/state"])}
     assert steps == set(range(saved))
+    # and so does rosbags (an independent rosbag2 reader): metadata.yaml and the file agree
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as rb:
+        states = [c for c in rb.connections if c.topic == "/tunnel/state"]
+        rb_steps = {rb.deserialize(raw, c.msgtype).step for c, _, raw in rb.messages(connections=states)}
+        assert states and rb.message_count >= saved
+    assert rb_steps == set(range(saved))
     from kac_tools import analysis
     with pytest.warns(analysis.PartialBagWarning, match=f"{planned - saved} of the planned {planned} missing"):
         ep = analysis.load_episode(bag)
