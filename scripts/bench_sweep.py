@@ -7,7 +7,7 @@ Measures, each ``--repeat`` times (medians printed):
 - overhead per trial: 100 no-op trials on each, wall time per trial once started;
 - throughput on real trials (``kac_tools.sweep.episode_metrics``, crawler, main critic, N 25):
   serial in this process, Ray with 1 CPU, Ray with 2 CPUs, and the pool with 2 processes, in
-  trials per minute including start-up.
+  trials per minute once the workers are up.
 The machine is shared: quote medians and ratios, not single runs.
 """
 from __future__ import annotations
@@ -57,17 +57,26 @@ def pool_startup_and_overhead(jobs: int) -> tuple[float, float]:
 
 
 def throughput(kind: str, n: int, steps: int) -> float:
+    """Trials per minute once the workers are up (start-up is measured separately)."""
     args = trial_args(n, steps)
-    t0 = time.perf_counter()
     if kind == "serial":
+        t0 = time.perf_counter()
         sweep.run_all(sweep.episode_metrics, args, jobs=1)
-    elif kind.startswith("ray"):
-        sweep.run_all(sweep.episode_metrics, args, jobs=int(kind[-1]))
+        return n / ((time.perf_counter() - t0) / 60)
+    if kind.startswith("ray"):
+        workers = int(kind[-1])
+        sweep._init_ray(workers, None)          # a local Ray with this many CPUs
+        sweep.run_all(noop, [(0,)], jobs=2)     # workers up
+        t0 = time.perf_counter()
+        sweep.run_all(sweep.episode_metrics, args, jobs=2)   # at most `workers` at a time
+        rate = n / ((time.perf_counter() - t0) / 60)
         sweep.shutdown()
-    else:
-        with ProcessPoolExecutor(max_workers=2) as pool:
-            list(pool.map(sweep.episode_metrics, *zip(*args)))
-    return n / ((time.perf_counter() - t0) / 60)
+        return rate
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        pool.submit(noop, 0).result()
+        t0 = time.perf_counter()
+        list(pool.map(sweep.episode_metrics, *zip(*args)))
+        return n / ((time.perf_counter() - t0) / 60)
 
 
 def main() -> int:
@@ -83,7 +92,7 @@ def main() -> int:
             rows.setdefault((name, "start-up s"), []).append(start)
             rows.setdefault((name, "per no-op trial ms"), []).append(1e3 * per)
         for kind in ("serial", "ray1", "ray2", "pool2"):
-            rows.setdefault((kind, f"trials/min ({args.steps} steps)"), []).append(
+            rows.setdefault((kind, f"trials/min ({args.steps}-step trials)"), []).append(
                 throughput(kind, args.trials, args.steps))
         print(f"repeat {r + 1}/{args.repeat} done", file=sys.stderr, flush=True)
     print(f"| what | measure | median | min | max |  ({args.repeat} repeats, {args.trials} trials)")
