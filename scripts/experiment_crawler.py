@@ -81,17 +81,11 @@ BLOCK = 100              # learning curves are stored as means over blocks of th
 CONFIG_DIR = ROOT / "src" / "kac_controller" / "config"
 PARAMS_FILE = CONFIG_DIR / "crawler.yaml"
 
-# Historical (the bug below is fixed in critic.py and tested; kept so the published runs
-# reproduce bit for bit). Work-around for a bug in kac_controller/critic.py (c691ccf): in
-# _push_kernel_ls the solve after a periodic rebuild() uses the stale local scale `sc`, while
-# rebuild() has reset G to its true scale (_gscale = 1). With beta = 0.999 the critic's solution
-# is then ~1/sc (~2e4) times too large for one step every `rebuild_every` slides; the huge TD
-# error wrecks the Gibbs policy (it saturates and is trapped). Main (Eq. 27) therefore runs with
-# critic.rebuild_every = 0 (no periodic rebuild): checked to reproduce the pre-c691ccf core's
-# trajectory to 3e-13 in the TD error over 12,000 steps (rebuilds then were correct), so drift
-# is negligible at these lengths. The alternative's rebuild is unaffected and stays at default.
-# Fixed upstream in fc3ee45 (06:46); kept so that every main trial of docs/results_crawler.md
-# shares one configuration (override with --set critic.rebuild_every=5000).
+# Main (Eq. 27) runs with critic.rebuild_every = 0 (no periodic re-computation of the critic's
+# matrices), so that every main trial of docs/results_crawler.md shares one configuration: the
+# stored paper rows were made that way (docs/results_crawler.md says why). Without rebuilds the
+# TD errors matched a correctly rebuilding critic to 3e-13 over 12,000 steps, so this changes
+# nothing measurable; override with --set critic.rebuild_every=5000.
 MAIN_FIX = {"critic.rebuild_every": 0}
 # method key -> (label, controller kind, method's own agent parameters, uses the window)
 METHODS = {
