@@ -13,6 +13,7 @@ The machine is shared: quote medians and ratios, not single runs.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import statistics
 import sys
 import time
@@ -45,9 +46,14 @@ def ray_startup_and_overhead(jobs: int) -> tuple[float, float]:
     return start, per
 
 
+def _pool(jobs: int) -> ProcessPoolExecutor:
+    # spawned, not forked: this process has used Ray, and a forked child of it can crash
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+
+
 def pool_startup_and_overhead(jobs: int) -> tuple[float, float]:
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with _pool(jobs) as pool:
         pool.submit(noop, 0).result()
         start = time.perf_counter() - t0
         t1 = time.perf_counter()
@@ -72,7 +78,7 @@ def throughput(kind: str, n: int, steps: int) -> float:
         rate = n / ((time.perf_counter() - t0) / 60)
         sweep.shutdown()
         return rate
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with _pool(2) as pool:
         pool.submit(noop, 0).result()
         t0 = time.perf_counter()
         list(pool.map(sweep.episode_metrics, *zip(*args)))

@@ -164,6 +164,16 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
                 time.sleep(poll_s)
 
     def _recorder_counts(self, what: str) -> dict[str, int]:
+        # the recorder prints progress lines on its own while a bag is open: drop those queued
+        # so far, so the answer read is the one to this request
+        import queue
+        while True:
+            try:
+                line = self._recorder.lines.get_nowait()
+            except queue.Empty:
+                break
+            if line.startswith("error"):
+                raise orchestrate.RunFailed(f"recorder: {line}")
         self._recorder.send(what)
         return orchestrate._counts(self._recorder.expect(what, 30))
 
