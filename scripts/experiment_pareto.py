@@ -27,6 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "scripts"):
     sys.path.insert(0, str(ROOT / sub))
 
+from kac_tools.sweep import seeds_arg  # noqa: E402
+
 CONFIG = ROOT / "src/kac_controller/config"
 OUT = ROOT / "results/pareto"
 FIG = ROOT / "docs/figures/tunnel"
@@ -42,13 +44,6 @@ SWEEPS = {
                  [24.25, 24.5, 24.75, 25.0], {}),
 }
 
-
-def seeds_arg(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b or a) + 1))
-    return out
 
 
 def _job(job):

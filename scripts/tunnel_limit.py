@@ -24,18 +24,12 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "scripts"):
     sys.path.insert(0, str(ROOT / sub))
 
+from kac_tools.sweep import seeds_arg  # noqa: E402
 from tunnel_sim import limit  # noqa: E402
 from tunnel_sim.config import TunnelConfig  # noqa: E402
 
 LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
 
-
-def seeds_arg(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b or a) + 1))
-    return out
 
 
 def main(argv=None) -> int:

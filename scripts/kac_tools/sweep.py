@@ -30,6 +30,15 @@ PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "cra
                                             "kac_ros_common")] + [ROOT / "scripts"]
 
 
+def seeds_arg(text: str) -> list[int]:
+    """A seed list on the command line: "1-10", "101-103,7" -> [1, ..., 10], [101, 102, 103, 7]."""
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
 def add_arguments(parser) -> None:
     """The sweep options every sweep script takes."""
     parser.add_argument("--jobs", type=int, default=2,
