@@ -153,6 +153,30 @@ def wait_for(predicate, timeout: float, spin=None, what: str = "condition") -> N
             time.sleep(0.01)
 
 
+SERVICE_RESEND_S = 10.0   # a service request unanswered this long is sent again [s]
+
+
+def call_service(client, request, spin, timeout: float = 60.0):
+    """One service call that survives a lost request or reply: a call made right after the
+    service is discovered can go unanswered (the orchestrator saw it too, NOTES.md), so the
+    request is sent again every SERVICE_RESEND_S until one reply arrives. For requests that
+    are safe to repeat: parameter services, and resets (a plant answers a repeated reset
+    without resetting twice)."""
+    name = client.srv_name
+    wait_for(lambda: client.wait_for_service(timeout_sec=0.05), timeout, spin=spin,
+             what=f"service {name}")
+    futures = [client.call_async(request)]
+    sent = [time.monotonic()]
+
+    def answered():
+        if time.monotonic() - sent[0] > SERVICE_RESEND_S:
+            futures.append(client.call_async(request))
+            sent[0] = time.monotonic()
+        return any(f.done() for f in futures)
+    wait_for(answered, timeout, spin=spin, what=f"the reply of {name} ({len(futures)} requests)")
+    return next(f for f in futures if f.done()).result()
+
+
 def read_until(proc: subprocess.Popen, text: str, timeout: float = 60.0) -> str:
     """Read a spawned process's output until ``text`` appears (or it exits, or the timeout).
     Returns what was read; start-up can take seconds on a loaded machine, so never sleep-and-hope."""

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import new_domain_id, read_until, require_ros, ros2_command, ros_env, stop, wait_for
+from ros_helpers import call_service, new_domain_id, read_until, require_ros, ros2_command, ros_env, stop, wait_for
 
 require_ros()
 
@@ -57,11 +57,7 @@ class Peer:
         self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, srv_type, name, request):
-        client = self.node.create_client(srv_type, name)
-        wait_for(lambda: client.wait_for_service(timeout_sec=0.1), 60, what=f"service {name}")
-        future = client.call_async(request)
-        wait_for(future.done, 60, spin=self.spin, what=f"{name} reply")
-        return future.result()
+        return call_service(self.node.create_client(srv_type, name), request, self.spin)
 
     def reset(self, seed, timeout=60):
         """The agent refuses a reset until its plant link (our state publisher, our command

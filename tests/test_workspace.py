@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from ros_helpers import NODES, new_domain_id, require_ros, ros2_command, ros_env, spawn_python, stop, wait_for
+from ros_helpers import NODES, call_service, new_domain_id, require_ros, ros2_command, ros_env, spawn_python, stop, wait_for
 
 require_ros()
 
@@ -97,11 +97,7 @@ def test_every_message_type_crosses_dds_intact(echo_peer):
         assert _plain(received[type(msg).__name__]) == _plain(msg), type(msg).__name__
 
     client = node.create_client(ResetEpisode, "/echo/reset")
-    wait_for(lambda: client.wait_for_service(timeout_sec=0.05), timeout=60, spin=spin,
-             what="service /echo/reset")
-    future = client.call_async(ResetEpisode.Request(seed=2**63 + 11))
-    wait_for(future.done, timeout=60, spin=spin, what="the reply of /echo/reset")
-    reply = future.result()
+    reply = call_service(client, ResetEpisode.Request(seed=2**63 + 11), spin)
     assert reply.success and reply.episode == 2**63 + 12 and reply.message == f"seed {2**63 + 11}"
     assert proc.poll() is None, "echo peer died"
 

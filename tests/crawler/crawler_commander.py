@@ -106,9 +106,17 @@ def main() -> int:
         if args.reset_seed is not None:
             client = node.create_client(ResetEpisode, "/crawler_sim/reset")
             if spin_until(lambda: client.wait_for_service(timeout_sec=0.1), "the reset service"):
-                fut = client.call_async(ResetEpisode.Request(seed=args.reset_seed))
-                if spin_until(fut.done, "the reset reply"):
-                    r = fut.result()
+                # sent again every 10 s while unanswered (a request right after discovery
+                # can be lost); the plant answers a repeated reset without resetting twice
+                futs, sent = [client.call_async(ResetEpisode.Request(seed=args.reset_seed))], [time.monotonic()]
+
+                def answered():
+                    if time.monotonic() - sent[0] > 10.0:
+                        futs.append(client.call_async(ResetEpisode.Request(seed=args.reset_seed)))
+                        sent[0] = time.monotonic()
+                    return any(f.done() for f in futs)
+                if spin_until(answered, "the reset reply"):
+                    r = next(f for f in futs if f.done()).result()
                     reply = {"success": r.success, "message": r.message, "episode": r.episode}
                     spin_until(lambda: (1, 0) in seen, "state (1, 0) after the reset")
     ok = not failure

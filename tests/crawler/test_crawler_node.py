@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_helpers import (new_domain_id, read_until, require_ros, ros2_command, ros_env, spawn, stop,
+from ros_helpers import (call_service, new_domain_id, read_until, require_ros, ros2_command, ros_env, spawn, stop,
                          wait_for)
 
 try:  # the ROS imports fail only outside scripts/test.sh; then every test here fails (no skip)
@@ -163,11 +163,7 @@ class _Peer:
 
     def call(self, client, request, timeout=60):
         """One service call; start-up and discovery may take many seconds on a loaded machine."""
-        name = client.srv_name
-        self.wait(lambda: client.wait_for_service(timeout_sec=0.05), timeout, f"service {name}")
-        fut = client.call_async(request)
-        self.wait(fut.done, timeout, f"the reply of {name}")
-        return fut.result()
+        return call_service(client, request, self.spin, timeout)
 
     def _publisher(self):
         if self.pub is None:
