@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from ros_helpers import new_domain_id, read_until, require_ros, ros2_command, ros_env, stop, wait_for
+from ros_helpers import call_service, new_domain_id, read_until, require_ros, ros2_command, ros_env, stop, wait_for
 
 require_ros()
 
@@ -48,10 +48,8 @@ class Peer:
 
     def reset(self):
         client = self.node.create_client(ResetEpisode, "/kac_agent/reset")
-        wait_for(lambda: client.wait_for_service(timeout_sec=0.1), 30, what="reset service")
-        future = client.call_async(ResetEpisode.Request(seed=5))
-        wait_for(future.done, 30, spin=self.spin, what="reset reply")
-        assert future.result().success, future.result().message
+        reply = call_service(client, ResetEpisode.Request(seed=5), self.spin)
+        assert reply.success, reply.message
 
     def close(self):
         self.executor.shutdown()
