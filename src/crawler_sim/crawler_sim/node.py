@@ -59,8 +59,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.msg import CrawlerState, MotorCommand
 from kac_msgs.srv import ResetEpisode
-from kac_ros_common.runtime import (publish_waiting, refuse_undeclared_overrides,
-                                    spin_until_shutdown)
+from kac_ros_common.parameters import refuse_undeclared
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from .params import (RUNTIME_PARAMS, ParamSpec, all_param_specs, check_value,
                      plant_config_from_values)
@@ -105,7 +105,7 @@ class CrawlerSimNode(Node):
         self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
         self._reset_seed = None     # the seed of the last reset (a repeated request is answered)
         try:
-            refuse_undeclared_overrides(self, known=("use_sim_time",))
+            refuse_undeclared(self, known=("use_sim_time",))
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         try:

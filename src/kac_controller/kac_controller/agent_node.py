@@ -49,8 +49,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
 from kac_msgs.srv import ResetEpisode, SaveState
-from kac_ros_common.runtime import (publish_waiting, refuse_undeclared_overrides,
-                                    spin_until_shutdown)
+from kac_ros_common.parameters import refuse_undeclared
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from kac_controller import factory
 from kac_controller.interface import Action
@@ -136,7 +136,7 @@ class AgentNode(Node):
             self.values[spec.name] = self._declare_spec(spec)
         # another controller's parameters in the shared file are fine, a typo is not
         try:
-            refuse_undeclared_overrides(self, known=factory.all_parameter_names())
+            refuse_undeclared(self, known=factory.all_parameter_names())
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         try:

@@ -94,29 +94,3 @@ def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
             logger.info(f"published on {publisher.topic_name} after {refused} refused attempts "
                         f"({clock() - started:.1f} s)")
         return refused
-
-
-def undeclared_overrides(node, known=()) -> list[str]:
-    """Parameter overrides (a ``--params-file`` or ``-p``) for ``node`` that it neither
-    declared nor lists in ``known`` (names it accepts without declaring them, e.g. another
-    controller's parameters in a shared file), each with the nearest declared or known name.
-
-    rclpy drops overrides that are never declared without a word, so a typo such as
-    ``critic.widow`` would silently run with the default; the nodes refuse them at start.
-    rclpy keeps the overrides in ``Node._parameter_overrides`` (no public accessor)."""
-    import difflib
-    accepted = set(known) | set(node._parameters)
-    problems = []
-    for name in sorted(set(node._parameter_overrides) - accepted):
-        near = difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.6)
-        hint = f" (did you mean '{near[0]}'?)" if near else ""
-        problems.append(f"'{name}'{hint}")
-    return problems
-
-
-def refuse_undeclared_overrides(node, known=()) -> None:
-    """ValueError naming the node and each override it does not take (``undeclared_overrides``)."""
-    problems = undeclared_overrides(node, known)
-    if problems:
-        raise ValueError(f"{node.get_name()}: unknown parameter {', '.join(problems)}: not a "
-                         "parameter of this node; refused rather than ignored")

@@ -63,8 +63,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.msg import JetFanCommand, TunnelState
 from kac_msgs.srv import ResetEpisode
-from kac_ros_common.runtime import (publish_waiting, refuse_undeclared_overrides,
-                                    spin_until_shutdown)
+from kac_ros_common.parameters import refuse_undeclared
+from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from .params import (RUNTIME_PARAMS, InvalidCommand, ParamSpec, all_param_specs, check_value,
                      parse_fan_count, plant_config_from_values)
@@ -111,7 +111,7 @@ class TunnelSimNode(Node):
         self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
         self._reset_seed = None     # the seed of the last reset (a repeated request is answered)
         try:
-            refuse_undeclared_overrides(self, known=("use_sim_time",))
+            refuse_undeclared(self, known=("use_sim_time",))
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         try:

@@ -1,0 +1,76 @@
+"""Declare ``kac_ros_common.schema`` specs on a node and read them back, checked.
+
+Every node declares its parameters through :func:`declare_all`: the descriptor carries the
+description (with unit and range), the read-only flag and an Integer/FloatingPointRange, so
+rclpy itself refuses a wrong type or an out-of-range value, in a parameter file and in a
+runtime ``set_parameters``. What rclpy cannot express (choices, exclusive bounds, NaN) is
+checked by :meth:`Spec.coerce`. :func:`refuse_undeclared` then refuses any override in the
+node's parameter file that no spec declared.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any, Iterable
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+
+from kac_ros_common.schema import Spec, unknown_names
+
+_FMAX = sys.float_info.max
+_IMAX = 2**63 - 1
+
+
+def descriptor(spec: Spec) -> ParameterDescriptor:
+    """The ParameterDescriptor of ``spec``: description, read_only and its numeric range."""
+    d = ParameterDescriptor(description=spec.help(), read_only=spec.read_only)
+    default = spec.default
+    if isinstance(default, tuple) and default and not isinstance(default[0], (tuple, str)):
+        default = default[0]              # a list of numbers: the range is per element
+    if isinstance(default, bool) or not isinstance(default, (int, float)):
+        return d
+    lo = -_FMAX if spec.min is None else spec.min
+    hi = _FMAX if spec.max is None else spec.max
+    if isinstance(default, int):
+        d.integer_range = [IntegerRange(from_value=int(max(lo, -_IMAX)),
+                                        to_value=int(min(hi, _IMAX)), step=1)]
+    else:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                     step=0.0)]
+    return d
+
+
+def declare(node, spec: Spec) -> Any:
+    """Declare ``spec`` on ``node`` and return its value, coerced to the spec's type.
+    ValueError naming the node and the parameter if the value given is refused."""
+    default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+    try:
+        value = node.declare_parameter(spec.name, default, descriptor(spec)).value
+    except ParameterException as exc:
+        raise ValueError(f"{node.get_name()}: parameter '{spec.name}': {exc}") from None
+    if hasattr(value, "tolist"):          # array.array for integer/double arrays
+        value = value.tolist()
+    try:
+        return spec.coerce(value)
+    except ValueError as exc:
+        raise ValueError(f"{node.get_name()}: {exc}") from None
+
+
+def declare_all(node, specs: Iterable[Spec]) -> dict[str, Any]:
+    """Declare every spec (:func:`declare`); ``{name: value}`` in declaration order."""
+    return {spec.name: declare(node, spec) for spec in specs}
+
+
+def refuse_undeclared(node, known: Iterable[str] = ()) -> None:
+    """ValueError naming the node and every override (``--params-file``, ``-p``) it neither
+    declared nor lists in ``known`` (names it accepts without declaring them, e.g. another
+    controller's parameters in a shared file), each with the nearest name.
+
+    rclpy drops overrides that are never declared without a word, so a typo such as
+    ``critic.widow`` would silently run with the default. rclpy keeps the overrides in
+    ``Node._parameter_overrides`` (no public accessor)."""
+    accepted = set(known) | set(node._parameters)
+    problems = unknown_names(node._parameter_overrides, accepted)
+    if problems:
+        raise ValueError(f"{node.get_name()}: unknown parameter {', '.join(problems)}: not a "
+                         "parameter of this node; refused rather than ignored")
