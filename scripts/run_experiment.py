@@ -80,6 +80,17 @@ def main(argv=None) -> int:
         p.error("--name needs exactly one --controller")
 
     agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
+    # the agent would refuse these at start; say so before anything is started
+    from kac_controller import factory
+    from kac_ros_common import schema
+    params_file = args.params_file or (ROOT / "src" / "kac_controller" / "config" /
+                                       f"{args.task}.yaml")
+    file_values = schema.node_parameters(params_file, "kac_agent")
+    for controller in args.controller:
+        try:
+            factory.run_config(controller, args.task, {**file_values, **agent_params})
+        except ValueError as exc:
+            p.error(f"{exc}")
     results = {}
     t0 = time.monotonic()
     for i, controller in enumerate(args.controller):

@@ -47,13 +47,41 @@ def test_every_shipped_parameter_file_holds_only_parameters_a_node_takes():
     by key, so none of them is refused at start or silently ignored."""
     from ros_helpers import ROOT
     from kac_controller import factory
-    from kac_tools.inprocess import params_file_values
-    node_own = {"controller", "task", "seed", "state_topic", "command_topic", "status_topic",
-                "state_file", "restore_state", "save_on_shutdown", "executor", "learning",
-                "plant_cells", "use_sim_time"}
-    known = factory.all_parameter_names() | node_own
+    from kac_ros_common.schema import node_parameters
+    known = factory.all_parameter_names() | {"use_sim_time"}
     files = sorted((ROOT / "src" / "kac_controller" / "config").glob("*.yaml"))
     assert len(files) >= 4
     for path in files:
-        unknown = sorted(set(params_file_values(path)) - known)
+        unknown = sorted(set(node_parameters(path, "kac_agent")) - known)
         assert not unknown, f"{path.name}: {unknown}"
+
+
+@pytest.mark.parametrize("name", ["tunnel.yaml", "crawler.yaml"])
+def test_the_paper_setting_files_hold_the_codes_defaults_key_by_key(name):
+    """config/tunnel.yaml and crawler.yaml document the paper's settings; the code's defaults
+    are those settings, so every value in them equals the declared default of its task (one
+    source of defaults: the file cannot drift from the code)."""
+    from ros_helpers import ROOT
+    from kac_controller import factory
+    from kac_ros_common.schema import node_parameters
+    values = node_parameters(ROOT / "src" / "kac_controller" / "config" / name, "kac_agent")
+    task = values.pop("task")
+    specs = {s.name: s for s in factory.SELECTORS + tuple(factory.node_specs(task))}
+    for kind in factory.CONTROLLERS:
+        if kind not in factory.TUNNEL_ONLY or task == "tunnel":
+            specs.update({s.name: s for s in factory.parameter_specs(kind, task)})
+    assert len(values) >= 10
+    for key, value in values.items():
+        assert specs[key].coerce(value) == specs[key].default, \
+            f"{name}: {key} = {value!r}, the code's default is {specs[key].default!r}"
+
+
+def test_a_controller_that_cannot_run_on_the_task_is_refused_at_start():
+    """The PI acts on tunnel CO: with task crawler the agent exits 1 at start, naming both,
+    instead of building and failing at the first step."""
+    result = subprocess.run(ros2_command() + ["run", "kac_controller", "agent", "--ros-args",
+                                              "-p", "controller:=pi", "-p", "task:=crawler"],
+                            env=ros_env(new_domain_id()), capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "controller = 'pi' runs on task 'tunnel' only" in result.stderr

@@ -17,28 +17,17 @@ from types import SimpleNamespace
 from typing import Callable, Mapping
 
 from kac_controller import factory
+from kac_ros_common import schema
 from kac_controller.status import fill_status
 
 from kac_tools.analysis import episode_arrays
 
 
 def params_file_values(path, node: str = "kac_agent") -> dict:
-    """A ROS parameter YAML (``node: ros__parameters: {...}`` or ``/**:``) as the flat
-    ``a.b`` names the node declares, so an in-process run uses exactly the node's parameters."""
-    import yaml
-
-    doc = yaml.safe_load(open(path)) or {}
-    section = doc.get(node) or doc.get(f"/{node}") or doc.get("/**") or {}
-    flat: dict = {}
-
-    def walk(prefix: str, d: Mapping) -> None:
-        for k, v in d.items():
-            if isinstance(v, Mapping):
-                walk(f"{prefix}{k}.", v)
-            else:
-                flat[f"{prefix}{k}"] = v
-    walk("", section.get("ros__parameters") or {})
-    return flat
+    """A ROS parameter YAML as the flat ``a.b`` names the node declares
+    (``kac_ros_common.schema.node_parameters``), so an in-process run uses exactly the node's
+    parameters."""
+    return schema.node_parameters(path, node)
 
 
 def _blank_message():
@@ -60,10 +49,10 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
                 on_step: Callable[[int], None] | None = None, episode: int = 1) -> dict:
     """One episode of ``steps`` control steps; returns the arrays of analysis.load_episode
     (plus ``controller``: the controller object, for inspection)."""
-    values = dict(values or {})
-    profile = factory.make_profile(task, values)
+    run = factory.run_config(kind, task, values, seed=seed)
+    profile = factory.build_profile(run)
     if controller is None:
-        controller = factory.make_controller(kind, task, values, seed=seed, profile=profile)
+        controller = factory.build_controller(run)
     controller.reset(seed)
     plant, fill_state, frame = make_plant(task, seed, plant_config)
     result = plant.reset(seed)

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from kac_controller import factory
+from kac_controller import factory, runtime_params
 from kac_controller.interface import Action, Controller, Observation
 from kac_controller.persistence import load_controller_state, save_controller_state
 from kac_controller.profiles import (CrawlerProfile, InvalidState, TunnelProfile,
@@ -72,8 +72,9 @@ def test_crawler_profile():
 @pytest.mark.parametrize("kind", factory.CONTROLLERS)
 def test_every_controller_builds_from_declared_defaults_and_steps(kind, task):
     if (kind in factory.BASELINES or kind in factory.RESIDUAL_KINDS) and task == "crawler":
-        with pytest.raises((ValueError, KeyError, TypeError)):
-            run_steps(factory.make_controller(kind, task, seed=3), task, 3)
+        # refused when built, naming the combination, not at the first step
+        with pytest.raises(ValueError, match=f"controller = '{kind}' runs on task 'tunnel' only"):
+            factory.make_controller(kind, task, seed=3)
         return
     specs = factory.parameter_specs(kind, task)
     assert specs and all(s.description for s in specs)
@@ -89,8 +90,6 @@ def run_steps(controller, task, n):
     for _ in range(n):
         obs = Observation(rng.random(dim), {"co_peak_ppm": 24.0, "pollutant_source_total_ppm_s": 2.0,
                                             "fans_running": 15.0, "air_velocity_m_s": 2.0})
-        if task == "crawler" and not hasattr(controller, "actions") and not hasattr(controller, "actor"):
-            raise ValueError("a tunnel baseline cannot drive the crawler")
         a = controller.act(obs)
         assert np.all(np.isfinite(a.applied))
         controller.observe(-1.0, obs)
@@ -107,8 +106,8 @@ def test_bad_parameter_is_refused_naming_it():
 
 def test_runtime_learning_rate_and_exploration_change():
     c = factory.make_controller("kernel_ac_main", "tunnel", seed=1)
-    factory.apply_runtime_value(c, "actor.alpha", 0.01)
-    factory.apply_runtime_value(c, "actor.sigma_a", 0.5)
+    runtime_params.apply_runtime_value(c, "actor.alpha", 0.01)
+    runtime_params.apply_runtime_value(c, "actor.sigma_a", 0.5)
     assert c.actor.config.alpha == 0.01 and c.actor.config.sigma_a == 0.5
     # the score uses the new sigma_a: grad = (a - mu) phi / sigma_a^2
     phi = c.features(np.array([0.5, 0.5]))
@@ -118,7 +117,7 @@ def test_runtime_learning_rate_and_exploration_change():
     samples = np.array([c.actor.sample(phi, c.rng) for _ in range(4000)]) - c.actor.mean(phi)
     assert samples.std() == pytest.approx(0.5, rel=0.05)
     with pytest.raises(ValueError, match="sigma_a"):
-        factory.check_runtime_value(c, "actor.sigma_a", 0.0)
+        runtime_params.check_runtime_value(c, "actor.sigma_a", 0.0)
 
 
 @pytest.mark.parametrize("kind", ["kernel_ac_main", "kernel_ac_alternative", "nac_rls", "dqn"])

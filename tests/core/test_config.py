@@ -4,7 +4,8 @@ import dataclasses
 import pytest
 
 from kac_controller.config import (CriticConfig, GaussianActorConfig, GibbsActorConfig,
-                                   KernelACConfig, NACConfig, RBFConfig, describe, validate)
+                                   KernelACConfig, NACConfig, RBFConfig, validate)
+from kac_ros_common.schema import specs_of
 
 
 @pytest.mark.parametrize("cls, field, value, range_text", [
@@ -79,24 +80,29 @@ def test_cross_field_checks():
         RBFConfig(low=1.0, high=0.0)
 
 
-def test_describe_table_has_description_and_bounds_for_every_field():
+def test_every_field_is_declared_with_description_and_bounds():
     for cls in (CriticConfig, GaussianActorConfig, GibbsActorConfig, RBFConfig, NACConfig):
-        table = describe(cls)
-        assert table
-        for name, md in table.items():
-            assert md["description"], name
-            assert "min" in md and "max" in md and "default" in md
-    assert describe(CriticConfig)["window"]["min"] == 2
-    assert describe(CriticConfig)["beta"]["min_exclusive"] is True
+        specs = specs_of(cls)
+        assert specs
+        for spec in specs:
+            assert spec.description, spec.name
+            assert spec.owner == cls.__name__ or "." in spec.name, spec.name
+    window = {s.name: s for s in specs_of(CriticConfig)}["window"]
+    assert (window.min, window.max, window.unit) == (2, 100000, "transitions")
+    assert {s.name: s for s in specs_of(CriticConfig)}["beta"].min_exclusive is True
 
 
-def test_presets_are_valid_and_match_the_paper():
-    from kac_controller.config import crawler_config, tunnel_paper_config
-    t = tunnel_paper_config(state_dim=3, seed=1)
-    assert (t.critic.window, t.critic.gamma, t.critic.sigma, t.critic.beta) == (60, 0.5, 0.3, 0.999)
-    assert (t.actor.alpha, t.actor.sigma_a, t.actor.theta0, t.actor.offset) == (0.3, 2.5, 0.0, 0.0)
-    assert tunnel_paper_config(window=25, gamma=0.9).critic.window == 25
-    assert not crawler_config(skip_repeats=False).critic.skip_repeats
-    c = crawler_config(method="alternative")
-    assert c.critic.method == "alternative" and c.critic.skip_repeats
-    assert len(c.actor.actions) == 4 and c.features.state_dim == 2
+def test_code_defaults_are_the_papers_settings():
+    """Section 3 of the paper: alpha 0.3, gamma 0.5, kernel sigma 0.3, N 60, beta 0.999,
+    theta_0 = 0, sigma_a 2.5 fans, 32 fans, starting from the nominal 15 (controller 3)."""
+    from kac_controller import factory
+    run = factory.run_config("kernel_ac_main", "tunnel", seed=1)
+    c, a = run["critic"], run["actor"]
+    assert (c.method, c.window, c.gamma, c.sigma, c.beta) == ("main", 60, 0.5, 0.3, 0.999)
+    assert (a.alpha, a.sigma_a, a.theta0, a.offset, a.low, a.high) == \
+        (0.3, 2.5, 0.0, 15.0, 0.0, 32.0)
+    assert run["features"].state_dim == 2                   # peak CO and the traffic source
+    assert run["profile"].co_ref == 25.0 and run["profile"].k_weight == 0.045
+    crawler = factory.run_config("kernel_ac_alternative", "crawler", seed=1)
+    assert crawler["critic"].method == "alternative" and crawler["critic"].window == 25
+    assert len(crawler["actor"].actions) == 4 and crawler["features"].state_dim == 2

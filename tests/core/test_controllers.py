@@ -184,11 +184,11 @@ def test_fast_constructors_make_ordinary_equal_instances():
 
 @pytest.mark.parametrize("method", ["main", "alternative", "lstd"])
 def test_presets_run(method):
-    from kac_controller.config import crawler_config, tunnel_paper_config
-    tun = KernelActorCritic(tunnel_paper_config(state_dim=3, seed=0, method=method))
-    cra = KernelActorCritic(crawler_config(seed=0, method=method))
+    from kac_controller import factory
+    tun = factory.make_controller(f"kernel_ac_{method}", "tunnel", seed=0)
+    cra = factory.make_controller(f"kernel_ac_{method}", "crawler", seed=0)
     rng = np.random.default_rng(0)
-    for ctl, d in ((tun, 3), (cra, 2)):
+    for ctl, d in ((tun, 2), (cra, 2)):
         obs = Observation(state=rng.random(d))
         for _ in range(5):
             a = ctl.act(obs)

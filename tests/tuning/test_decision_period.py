@@ -3,7 +3,7 @@ controllers and explicit sums), plus exact save/restore with a real kernel actor
 import numpy as np
 import pytest
 
-from kac_controller import factory
+from kac_controller import factory, runtime_params
 from kac_controller.decision_period import (ActionHysteresis, DecisionPeriod,
                                             ExplorationSchedule, wrap_controller,
                                             wrap_from_values)
@@ -207,10 +207,11 @@ def test_wrap_from_values_and_errors():
                                       "decision_period.explore_off_after": 10})
     assert isinstance(c, ExplorationSchedule) and isinstance(c.inner, DecisionPeriod)
     assert c.inner.period == 4 and c.name == "scripted"
-    vals = {"decision_period.period": 3, "decision_period.nac_rls.period": 1}
-    assert isinstance(wrap_from_values(Scripted(), vals, kind="kernel_ac_main"), DecisionPeriod)
-    plain = Scripted()
-    assert wrap_from_values(plain, vals, kind="nac_rls") is plain
+    with pytest.raises(ValueError, match=r"'decision_period.nac_rls.period' \(did you mean "
+                       r"'decision_period.period'"):
+        wrap_from_values(Scripted(), {"decision_period.nac_rls.period": 1})
+    with pytest.raises(ValueError, match="decision_period.period"):
+        factory.make_controller("kernel_ac_main", "tunnel", {"decision_period.period": 0})
     c.explore = False
     assert c.learner().explore is False
     with pytest.raises(ValueError, match="period"):
@@ -233,6 +234,6 @@ def test_values_the_schedule_owns_refuse_a_runtime_change_and_others_do_not():
         for param in ("actor.sigma_a", "actor.alpha"):
             if owned:
                 with pytest.raises(ValueError, match="owned by the exploration schedule"):
-                    factory.check_runtime_value(ctl, param, 0.5)
+                    runtime_params.check_runtime_value(ctl, param, 0.5)
             else:
-                factory.check_runtime_value(ctl, param, 0.5)
+                runtime_params.check_runtime_value(ctl, param, 0.5)

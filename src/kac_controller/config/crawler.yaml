@@ -5,7 +5,6 @@ kac_agent:
   ros__parameters:
     task: crawler
     controller: kernel_ac_main
-    seed: 1
     profile:
       reward_per_m: 100.0      # reward in cm of forward motion
     critic:

@@ -5,7 +5,6 @@ kac_agent:
   ros__parameters:
     task: tunnel
     controller: kernel_ac_main
-    seed: 1
     profile:
       co_ref: 25.0             # CO_ref of Eq. 47 [ppm]
       k_weight: 0.045          # K of Eq. 47

@@ -39,9 +39,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-from rclpy.exceptions import ParameterException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -49,7 +47,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
 from kac_msgs.srv import ResetEpisode, SaveState
-from kac_ros_common.parameters import refuse_undeclared
+from kac_ros_common.parameters import declare_all, refuse_undeclared
 from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
 
 from kac_controller import factory
@@ -57,13 +55,10 @@ from kac_controller.interface import Action
 from kac_controller.checks import check_geometry, restore_learner
 from kac_controller.persistence import save_controller_state
 from kac_controller.profiles import InvalidState
+from kac_controller.runtime_params import apply_runtime_value, check_runtime_value
 from kac_controller.status import fill_status
 
-TASK_IO = {
-    "tunnel": (TunnelState, JetFanCommand, "/tunnel/state", "/tunnel/jet_fan_command"),
-    "crawler": (CrawlerState, MotorCommand, "/crawler/state", "/crawler/motor_command"),
-}
-_FMAX = sys.float_info.max
+TASK_MSGS = {"tunnel": (TunnelState, JetFanCommand), "crawler": (CrawlerState, MotorCommand)}
 _IMAX = 2**63 - 1
 
 
@@ -78,73 +73,37 @@ class ConfigError(ValueError):
     """A parameter value the node refuses; the message names the parameter."""
 
 
-def _descriptor(spec: factory.ParamSpec) -> ParameterDescriptor:
-    text = spec.description
-    if spec.choices:
-        text += f" (one of {', '.join(map(str, spec.choices))})"
-    d = ParameterDescriptor(description=text, read_only=spec.read_only)
-    default = spec.default
-    if isinstance(default, bool) or not isinstance(default, (int, float)):
-        return d
-    lo = -_FMAX if spec.min is None else spec.min
-    hi = _FMAX if spec.max is None else spec.max
-    if isinstance(default, int):
-        d.integer_range = [IntegerRange(from_value=int(max(lo, -_IMAX)), to_value=int(min(hi, _IMAX)), step=1)]
-    else:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
-
-
 class AgentNode(Node):
     def __init__(self, **kwargs):
         super().__init__("kac_agent", **kwargs)
         if not self.has_parameter("use_sim_time"):
             self.declare_parameter("use_sim_time", True)
-        self.kind = self._declare("controller", "kernel_ac_main",
-                                  f"controller to run: {', '.join(factory.CONTROLLERS)}",
-                                  choices=factory.CONTROLLERS)
-        self.task = self._declare("task", "tunnel", f"task profile: {', '.join(factory.TASKS)}",
-                                  choices=factory.TASKS)
-        self.seed = self._declare("seed", 0, "seed of the controller's random generator", 0, _IMAX)
-        state_type, command_type, state_topic, command_topic = TASK_IO[self.task]
-        state_topic = self._declare("state_topic", state_topic, "plant state topic")
-        command_topic = self._declare("command_topic", command_topic, "plant command topic")
-        status_topic = self._declare("status_topic", "/agent/status", "learner status topic")
-        self.state_file = self._declare("state_file", "", "learner state file (.npz); '' = none")
-        restore = self._declare("restore_state", False, "load state_file at start; a missing or "
-                                "unreadable file is an error")
-        self.save_on_shutdown = self._declare("save_on_shutdown", True,
-                                              "save the learner to state_file on shutdown")
-        self.executor_kind = self._declare(
-            "executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
-            "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded"))
-        self.learning = self._declare("learning", True, "learn online (false: act only)",
-                                      read_only=False)
-
+        try:
+            top = declare_all(self, factory.SELECTORS)
+            self.kind, self.task = top["controller"], top["task"]
+            factory.check_combination(self.kind, self.task)
+            own = declare_all(self, factory.node_specs(self.task))
+            self.specs = {s.name: s for s in factory.parameter_specs(self.kind, self.task)}
+            self.values = declare_all(self, self.specs.values())
+            # another controller's parameters in the shared file are fine, a typo is not
+            refuse_undeclared(self, known=factory.all_parameter_names())
+            self.run_config = factory.run_config(self.kind, self.task, self.values,
+                                                 seed=own["seed"])
+            self.controller = factory.build_controller(self.run_config)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(str(exc)) from None
+        self.profile = factory.build_profile(self.run_config)
+        self.seed, self.state_file = own["seed"], own["state_file"]
+        restore, self.save_on_shutdown = own["restore_state"], own["save_on_shutdown"]
+        self.executor_kind, self.learning = own["executor"], own["learning"]
+        state_type, command_type = TASK_MSGS[self.task]
+        state_topic, command_topic = own["state_topic"], own["command_topic"]
+        status_topic = own["status_topic"]
         # the plant's declared geometry: a state with another cell count is refused before
         # any bookkeeping (a foreign publisher on the state topic); 0 = the first valid state
         # of each episode fixes it
-        self.plant_cells = (self._declare("plant_cells", 0, "cells of the tunnel plant's states "
-                                          "(its geometry; states with another count are "
-                                          "rejected); 0 = fixed by the first valid state of "
-                                          "each episode", 0, 1_000_000)
-                            if self.task == "tunnel" else 0)
+        self.plant_cells = own.get("plant_cells", 0)
         self._episode_cells = self.plant_cells
-
-        self.values = {}
-        for spec in factory.parameter_specs(self.kind, self.task):
-            self.values[spec.name] = self._declare_spec(spec)
-        # another controller's parameters in the shared file are fine, a typo is not
-        try:
-            refuse_undeclared(self, known=factory.all_parameter_names())
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-        try:
-            self.profile = factory.make_profile(self.task, self.values)
-            self.controller = factory.make_controller(self.kind, self.task, self.values,
-                                                      seed=self.seed, profile=self.profile)
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"invalid parameters for controller '{self.kind}': {exc}") from exc
         if restore:
             if not self.state_file:
                 raise ConfigError("parameter 'restore_state' is true but 'state_file' is ''")
@@ -177,37 +136,23 @@ class AgentNode(Node):
             f"{self.kind} on {self.task}: {state_topic} -> {command_topic}, status {status_topic}")
 
     # ------------------------------------------------------------------ parameters
-    def _declare(self, name, default, description, lo=None, hi=None, choices=None, read_only=True):
-        spec = factory.ParamSpec(name, default, description, lo, hi, choices, read_only)
-        return self._declare_spec(spec)
-
-    def _declare_spec(self, spec: factory.ParamSpec):
-        try:
-            value = self.declare_parameter(spec.name, spec.default, _descriptor(spec)).value
-        except ParameterException as exc:
-            raise ConfigError(f"parameter '{spec.name}': {exc}") from exc
-        if spec.choices and value not in spec.choices:
-            raise ConfigError(f"parameter '{spec.name}' = {value!r} is not one of "
-                              f"{', '.join(map(str, spec.choices))}")
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(f"parameter '{spec.name}' = {value} is not finite")
-        return list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else value
-
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             if p.name == "learning":
                 continue
-            if p.name in factory.RUNTIME and p.name in self.values:
+            if p.name in self.specs:      # rclpy refused read-only ones and bad types/ranges
                 try:
-                    factory.check_runtime_value(self.controller, p.name, p.value)
+                    value = self.specs[p.name].coerce(p.value)
+                    check_runtime_value(self.controller, p.name, value)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
         for p in params:
             if p.name == "learning":
                 self._set_learning(bool(p.value))
-            elif p.name in factory.RUNTIME and p.name in self.values:
-                factory.apply_runtime_value(self.controller, p.name, p.value)
-                self.values[p.name] = p.value
+            elif p.name in self.specs:
+                value = self.specs[p.name].coerce(p.value)
+                apply_runtime_value(self.controller, p.name, value)
+                self.values[p.name] = value
                 self.get_logger().info(f"{p.name} set to {p.value}")
         return SetParametersResult(successful=True)
 

@@ -22,9 +22,14 @@ in ``[n_min, n_max]`` (``applied == sample``). Tuning and results: docs/tunnel_p
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+
+from kac_ros_common.schema import Validated, setting
 
 from .interface import Action, Observation, StepInfo
 
@@ -40,8 +45,75 @@ def _action(n: int) -> Action:
 
 
 def _check_range(name: str, v: float, lo: float, hi: float) -> None:
+    """Cross-field range (bounds given by other fields), beyond the declared ones."""
     if not (lo <= v <= hi) or (isinstance(v, float) and math.isnan(v)):
         raise ValueError(f"{name}={v!r}: out of range, valid range [{lo}, {hi}]")
+
+
+def _config(cls, config, overrides):
+    """``config`` (or the defaults) with keyword ``overrides``: the controllers take either."""
+    base = config if config is not None else cls()
+    return dataclasses.replace(base, **overrides) if overrides else base
+
+
+@dataclass(frozen=True)
+class FixedConfig(Validated):
+    n: int = setting(15, "fan count run at every step (the paper's uncontrolled case: 15)",
+                     unit="fans", min=0, max=1000)
+    n_max: int = setting(32, "fans installed", unit="fans", min=0, max=1000)
+
+    def _extra_checks(self) -> None:
+        _check_range("n", self.n, 0, self.n_max)
+
+
+@dataclass(frozen=True)
+class ThresholdConfig(Validated):
+    co_high: float = setting(25.0, "CO above which the count rises", unit="ppm",
+                             min=-1e9, max=1e9)
+    co_low: float = setting(24.5, "CO below which the count falls", unit="ppm",
+                            min=-1e9, max=1e9)
+    step_up: int = setting(2, "fans added per rise", unit="fans", min=1, max=1000)
+    step_down: int = setting(1, "fans removed per fall", unit="fans", min=1, max=1000)
+    dwell_up: int = setting(3, "steps between two rises", unit="steps", min=1, max=10**6)
+    dwell_down: int = setting(1, "steps between two falls", unit="steps", min=1, max=10**6)
+    n_min: int = setting(0, "fewest fans", unit="fans", min=0, max=1000)
+    n_max: int = setting(32, "most fans (installed)", unit="fans", min=0, max=1000)
+    n_init: int = setting(15, "fans at the start of an episode", unit="fans", min=0, max=1000)
+
+    def _extra_checks(self) -> None:
+        _check_range("co_low", self.co_low, -1e9, self.co_high)
+        _check_range("step_up", self.step_up, 1, self.n_max)
+        _check_range("step_down", self.step_down, 1, self.n_max)
+        _check_range("n_min", self.n_min, 0, self.n_max)
+        _check_range("n_init", self.n_init, self.n_min, self.n_max)
+
+
+@dataclass(frozen=True)
+class PIConfig(Validated):
+    setpoint: float = setting(24.75, "peak-CO setpoint", unit="ppm", min=0.0, max=1e6)
+    kp: float = setting(4.5, "proportional gain", unit="fans/ppm", min=0.0, max=1e6)
+    ki: float = setting(0.35, "integral gain per step", unit="fans/(ppm step)", min=0.0,
+                        max=1e6)
+    k_ff: float = setting(30.0, "feed-forward gain on the relative traffic source (0: off)",
+                          unit="fans", min=-1e6, max=1e6)
+    source_ref: float = setting(2.635, "traffic source at which the feed-forward is zero",
+                                unit="ppm/s", min=1e-12, max=1e12)
+    n_bias: float = setting(15.0, "output at zero error and nominal source", unit="fans",
+                            min=0.0, max=1000.0)
+    n_min: int = setting(0, "fewest fans", unit="fans", min=0, max=1000)
+    n_max: int = setting(32, "most fans (installed)", unit="fans", min=0, max=1000)
+    q_hyst: float = setting(0.3, "quantisation hysteresis: the count changes when the output "
+                            "is more than 0.5 + q_hyst away", unit="fans", min=0.0, max=10.0)
+    max_delta: Optional[int] = setting(None, "largest change of the count per step (None: "
+                                       "n_max)", unit="fans", min=1, max=1000)
+    ff_filter_steps: float = setting(0.0, "time constant of the feed-forward low-pass (0: "
+                                     "none)", unit="steps", min=0.0, max=1e6)
+
+    def _extra_checks(self) -> None:
+        _check_range("n_min", self.n_min, 0, self.n_max)
+        _check_range("n_bias", self.n_bias, self.n_min, self.n_max)
+        if self.max_delta is not None:
+            _check_range("max_delta", self.max_delta, 1, self.n_max if self.n_max > 0 else 1)
 
 
 def _signal(obs: Observation, key: str) -> float:
@@ -58,10 +130,11 @@ class FixedFans:
 
     name = "fixed"
 
-    def __init__(self, n: int = 15, n_max: int = 32):
-        _check_range("n", n, 0, n_max)
-        self.n = int(n)
-        self.n_max = int(n_max)
+    def __init__(self, config: FixedConfig | None = None, **overrides):
+        if isinstance(config, int):           # FixedFans(7): the count
+            config, overrides = None, {"n": config, **overrides}
+        self.config = _config(FixedConfig, config, overrides)
+        self.n, self.n_max = self.config.n, self.config.n_max
 
     def act(self, observation: Observation) -> Action:
         return _action(self.n)
@@ -86,21 +159,12 @@ class ThresholdController:
 
     name = "threshold"
 
-    def __init__(self, co_high: float = 25.0, co_low: float = 24.5, step_up: int = 2,
-                 step_down: int = 1, dwell_up: int = 3, dwell_down: int = 1, n_min: int = 0,
-                 n_max: int = 32, n_init: int = 15):
-        _check_range("co_high", co_high, -1e9, 1e9)
-        _check_range("co_low", co_low, -1e9, co_high)
-        _check_range("step_up", step_up, 1, n_max)
-        _check_range("step_down", step_down, 1, n_max)
-        _check_range("dwell_up", dwell_up, 1, 10 ** 6)
-        _check_range("dwell_down", dwell_down, 1, 10 ** 6)
-        _check_range("n_min", n_min, 0, n_max)
-        _check_range("n_init", n_init, n_min, n_max)
-        self.co_high, self.co_low = float(co_high), float(co_low)
-        self.step_up, self.step_down = int(step_up), int(step_down)
-        self.dwell_up, self.dwell_down = int(dwell_up), int(dwell_down)
-        self.n_min, self.n_max, self.n_init = int(n_min), int(n_max), int(n_init)
+    def __init__(self, config: ThresholdConfig | None = None, **overrides):
+        c = self.config = _config(ThresholdConfig, config, overrides)
+        self.co_high, self.co_low = c.co_high, c.co_low
+        self.step_up, self.step_down = c.step_up, c.step_down
+        self.dwell_up, self.dwell_down = c.dwell_up, c.dwell_down
+        self.n_min, self.n_max, self.n_init = c.n_min, c.n_max, c.n_init
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -151,28 +215,13 @@ class PIController:
 
     name = "pi"
 
-    def __init__(self, setpoint: float = 24.75, kp: float = 4.5, ki: float = 0.35,
-                 k_ff: float = 30.0, source_ref: float = 2.635, n_bias: float = 15.0,
-                 n_min: int = 0, n_max: int = 32, q_hyst: float = 0.3,
-                 max_delta: int | None = None, ff_filter_steps: float = 0.0):
-        if max_delta is None:
-            max_delta = max(1, n_max)
-        _check_range("setpoint", setpoint, 0.0, 1e6)
-        _check_range("kp", kp, 0.0, 1e6)
-        _check_range("ki", ki, 0.0, 1e6)
-        _check_range("k_ff", k_ff, -1e6, 1e6)
-        _check_range("source_ref", source_ref, 1e-12, 1e12)
-        _check_range("n_min", n_min, 0, n_max)
-        _check_range("n_bias", n_bias, n_min, n_max)
-        _check_range("q_hyst", q_hyst, 0.0, 10.0)
-        _check_range("max_delta", max_delta, 1, n_max if n_max > 0 else 1)
-        self.setpoint, self.kp, self.ki, self.k_ff = float(setpoint), float(kp), float(ki), \
-            float(k_ff)
-        self.source_ref, self.n_bias = float(source_ref), float(n_bias)
-        self.n_min, self.n_max = int(n_min), int(n_max)
-        self.q_hyst, self.max_delta = float(q_hyst), int(max_delta)
-        _check_range("ff_filter_steps", ff_filter_steps, 0.0, 1e6)
-        self.ff_alpha = 1.0 / (1.0 + float(ff_filter_steps))
+    def __init__(self, config: PIConfig | None = None, **overrides):
+        c = self.config = _config(PIConfig, config, overrides)
+        self.setpoint, self.kp, self.ki, self.k_ff = c.setpoint, c.kp, c.ki, c.k_ff
+        self.source_ref, self.n_bias = c.source_ref, c.n_bias
+        self.n_min, self.n_max, self.q_hyst = c.n_min, c.n_max, c.q_hyst
+        self.max_delta = c.max_delta if c.max_delta is not None else max(1, c.n_max)
+        self.ff_alpha = 1.0 / (1.0 + c.ff_filter_steps)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:

@@ -24,7 +24,8 @@ Three small wrappers, each implementing the Controller interface (interface.py) 
     ``end`` over the first ``steps`` plant steps (optionally scaling the actor's alpha by
     (sigma/start)^p), and/or turns exploration off (mean action; the critic keeps learning)
     from plant step T on. For DQN, ``explore_off_after`` sets epsilon to 0 (learning goes on).
-    Changes go through factory.apply_runtime_value, the same path as a ROS parameter change.
+    Changes go through runtime_params.apply_runtime_value, the same path as a ROS parameter
+    change; the values it sets refuse a user's runtime change, naming the schedule as owner.
 
 ``ActionHysteresis(inner, band=h)`` -- the applied fan count changes only when the raw policy
     sample is more than 0.5 + h away from the count applied last (the PI's quantisation
@@ -39,11 +40,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from typing import Any, Dict, Optional, Sequence
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, Optional, Sequence
 
 import numpy as np
 
+from kac_ros_common import schema
+from kac_ros_common.schema import Validated, setting
+
 from .interface import Action, Observation, StepInfo
+from .runtime_params import apply_runtime_value
 
 AGGREGATES = ("sum", "mean")
 
@@ -99,7 +105,7 @@ class _Wrapper:
 
     def owned_parameters(self) -> Dict[str, str]:
         """Runtime parameters a wrapper sets itself, by name, with the owner's description: a
-        runtime change of one would be overwritten, so the agent refuses it (factory)."""
+        runtime change of one would be overwritten, so the agent refuses it (runtime_params)."""
         inner = getattr(self.inner, "owned_parameters", None)
         return dict(inner()) if inner is not None else {}
 
@@ -232,16 +238,6 @@ class DecisionPeriod(_Wrapper):
 
 
 # ------------------------------------------------------------------- exploration schedule
-def _set_sigma_a(ctl, sigma: float) -> None:
-    """sigma_a of a running Gaussian actor. factory.apply_runtime_value updates the config and
-    the cached 1/sigma_a^2 but not GaussianActor._sigma_a, which act() samples with (reported
-    to the core's owner); set that cache too so the noise and the score agree."""
-    from . import factory
-    factory.apply_runtime_value(ctl, "actor.sigma_a", sigma)
-    if hasattr(ctl.actor, "_sigma_a"):
-        ctl.actor._sigma_a = float(sigma)
-
-
 class ExplorationSchedule(_Wrapper):
     """Anneal sigma_a (Gaussian actors) and/or switch exploration off after a step.
 
@@ -302,17 +298,16 @@ class ExplorationSchedule(_Wrapper):
         return s0 + (s1 - s0) * min(1.0, t / n)
 
     def _apply(self, t: int) -> None:
-        from . import factory
         ctl = self.learner()
         off = self.explore_off_after is not None and t >= self.explore_off_after
         if "sigma_a" in self._base:
             sigma = self.sigma_at(t)
             if sigma is not None:
                 alpha = self._base["alpha"] * (sigma / self.sigma_schedule[0]) ** self.alpha_power
-                if ctl.actor.config.sigma_a != sigma or ctl.actor._sigma_a != sigma:
-                    _set_sigma_a(ctl, sigma)
+                if ctl.actor.config.sigma_a != sigma:
+                    apply_runtime_value(ctl, "actor.sigma_a", sigma)
                 if ctl.actor.config.alpha != alpha:
-                    factory.apply_runtime_value(ctl, "actor.alpha", alpha)
+                    apply_runtime_value(ctl, "actor.alpha", alpha)
             if hasattr(ctl, "explore"):
                 ctl.explore = not off
         elif "eps_end" in self._base:
@@ -340,13 +335,12 @@ class ExplorationSchedule(_Wrapper):
         self._restore_base()
 
     def _restore_base(self) -> None:
-        from . import factory
         ctl = self.learner()
         if "sigma_a" in self._base:
             if ctl.actor.config.sigma_a != self._base["sigma_a"]:
-                _set_sigma_a(ctl, self._base["sigma_a"])
+                apply_runtime_value(ctl, "actor.sigma_a", self._base["sigma_a"])
             if ctl.actor.config.alpha != self._base["alpha"]:
-                factory.apply_runtime_value(ctl, "actor.alpha", self._base["alpha"])
+                apply_runtime_value(ctl, "actor.alpha", self._base["alpha"])
 
     def state_dict(self) -> Dict[str, object]:
         d = self._inner_state()
@@ -428,45 +422,50 @@ def wrap_controller(controller, period: int = 1, aggregate: str = "sum",
     return c
 
 
-WRAPPER_PARAMS = {  # flat ROS parameter -> (default, description); for factory integration
-    "decision_period.period": (1, "plant steps per decision; the action (and its exploration "
-                               "noise) is held that long and the learner sees the aggregated "
-                               "transition [steps]"),
-    "decision_period.aggregate": ("sum", "reward of a decision: 'sum' or 'mean' of the step "
-                                  "rewards"),
-    "decision_period.reward_gamma": (1.0, "per-step discount inside a decision [-]"),
-    "decision_period.sigma_start": (0.0, "annealed sigma_a: start value, 0 = no schedule [fans]"),
-    "decision_period.sigma_end": (0.0, "annealed sigma_a: end value [fans]"),
-    "decision_period.sigma_steps": (1, "annealed sigma_a: steps to go from start to end"),
-    "decision_period.alpha_power": (0.0, "actor alpha scaled by (sigma/sigma_start)^p [-]"),
-    "decision_period.explore_off_after": (-1, "act without exploration from this plant step on "
-                                          "(-1 = never) [steps]"),
-    "decision_period.hysteresis": (-1.0, "applied count changes only if the raw sample is "
-                                   "more than 0.5 + this from it (-1 = off) [fans]"),
-}
+@dataclass(frozen=True)
+class DecisionPeriodConfig(Validated):
+    """The ``decision_period.*`` parameters of the kernel actor-critic (all off by default:
+    the paper's one decision per minute, constant exploration). :func:`wrap_from_config`."""
+
+    period: int = setting(1, "plant steps per decision; the action (and its exploration "
+                          "noise) is held that long and the learner sees the aggregated "
+                          "transition", unit="steps", min=1, max=1000)
+    aggregate: str = setting("sum", "reward of a decision: 'sum' or 'mean' of the step rewards",
+                             choices=AGGREGATES)
+    reward_gamma: float = setting(1.0, "per-step discount inside a decision", min=0.0, max=1.0)
+    sigma_start: float = setting(0.0, "annealed sigma_a: start value, 0 = no schedule",
+                                 unit="fans", min=0.0, max=1000.0)
+    sigma_end: float = setting(0.0, "annealed sigma_a: end value", unit="fans", min=0.0,
+                               max=1000.0)
+    sigma_steps: int = setting(1, "annealed sigma_a: steps to go from start to end",
+                               unit="steps", min=1, max=10**9)
+    alpha_power: float = setting(0.0, "actor alpha scaled by (sigma/sigma_start)^p", min=0.0,
+                                 max=10.0)
+    explore_off_after: int = setting(-1, "act without exploration from this plant step on "
+                                     "(-1 = never)", unit="steps", min=-1, max=10**12)
+    hysteresis: float = setting(-1.0, "applied count changes only if the raw sample is more "
+                                "than 0.5 + this from it (-1 = off)", unit="fans", min=-1.0,
+                                max=1000.0)
+
+    def _extra_checks(self) -> None:
+        if self.sigma_start > 0 and not self.sigma_end > 0:
+            raise ValueError(f"DecisionPeriodConfig.sigma_end = {self.sigma_end!r}: must be > 0 "
+                             "when sigma_start > 0 (an annealed sigma_a)")
 
 
-def wrap_from_values(controller, values: Dict[str, Any], kind: Optional[str] = None):
-    """Wrap ``controller`` from flat ``decision_period.*`` parameter values (defaults as in
-    WRAPPER_PARAMS). This is what factory.make_controller would call last.
+def wrap_from_config(controller, c: DecisionPeriodConfig):
+    """Wrap ``controller`` as ``c`` asks (returns it unchanged with the defaults)."""
+    sched = (c.sigma_start, c.sigma_end, c.sigma_steps) if c.sigma_start > 0 else None
+    return wrap_controller(controller, period=c.period, aggregate=c.aggregate,
+                           reward_gamma=c.reward_gamma, sigma_schedule=sched,
+                           alpha_power=c.alpha_power,
+                           explore_off_after=None if c.explore_off_after < 0
+                           else c.explore_off_after,
+                           hysteresis=None if c.hysteresis < 0 else c.hysteresis)
 
-    With ``kind`` (e.g. "nac_rls"), ``decision_period.<kind>.<key>`` entries override
-    ``decision_period.<key>`` for that controller (one parameter file serves every kind)."""
-    v = {k: d for k, (d, _) in WRAPPER_PARAMS.items()}
-    v.update({k: values[k] for k in values if k in WRAPPER_PARAMS})
-    p = "decision_period."
-    if kind:
-        for k in WRAPPER_PARAMS:
-            own = f"{p}{kind}.{k[len(p):]}"
-            if own in values:
-                v[k] = values[own]
-    sched = None
-    if float(v[p + "sigma_start"]) > 0:
-        sched = (float(v[p + "sigma_start"]), float(v[p + "sigma_end"]), int(v[p + "sigma_steps"]))
-    off = int(v[p + "explore_off_after"])
-    hyst = float(v[p + "hysteresis"])
-    return wrap_controller(controller, period=int(v[p + "period"]), aggregate=str(v[p + "aggregate"]),
-                           reward_gamma=float(v[p + "reward_gamma"]), sigma_schedule=sched,
-                           alpha_power=float(v[p + "alpha_power"]),
-                           explore_off_after=None if off < 0 else off,
-                           hysteresis=None if hyst < 0 else hyst)
+
+def wrap_from_values(controller, values: Mapping[str, Any]):
+    """:func:`wrap_from_config` from flat ``decision_period.*`` values (others ignored)."""
+    own = {k: v for k, v in values.items() if k.startswith("decision_period.")}
+    return wrap_from_config(controller, schema.build(DecisionPeriodConfig, own,
+                                                     "decision_period"))

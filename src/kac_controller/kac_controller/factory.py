@@ -1,29 +1,43 @@
-"""Build any controller and task profile from one flat table of named parameters.
+"""Every controller and task profile from one schema: parameters -> frozen config -> controller.
 
-The agent node declares exactly the parameters :func:`parameter_specs` lists (with their
-descriptions and ranges, all taken from the config dataclasses' metadata) and hands their values
-to :func:`make_controller` / :func:`make_profile`; the in-process runner uses the same two
-functions with a plain dict, so both paths build identical controllers. No rclpy import.
+    specs = parameter_specs(kind, task)          # what the agent node declares
+    cfg = run_config(kind, task, values, seed)   # one frozen, nested, validated config
+    controller = build_controller(cfg)           # the same for a ROS run, in-process, tuning
 
-Parameter names: ``profile.*`` (task profile), then by controller kind
-``critic.* actor.* features.*`` (kernel actor-critic), ``nac.* actor.* features.*
-critic_features.*`` (controller 1), ``dqn.*`` / ``sac.*`` (deep RL), ``baseline.*`` (classical).
+The agent node declares exactly ``parameter_specs(kind, task)`` (descriptions, units, ranges and
+runtime flags all come from the config dataclasses' ``kac_ros_common.schema.setting``
+declarations) and hands the values it read to :func:`run_config`; the in-process runner, the
+Gymnasium environments, the tuning and the experiment scripts call the same two functions with
+a plain dict, so both paths build identical controllers. No rclpy import.
+
+Parameter groups (prefix -> config class) by controller kind, see :data:`GROUPS`:
+``profile.*`` always; ``critic.* actor.* features.* decision_period.*`` (kernel actor-critic);
+``nac.* critic_features.* actor.* features.*`` (controller 1); ``dqn.*`` / ``sac.*`` (deep RL);
+``baseline.*`` (classical); ``critic.* actor.* features.* residual.* base.*`` (residual).
 ``features.state_dim`` is not a parameter: the profile decides it.
+
+Defaults are the dataclasses' own, which are the paper's tunnel settings, except where a task
+needs another value: :data:`TASK_DEFAULTS` (the one place those are written).
 """
 from __future__ import annotations
 
 import dataclasses
-import inspect
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
+
+from kac_ros_common import schema
+from kac_ros_common.schema import Spec
 
 from kac_controller import baselines, config as cfg
+from kac_controller.decision_period import DecisionPeriodConfig, wrap_from_config
 from kac_controller.profiles import PROFILES
+from kac_controller.residual import ResidualConfig
 
 KERNEL_KINDS = {"kernel_ac_main": "main", "kernel_ac_alternative": "alternative",
                 "kernel_ac_lstd": "lstd"}
-BASELINES = {"fixed": baselines.FixedFans, "threshold": baselines.ThresholdController,
-             "pi": baselines.PIController}
+BASELINES = {"fixed": (baselines.FixedFans, baselines.FixedConfig),
+             "threshold": (baselines.ThresholdController, baselines.ThresholdConfig),
+             "pi": (baselines.PIController, baselines.PIConfig)}
 DEEP_KINDS = {"dqn": ("dqn", "DQNConfig", "DQNAgent"),
               "sac_discrete": ("sac", "SACDiscreteConfig", "SACDiscreteAgent")}
 # Beyond the paper: the residual kernel actor-critic on top of the PI (residual.py, tunnel only).
@@ -31,233 +45,245 @@ RESIDUAL_KINDS = ("kernel_ac_residual",)
 CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES) + \
     RESIDUAL_KINDS
 TASKS = tuple(PROFILES)
-# Parameters a user may change while the agent runs (validated by the node's on-set callback).
-RUNTIME = {"actor.alpha", "actor.sigma_a", "actor.temperature", "nac.alpha", "dqn.lr",
-           "dqn.eps_end"}
+# Controllers that only make sense on one task (they act on tunnel signals or fan counts).
+TUNNEL_ONLY = tuple(BASELINES) + RESIDUAL_KINDS
+DEEP_PREFIXES = tuple(prefix for prefix, _, _ in DEEP_KINDS.values())
+
+# Task settings that differ from the config classes' defaults (the paper's tunnel settings).
+# The crawler's are the ones of docs/results_crawler.md (Fig. 1 sweeps the window N).
+TASK_DEFAULTS: dict[str, dict[str, Any]] = {
+    # controller 3 starts from the nominal 15 of 32 fans (offset + theta_0^T phi = 15)
+    "tunnel": {"actor.offset": 15.0, "dqn.gamma": 0.9},
+    "crawler": {"critic.window": 25, "critic.gamma": 0.95, "actor.alpha": 0.005,
+                "features.per_dim": 7, "features.width": 0.1667, "nac.gamma": 0.95},
+}
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: Any
-    description: str
-    min: float | None = None
-    max: float | None = None
-    choices: tuple | None = None
-    read_only: bool = True
+# What the agent node runs: declared first, the rest of its parameters depend on them.
+SELECTORS = (Spec("controller", "kernel_ac_main", "controller to run", choices=CONTROLLERS,
+                  owner="agent"),
+             Spec("task", "tunnel", "task profile", choices=TASKS, owner="agent"))
+# The plant topics the agent talks to by default, per task (state, command).
+TASK_TOPICS = {"tunnel": ("/tunnel/state", "/tunnel/jet_fan_command"),
+               "crawler": ("/crawler/state", "/crawler/motor_command")}
 
 
-def _specs_of(prefix: str, config_cls, skip=()) -> list[ParamSpec]:
-    out = []
-    for f in dataclasses.fields(config_cls):
-        if f.name in skip or not f.metadata or dataclasses.is_dataclass(f.type):
-            continue
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if dataclasses.is_dataclass(default) or default is None:
-            continue
-        md = f.metadata
-        name = f"{prefix}.{f.name}"
-        out.append(ParamSpec(name, default, md.get("description", ""), md.get("min"), md.get("max"),
-                             md.get("choices"), read_only=name not in RUNTIME))
-    return out
+def node_specs(task: str) -> list[Spec]:
+    """The agent node's own parameters on ``task`` (the controller's: :func:`parameter_specs`)."""
+    state_topic, command_topic = TASK_TOPICS[task]
+    own = [
+        Spec("seed", 0, "seed of the controller's random generator", min=0, max=2**63 - 1),
+        Spec("state_topic", state_topic, "plant state topic"),
+        Spec("command_topic", command_topic, "plant command topic"),
+        Spec("status_topic", "/agent/status", "learner status topic"),
+        Spec("state_file", "", "learner state file (.npz); '' = none"),
+        Spec("restore_state", False, "load state_file at start; a missing or unreadable file "
+             "is an error"),
+        Spec("save_on_shutdown", True, "save the learner to state_file on shutdown"),
+        Spec("executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
+             "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded")),
+        Spec("learning", True, "learn online (false: act only, e.g. to evaluate a policy)",
+             runtime=True),
+    ]
+    if task == "tunnel":
+        own.append(Spec("plant_cells", 0, "cells of the tunnel plant's states (its geometry; "
+                        "states with another count are rejected); 0 = fixed by the first "
+                        "valid state of each episode", unit="cells", min=0, max=1_000_000))
+    return [dataclasses.replace(s, owner="agent") for s in own]
 
 
-def _baseline_specs(kind: str, prefix: str = "baseline") -> list[ParamSpec]:
-    cls = BASELINES[kind]
-    doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else kind
-    out = []
-    for name, p in inspect.signature(cls.__init__).parameters.items():
-        if name == "self" or p.default is inspect.Parameter.empty or p.default is None:
-            continue
-        out.append(ParamSpec(f"{prefix}.{name}", p.default,
-                             f"{cls.__name__} argument '{name}' ({doc}); range checked by the "
-                             "controller", -1e9, 1e9))
-    return out
+def _deep_rl():
+    from kac_controller import deep_rl   # numpy networks: imported only when a deep kind runs
+    return deep_rl
 
 
-def actor_config_cls(kind: str, task: str):
-    if kind in DEEP_KINDS or kind in BASELINES:
-        return None
+def _actor_cls(task: str):
     return cfg.GibbsActorConfig if task == "crawler" else cfg.GaussianActorConfig
 
 
-def parameter_specs(kind: str, task: str) -> list[ParamSpec]:
-    """Every parameter the controller ``kind`` on ``task`` takes, with description and range."""
+def check_combination(kind: str, task: str) -> None:
+    """ValueError unless the controller ``kind`` can run on ``task``."""
     if kind not in CONTROLLERS:
         raise ValueError(f"controller = {kind!r} is not one of {', '.join(CONTROLLERS)}")
     if task not in TASKS:
         raise ValueError(f"task = {task!r} is not one of {', '.join(TASKS)}")
-    if kind in RESIDUAL_KINDS and task != "tunnel":
-        raise ValueError(f"controller = {kind!r} is for task 'tunnel' only")
-    specs = _specs_of("profile", PROFILES[task][1])
-    if kind in KERNEL_KINDS or kind in RESIDUAL_KINDS:
-        specs += _specs_of("critic", cfg.CriticConfig, skip=("method",))
-    if kind == "nac_rls":
-        specs += _specs_of("nac", cfg.NACConfig)
-        specs += _specs_of("critic_features", cfg.RBFConfig, skip=("state_dim",))
-    if actor_config_cls(kind, task) is not None:
-        specs += _specs_of("actor", actor_config_cls(kind, task), skip=("actions",))
-        specs += _specs_of("features", cfg.RBFConfig, skip=("state_dim",))
-    if kind in DEEP_KINDS:
-        from kac_controller import deep_rl
-        prefix, config_name, _ = DEEP_KINDS[kind]
-        specs += _specs_of(prefix, getattr(deep_rl, config_name), skip=("hidden", "seed"))
-        specs.append(ParamSpec(f"{prefix}.hidden", [64, 64], "hidden layer widths of the network(s)", 1, 1024))
-        specs.append(ParamSpec(f"{prefix}.action_step", 1, "tunnel: fan counts 0, step, 2 step, ... "
-                               "up to the number installed [fans]", 1, 32))
+    if kind in TUNNEL_ONLY and task != "tunnel":
+        raise ValueError(f"controller = {kind!r} runs on task 'tunnel' only (it acts on the "
+                         f"tunnel's CO and fan counts), not on {task!r}")
+
+
+def groups(kind: str, task: str) -> list[tuple[str, type, tuple[str, ...]]]:
+    """(prefix, config class, fields that are not parameters) of every parameter group."""
+    check_combination(kind, task)
+    out: list[tuple[str, type, tuple[str, ...]]] = [("profile", PROFILES[task][1], ())]
+    actor = [("actor", _actor_cls(task), ("actions",)), ("features", cfg.RBFConfig, ("state_dim",))]
     if kind in KERNEL_KINDS:
-        specs += wrapper_specs()
-    if kind in BASELINES:
-        specs += _baseline_specs(kind)
-    if kind in RESIDUAL_KINDS:
-        from kac_controller.residual import ResidualConfig
-        specs += _specs_of("residual", ResidualConfig)
-        specs += _baseline_specs("pi", prefix="base")
-    return specs
+        out += [("critic", cfg.CriticConfig, ("method",))] + actor
+        out.append(("decision_period", DecisionPeriodConfig, ()))
+    elif kind in RESIDUAL_KINDS:
+        out += [("critic", cfg.CriticConfig, ("method",))] + actor
+        out += [("residual", ResidualConfig, ()), ("base", baselines.PIConfig, ("n_max",))]
+    elif kind == "nac_rls":
+        out.append(("nac", cfg.NACConfig, ("critic_features", "actor", "features", "seed")))
+        out.append(("critic_features", cfg.RBFConfig, ("state_dim",)))
+        out += actor
+    elif kind in DEEP_KINDS:
+        prefix, config_name, _ = DEEP_KINDS[kind]
+        out.append((prefix, getattr(_deep_rl(), config_name), ("seed",)))
+    else:
+        out.append(("baseline", BASELINES[kind][1], ()))
+    return out
+
+
+def parameter_specs(kind: str, task: str) -> list[Spec]:
+    """Every parameter the controller ``kind`` on ``task`` takes, with its task default."""
+    task_defaults = TASK_DEFAULTS[task] if task in TASK_DEFAULTS else {}
+    specs = []
+    for prefix, cls, skip in groups(kind, task):
+        specs += schema.specs_of(cls, prefix, skip=skip)
+    if kind in DEEP_KINDS:
+        prefix = DEEP_KINDS[kind][0]
+        specs.append(Spec(f"{prefix}.action_step", 1, "tunnel: fan counts 0, step, 2 step, ... "
+                          "up to the number installed", unit="fans", min=1, max=32,
+                          owner="factory"))
+    return [dataclasses.replace(s, default=task_defaults[s.name]) if s.name in task_defaults
+            else s for s in specs]
 
 
 def all_parameter_names() -> set[str]:
-    """The parameters of every controller on every task it runs on: what a shared parameter
-    file (config/tunnel.yaml serves every controller) may hold beyond the running one's."""
-    names = set()
+    """The agent's parameters for every controller on every task it runs on: what a shared
+    parameter file (config/tunnel.yaml serves every controller) may hold beyond the running
+    one's."""
+    names = {s.name for s in SELECTORS}
+    for task in TASKS:
+        names.update(s.name for s in node_specs(task))
     for kind in CONTROLLERS:
         for task in TASKS:
-            try:
-                names.update(spec.name for spec in parameter_specs(kind, task))
-            except ValueError:      # a combination that does not exist (tunnel-only kinds)
+            if kind in TUNNEL_ONLY and task != "tunnel":
                 continue
+            names.update(spec.name for spec in parameter_specs(kind, task))
     return names
 
 
-# Ranges of the decision_period.* wrapper parameters (kac_controller/decision_period.py,
-# docs/tuning.md); their defaults and descriptions come from decision_period.WRAPPER_PARAMS.
-_WRAPPER_RANGES = {"period": (1, 1000), "reward_gamma": (0.0, 1.0), "sigma_start": (0.0, 1000.0),
-                   "sigma_end": (0.0, 1000.0), "sigma_steps": (1, 10**9), "alpha_power": (0.0, 10.0),
-                   "explore_off_after": (-1, 10**12), "hysteresis": (-1.0, 1000.0)}
+@dataclass(frozen=True)
+class RunConfig:
+    """One frozen, validated configuration of a controller on a task: the kind, the task, the
+    seed and one frozen config per parameter group (``cfg["critic"]`` is a CriticConfig)."""
+    kind: str
+    task: str
+    seed: Optional[int]
+    parts: tuple[tuple[str, Any], ...]
+
+    def __getitem__(self, prefix: str):
+        for name, part in self.parts:
+            if name == prefix:
+                return part
+        raise KeyError(f"{self.kind} has no parameter group '{prefix}'")
+
+    def get(self, prefix: str, default=None):
+        try:
+            return self[prefix]
+        except KeyError:
+            return default
+
+    def values(self) -> dict[str, Any]:
+        """The flat parameter values (what a bag's provenance records)."""
+        out: dict[str, Any] = {}
+        for prefix, part in self.parts:
+            out.update({s.name: s.default for s in schema.specs_of(part, prefix)})
+        return out
 
 
-def wrapper_specs() -> list[ParamSpec]:
-    """The decision-period / exploration-schedule / hysteresis parameters (beyond the paper;
-    kernel actor-critic only, all off by default)."""
-    from kac_controller.decision_period import AGGREGATES, WRAPPER_PARAMS
-    out = []
-    for name, (default, description) in WRAPPER_PARAMS.items():
-        key = name.split(".", 1)[1]
-        lo, hi = _WRAPPER_RANGES.get(key, (None, None))
-        out.append(ParamSpec(name, default, description, lo, hi,
-                             AGGREGATES if key == "aggregate" else None))
-    return out
-
-
-def _sub(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-    p = prefix + "."
-    return {k[len(p):]: v for k, v in values.items() if k.startswith(p)}
-
-
-def _coerce(config_cls, kwargs: dict[str, Any]) -> dict[str, Any]:
-    """ROS parameters arrive as float for integers given as 1.0 etc.; coerce by declared type."""
-    types = {f.name: f.type for f in dataclasses.fields(config_cls)}
-    out = {}
-    for k, v in kwargs.items():
-        if k not in types:
-            raise ValueError(f"unknown parameter '{k}' for {config_cls.__name__}")
-        if types[k] in ("int", int) and isinstance(v, float) and v.is_integer():
-            v = int(v)
-        if types[k] in ("float", float) and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        out[k] = v
-    return out
+def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
+               seed: Optional[int] = None) -> RunConfig:
+    """The frozen config of ``kind`` on ``task`` from flat parameter ``values`` (defaults for
+    the rest). A name that no controller declares is refused, with the nearest declared one;
+    names of other controllers are ignored (one parameter file serves every controller, as
+    the agent node does)."""
+    values = dict(values or {})
+    specs = parameter_specs(kind, task)
+    schema.refuse_unknown(values, all_parameter_names(), f"controller {kind!r} on {task!r}")
+    flat = {s.name: s.default for s in specs}
+    flat.update({s.name: s.coerce(values[s.name]) for s in specs if s.name in values})
+    profile = schema.build(PROFILES[task][1], flat, "profile")
+    state_dim = PROFILES[task][0](profile).state_dim
+    parts: list[tuple[str, Any]] = [("profile", profile)]
+    fixed: dict[str, dict[str, Any]] = {
+        "features": {"state_dim": state_dim}, "critic_features": {"state_dim": state_dim},
+        "critic": {"method": KERNEL_KINDS.get(kind, "main")}}
+    for prefix in DEEP_PREFIXES:
+        fixed[prefix] = {"seed": int(seed or 0)}
+    if task == "tunnel":
+        fans = profile.jet_fans_installed
+        fixed["base"] = {"n_max": int(fans)}
+        if "actor.high" not in values:       # the actor's upper bound: the fans installed
+            fixed["actor"] = {"high": float(fans)}
+    for prefix, cls, _ in groups(kind, task)[1:]:
+        if prefix == "nac":
+            continue   # built below, around its nested actor and feature configs
+        own = {k: v for k, v in flat.items()
+               if k.split(".", 1)[0] == prefix and k != f"{prefix}.action_step"}
+        parts.append((prefix, schema.build(cls, own, prefix, **fixed.get(prefix, {}))))
+    if kind == "nac_rls":
+        by = dict(parts)
+        own = {k: v for k, v in flat.items() if k.startswith("nac.")}
+        parts.append(("nac", schema.build(cfg.NACConfig, own, "nac", actor=by["actor"],
+                                          features=by["features"],
+                                          critic_features=by["critic_features"], seed=seed)))
+    if kind in DEEP_KINDS:
+        prefix = DEEP_KINDS[kind][0]
+        parts.append(("action_step", int(flat[f"{prefix}.action_step"])))
+    return RunConfig(kind, task, seed, tuple(parts))
 
 
 def make_profile(task: str, values: Mapping[str, Any] | None = None):
+    """The task profile from flat ``profile.*`` values (other names ignored)."""
     profile_cls, config_cls = PROFILES[task]
-    return profile_cls(config_cls(**_coerce(config_cls, _sub(values or {}, "profile"))))
+    specs = {s.name: s for s in schema.specs_of(config_cls, "profile")}
+    own = {k: specs[k].coerce(v) for k, v in (values or {}).items() if k in specs}
+    schema.refuse_unknown([k for k in (values or {}) if k.startswith("profile.")], specs,
+                          f"task {task!r}")
+    return profile_cls(schema.build(config_cls, own, "profile"))
+
+
+def build_profile(run: RunConfig):
+    """The task profile a :class:`RunConfig` describes."""
+    return PROFILES[run.task][0](run["profile"])
+
+
+def build_controller(run: RunConfig):
+    """The controller a :class:`RunConfig` describes."""
+    kind, task, seed = run.kind, run.task, run.seed
+    profile = build_profile(run)
+    if kind in BASELINES:
+        return BASELINES[kind][0](run["baseline"])
+    if kind in DEEP_KINDS:
+        deep_rl = _deep_rl()
+        prefix, _, agent_name = DEEP_KINDS[kind]
+        if task == "crawler":
+            actions = cfg.CRAWLER_ACTIONS
+        else:
+            actions = deep_rl.tunnel_actions(profile.config.jet_fans_installed,
+                                             run["action_step"])
+        return getattr(deep_rl, agent_name)(profile.state_dim, actions, run[prefix])
+    actor = run["actor"]
+    if kind in RESIDUAL_KINDS:
+        from kac_controller.residual import ResidualKernelAC
+        return ResidualKernelAC(profile.state_dim, critic=run["critic"], actor=actor,
+                                features=run["features"], residual=run["residual"],
+                                base=dataclasses.asdict(run["base"]), seed=seed,
+                                n_max=int(profile.config.jet_fans_installed))
+    if kind in KERNEL_KINDS:
+        from kac_controller.kernel_ac import KernelActorCritic
+        inner = KernelActorCritic(cfg.KernelACConfig(critic=run["critic"], actor=actor,
+                                                     features=run["features"], seed=seed))
+        return wrap_from_config(inner, run["decision_period"])
+    from kac_controller.nac import RLSNaturalActorCritic
+    return RLSNaturalActorCritic(run["nac"])
 
 
 def make_controller(kind: str, task: str, values: Mapping[str, Any] | None = None,
                     seed: int | None = None, profile=None):
-    """The controller ``kind`` for ``task`` from flat parameter ``values`` (defaults elsewhere)."""
-    values = dict(values or {})
-    parameter_specs(kind, task)  # validates kind and task
-    profile = profile or make_profile(task, values)
-    if kind in BASELINES:
-        return BASELINES[kind](**_sub(values, "baseline"))
-    if kind in DEEP_KINDS:
-        from kac_controller import deep_rl
-        prefix, config_name, agent_name = DEEP_KINDS[kind]
-        config_cls = getattr(deep_rl, config_name)
-        d = _sub(values, prefix)
-        step = int(d.pop("action_step", 1))
-        hidden = tuple(int(h) for h in d.pop("hidden", (64, 64)))
-        conf = config_cls(hidden=hidden, seed=int(seed or 0), **_coerce(config_cls, d))
-        if task == "crawler":
-            actions = cfg.CRAWLER_ACTIONS
-        else:
-            actions = deep_rl.tunnel_actions(profile.config.jet_fans_installed, step)
-        return getattr(deep_rl, agent_name)(profile.state_dim, actions, conf)
-    features = cfg.RBFConfig(state_dim=profile.state_dim,
-                             **_coerce(cfg.RBFConfig, _sub(values, "features")))
-    actor_cls = actor_config_cls(kind, task)
-    actor_kwargs = _coerce(actor_cls, _sub(values, "actor"))
-    if actor_cls is cfg.GaussianActorConfig and task == "tunnel":
-        actor_kwargs.setdefault("high", float(profile.config.jet_fans_installed))
-    actor = actor_cls(**actor_kwargs)
-    if kind in RESIDUAL_KINDS:
-        from kac_controller.residual import ResidualConfig, ResidualKernelAC
-        critic = cfg.CriticConfig(method="main",
-                                  **_coerce(cfg.CriticConfig, _sub(values, "critic")))
-        residual = ResidualConfig(**_coerce(ResidualConfig, _sub(values, "residual")))
-        return ResidualKernelAC(profile.state_dim, critic=critic, actor=actor, features=features,
-                                residual=residual, base=_sub(values, "base"), seed=seed,
-                                n_max=int(profile.config.jet_fans_installed))
-    if kind in KERNEL_KINDS:
-        from kac_controller.kernel_ac import KernelActorCritic
-        critic = cfg.CriticConfig(method=KERNEL_KINDS[kind],
-                                  **_coerce(cfg.CriticConfig, _sub(values, "critic")))
-        from kac_controller.decision_period import wrap_from_values
-        inner = KernelActorCritic(cfg.KernelACConfig(critic=critic, actor=actor, features=features,
-                                                     seed=seed))
-        return wrap_from_values(inner, values, kind)
-    from kac_controller.nac import RLSNaturalActorCritic
-    critic_features = cfg.RBFConfig(state_dim=profile.state_dim,
-                                    **_coerce(cfg.RBFConfig, _sub(values, "critic_features")))
-    nac = _coerce(cfg.NACConfig, _sub(values, "nac"))
-    return RLSNaturalActorCritic(cfg.NACConfig(actor=actor, features=features,
-                                               critic_features=critic_features, seed=seed, **nac))
-
-
-def _runtime_target(controller, name: str):
-    """(object holding a frozen ``config``, field) that the runtime parameter ``name`` changes."""
-    group, field_name = name.split(".", 1)
-    if group in ("actor",) and hasattr(controller, "actor"):
-        return controller.actor, field_name
-    if group == "nac" and hasattr(controller, "config"):
-        return controller, field_name
-    if group in ("dqn", "sac") and hasattr(controller, "config"):
-        return controller, field_name
-    raise ValueError(f"parameter '{name}' cannot change on a '{getattr(controller, 'name', '?')}' controller")
-
-
-def check_runtime_value(controller, name: str, value) -> None:
-    """Raise ValueError (naming the parameter and its range) if ``value`` is not allowed, or
-    naming the owner if a wrapper sets that value itself (it would overwrite the change)."""
-    owners = getattr(controller, "owned_parameters", None)
-    owner = owners().get(name) if owners is not None else None
-    if owner is not None:
-        raise ValueError(f"parameter '{name}' is owned by {owner}: a runtime change would be "
-                         "overwritten; change the owner's parameters instead")
-    holder, field_name = _runtime_target(controller, name)
-    try:
-        dataclasses.replace(holder.config, **{field_name: value})  # validates in __post_init__
-    except (ValueError, TypeError) as exc:
-        raise ValueError(f"parameter '{name}' = {value!r} refused: {exc}") from exc
-
-
-def apply_runtime_value(controller, name: str, value) -> None:
-    """Change a learning rate or an exploration setting of a running controller."""
-    holder, field_name = _runtime_target(controller, name)
-    new = dataclasses.replace(holder.config, **{field_name: value})
-    if hasattr(holder, "set_config"):
-        holder.set_config(new)  # refreshes what the holder caches from its config
-    else:
-        holder.config = new
+    """``build_controller(run_config(kind, task, values, seed))``. ``profile`` is accepted
+    for callers that already built one; the controller is built from ``values`` alone."""
+    return build_controller(run_config(kind, task, values, seed))

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kac_controller.config import _Validated, param
+from kac_ros_common.schema import Validated, setting
 from kac_controller.interface import Action, Observation
 
 
@@ -44,7 +44,7 @@ def _scale(x: float, lo: float, hi: float) -> float:
 # ------------------------------------------------------------------------------------ tunnel
 
 @dataclass(frozen=True)
-class TunnelProfileConfig(_Validated):
+class TunnelProfileConfig(Validated):
     """How the tunnel's state becomes the learner's state and the reward of Eq. 47.
 
     State (in this order, each scaled piecewise-linearly to [0, 1] and clipped):
@@ -62,18 +62,20 @@ class TunnelProfileConfig(_Validated):
     cheaper than ventilating and the learner settles above it (docs/results.md shows both).
     """
 
-    co_ref: float = param(25.0, "allowable CO level CO_ref of Eq. 47 [ppm]", 0.0, 1000.0,
-                          min_exclusive=True)
-    k_weight: float = param(0.045, "energy weight K of Eq. 47 above CO_ref [-]", 0.0, 1000.0)
-    energy_unit_kwh: float = param(16.0, "energy unit of E_JF in Eq. 47: E_JF = energy / unit "
-                                   "[kWh]", 0.0, 1e6, min_exclusive=True)
-    co_low: float = param(15.0, "peak CO mapped to state 0 [ppm]", 0.0, 1000.0)
-    co_high: float = param(35.0, "peak CO mapped to state 1 [ppm]", 0.0, 1000.0)
-    use_source: bool = param(True, "put the total traffic CO source in the state")
-    source_high: float = param(5.0, "total CO source (sum over cells) mapped to state 1 [ppm/s]", 0.0, 1e6,
-                               min_exclusive=True)
-    use_fans: bool = param(False, "put the fans running in the state")
-    jet_fans_installed: int = param(32, "number of jet fans (action upper bound) [-]", 1, 255)
+    co_ref: float = setting(25.0, "allowable CO level CO_ref of Eq. 47", unit="ppm", min=0.0,
+                            max=1000.0, min_exclusive=True)
+    k_weight: float = setting(0.045, "energy weight K of Eq. 47 above CO_ref", min=0.0,
+                              max=1000.0)
+    energy_unit_kwh: float = setting(16.0, "energy unit of E_JF in Eq. 47: E_JF = energy / unit",
+                                     unit="kWh", min=0.0, max=1e6, min_exclusive=True)
+    co_low: float = setting(15.0, "peak CO mapped to state 0", unit="ppm", min=0.0, max=1000.0)
+    co_high: float = setting(35.0, "peak CO mapped to state 1", unit="ppm", min=0.0, max=1000.0)
+    use_source: bool = setting(True, "put the total traffic CO source in the state")
+    source_high: float = setting(5.0, "total CO source (sum over cells) mapped to state 1",
+                                 unit="ppm/s", min=0.0, max=1e6, min_exclusive=True)
+    use_fans: bool = setting(False, "put the fans running in the state")
+    jet_fans_installed: int = setting(32, "number of jet fans (action upper bound)",
+                                      unit="fans", min=1, max=255)
 
     def _extra_checks(self) -> None:
         if not self.co_high > self.co_low:
@@ -140,13 +142,13 @@ class TunnelProfile:
 # ------------------------------------------------------------------------------------ crawler
 
 @dataclass(frozen=True)
-class CrawlerProfileConfig(_Validated):
+class CrawlerProfileConfig(Validated):
     """The crawler: state = the two normalised joint angles the plant reports (its own
     piecewise-linear scaling to [0, 1]); reward = forward displacement of the body in the step
     times reward_per_m (the paper's reward is the distance moved; the gain only rescales it)."""
 
-    reward_per_m: float = param(100.0, "reward per metre of forward body motion [1/m]", 0.0,
-                                1e6, min_exclusive=True)
+    reward_per_m: float = setting(100.0, "reward per metre of forward body motion", unit="1/m",
+                                  min=0.0, max=1e6, min_exclusive=True)
 
 
 class CrawlerProfile:

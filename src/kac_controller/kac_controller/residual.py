@@ -33,8 +33,9 @@ from typing import Dict, Optional
 import numpy as np
 
 from .baselines import CO_KEY, SOURCE_KEY, PIController
-from .config import (CriticConfig, GaussianActorConfig, KernelACConfig, RBFConfig, _Validated,
-                     param)
+from kac_ros_common.schema import Validated, setting
+
+from .config import CriticConfig, GaussianActorConfig, KernelACConfig, RBFConfig
 from .controller_base import fast_action
 from .interface import Action, Observation, StepInfo
 from .kernel_ac import KernelActorCritic
@@ -42,30 +43,33 @@ from .safety import SafetyLayer
 
 
 @dataclass(frozen=True)
-class ResidualConfig(_Validated):
+class ResidualConfig(Validated):
     """The parts of the residual controller beyond the paper (module docstring)."""
 
-    residual_max_fans: float = param(4.0, "largest correction |a| the learner adds to the base "
-                                     "count [fans]", 0.0, 32.0)
-    safety: bool = param(True, "enable the safety layer")
-    co_hard_ppm: float = param(25.5, "safety layer: above this peak CO never fewer fans than "
-                               "the base controller (+ boost_fans) [ppm]", 0.0, 1000.0)
-    boost_fans: int = param(0, "safety layer: fans added to the base count above co_hard_ppm "
-                            "[fans]", 0, 32)
-    explore_co_max_ppm: float = param(25.0, "no exploration noise above this peak CO [ppm] "
-                                      "(1000 = explore everywhere)", 0.0, 1000.0)
-    lagrange_target: float = param(-1.0, "target share of minutes above co_limit_ppm for the "
-                                   "learned Lagrange multiplier (< 0: off, Eq. 47 as written)",
-                                   -1.0, 1.0)
-    lagrange_lr: float = param(0.01, "step of the Lagrange multiplier per minute [-]", 0.0, 100.0)
-    lagrange_init: float = param(0.0, "initial Lagrange multiplier [-]", 0.0, 1000.0)
-    co_limit_ppm: float = param(25.0, "the CO limit of the constraint [ppm]", 0.0, 1000.0)
-    use_trend: bool = param(False, "append the one-minute CO and source changes to the state")
-    co_trend_scale_ppm: float = param(1.0, "CO change mapped to the state's ends [ppm/min]",
-                                      0.0, 1000.0, min_exclusive=True)
-    source_trend_scale: float = param(0.5, "source change mapped to the state's ends "
-                                      "[ppm/s per min]", 0.0, 1000.0, min_exclusive=True)
-
+    residual_max_fans: float = setting(4.0, "largest correction |a| the learner adds to the "
+                                       "base count", unit="fans", min=0.0, max=32.0)
+    safety: bool = setting(True, "enable the safety layer")
+    co_hard_ppm: float = setting(25.5, "safety layer: above this peak CO never fewer fans than "
+                                 "the base controller (+ boost_fans)", unit="ppm", min=0.0,
+                                 max=1000.0)
+    boost_fans: int = setting(0, "safety layer: fans added to the base count above "
+                              "co_hard_ppm", unit="fans", min=0, max=32)
+    explore_co_max_ppm: float = setting(25.0, "no exploration noise above this peak CO (1000 = "
+                                        "explore everywhere)", unit="ppm", min=0.0, max=1000.0)
+    lagrange_target: float = setting(-1.0, "target share of minutes above co_limit_ppm for the "
+                                     "learned Lagrange multiplier (< 0: off, Eq. 47 as "
+                                     "written)", min=-1.0, max=1.0)
+    lagrange_lr: float = setting(0.01, "step of the Lagrange multiplier per minute", min=0.0,
+                                 max=100.0)
+    lagrange_init: float = setting(0.0, "initial Lagrange multiplier", min=0.0, max=1000.0)
+    co_limit_ppm: float = setting(25.0, "the CO limit of the constraint", unit="ppm", min=0.0,
+                                  max=1000.0)
+    use_trend: bool = setting(False, "append the one-minute CO and source changes to the state")
+    co_trend_scale_ppm: float = setting(1.0, "CO change mapped to the state's ends",
+                                        unit="ppm/min", min=0.0, max=1000.0, min_exclusive=True)
+    source_trend_scale: float = setting(0.5, "source change mapped to the state's ends",
+                                        unit="ppm/s per min", min=0.0, max=1000.0,
+                                        min_exclusive=True)
 
 class ResidualKernelAC:
     """k = base(s) + theta^T phi(s) with the paper's kernel actor-critic learning theta.

@@ -111,9 +111,10 @@ class Spec:
         self.check(value)
         return value
 
-    def check(self, value: Any) -> None:
-        """ValueError naming the parameter if ``value`` is outside the range or choices."""
-        where = f"parameter '{self.name}' = {value!r}"
+    def check(self, value: Any, where: str = "") -> None:
+        """ValueError naming the parameter (or ``where``) if ``value`` is outside the range or
+        choices."""
+        where = where or f"parameter '{self.name}' = {value!r}"
         if self.choices is not None:
             if value not in self.choices:
                 raise ValueError(f"{where} is invalid: must be {self.range_text()} "
@@ -176,7 +177,8 @@ def specs_of(cls_or_cfg: Any, prefix: str = "", skip: Iterable[str] = ()) -> lis
 
 
 def validate(cfg: Any) -> None:
-    """Check every declared field of a config dataclass (recursively): type, range, choices."""
+    """Check every declared field of a config dataclass (recursively): type (bool, int, str as
+    declared by the default; a float field takes an int), range, choices."""
     owner = type(cfg).__name__
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
@@ -185,16 +187,22 @@ def validate(cfg: Any) -> None:
             continue
         if "description" not in f.metadata or value is None:
             continue
+        where = f"{owner}.{f.name} = {value!r}"
         spec = Spec(f"{owner}.{f.name}", _default(f), f.metadata["description"],
                     min=f.metadata.get("min"), max=f.metadata.get("max"),
                     min_exclusive=f.metadata.get("min_exclusive", False),
                     max_exclusive=f.metadata.get("max_exclusive", False),
                     choices=f.metadata.get("choices"))
-        if isinstance(spec.default, int) and not isinstance(spec.default, bool) and (
+        d = spec.default
+        if isinstance(d, bool) and not isinstance(value, bool):
+            raise ValueError(f"{where} is not true or false ({spec.description})")
+        if isinstance(d, int) and not isinstance(d, bool) and (
                 isinstance(value, bool) or not isinstance(value, int)):
-            raise ValueError(f"{spec.name} = {value!r} is not an integer: valid range "
-                             f"{spec.range_text()} ({spec.description})")
-        spec.check(value)
+            raise ValueError(f"{where} is not an integer: valid range {spec.range_text()} "
+                             f"({spec.description})")
+        if isinstance(d, str) and not isinstance(value, str):
+            raise ValueError(f"{where} is not a string ({spec.description})")
+        spec.check(value, where)
 
 
 class Validated:
@@ -266,13 +274,13 @@ def build(cls, values: Mapping[str, Any], prefix: str = "", **fixed: Any):
     mine = {k[len(head):]: v for k, v in values.items() if k.startswith(head)}
     specs = {s.name: s for s in specs_of(cls)}
     nested = {f.name: f for f in dataclasses.fields(cls) if is_config(_default(f))}
-    refuse_unknown([k for k in mine if k.split(".", 1)[0] not in nested], specs,
-                   cls.__name__ + (f" (parameters '{prefix}.*')" if prefix else ""))
+    refuse_unknown([head + k for k in mine if k.split(".", 1)[0] not in nested],
+                   [head + k for k in specs], cls.__name__)
     kwargs: dict[str, Any] = dict(fixed)
     for name, f in nested.items():
         if name not in kwargs and any(k.startswith(name + ".") for k in mine):
-            kwargs[name] = build(type(_default(f)), mine, name)
+            kwargs[name] = build(type(_default(f)), values, head + name)
     for key, value in mine.items():
-        if key in specs and key not in kwargs:
-            kwargs[key] = specs[f"{key}"].coerce(value)
+        if "." not in key and key not in kwargs:
+            kwargs[key] = specs[key].coerce(value)
     return cls(**kwargs)
