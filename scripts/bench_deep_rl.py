@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark the numpy DQN (and discrete SAC) agents: wall time per online step (act + observe incl. updates).
 
-    /tmp/probe_venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64]
+    .venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64] [--agent dqn|sac|both]
 
 Prints us/step for the tunnel-sized (33 actions) and crawler-sized (4 actions) agents, split
 into act and observe, with learning on (after warm-up; one minibatch update per step), timed in
@@ -17,7 +17,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src" / "kac_controller"))
+for pkg in ("kac_controller", "kac_ros_common"):   # the pure packages, no ROS build needed
+    sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 

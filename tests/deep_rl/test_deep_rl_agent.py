@@ -3,13 +3,15 @@ determinism, save -> load -> continue."""
 import copy
 import dataclasses
 import pickle
+import re
 
 import numpy as np
 import pytest
 
-from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig, huber,
-                                    parameter_specs, tunnel_actions)
+from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig, SACDiscreteConfig,
+                                    huber, tunnel_actions)
 from kac_controller.interface import Action, Controller, Observation, StepInfo
+from kac_ros_common.schema import specs_of
 
 from deep_rl_helpers import explicit_q, random_run
 
@@ -197,49 +199,67 @@ def test_epsilon_schedule_and_eval_mode():
 
 # -- config --------------------------------------------------------------------------------
 @pytest.mark.parametrize("name,value,rng_text", [
-    ("gamma", 1.5, "[0.0, 0.9999]"),
-    ("gamma", -0.1, "[0.0, 0.9999]"),
-    ("lr", 0.0, "[1e-07, 1.0]"),
-    ("batch_size", 0, "[1, 4096]"),
-    ("batch_size", 32.5, "integer in [1, 4096]"),
-    ("replay_capacity", "big", "[1, 10000000]"),
-    ("eps_start", 2.0, "[0.0, 1.0]"),
-    ("target_tau", float("nan"), "[1e-06, 1.0]"),
-    ("target_period", 0, "[1, 1000000]"),
-    ("updates_per_step", True, "[0, 64]"),
-    ("hidden", (64, 0), "each in [1, 1024]"),
-    ("hidden", (), "1..8 integers"),
-    ("activation", "sigmoid", "one of ('relu', 'tanh')"),
-    ("double", "yes", "True or False"),
+    ("gamma", 1.5, "is out of range: valid range [0, 0.9999]"),
+    ("gamma", -0.1, "is out of range: valid range [0, 0.9999]"),
+    ("lr", 0.0, "is out of range: valid range [1e-07, 1]"),
+    ("lr", 2.0, "is out of range: valid range [1e-07, 1]"),
+    ("lr", float("inf"), "is out of range: valid range [1e-07, 1]"),
+    ("batch_size", 0, "is out of range: valid range [1, 4096]"),
+    ("batch_size", 32.5, "is not an integer: valid range [1, 4096]"),
+    ("replay_capacity", "big", "is not an integer: valid range [1, 1e+07]"),
+    ("eps_start", 2.0, "is out of range: valid range [0, 1]"),
+    ("target_tau", float("nan"), "is out of range: valid range [1e-06, 1]"),
+    ("target_period", 0, "is out of range: valid range [1, 1e+06]"),
+    ("updates_per_step", True, "is not an integer: valid range [0, 64]"),
+    ("seed", -1, "is out of range: valid range [0, "),
+    ("hidden", (64, 0), "is out of range: valid range [1, 1024]"),
+    ("hidden", (64, 2000), "is out of range: valid range [1, 1024]"),
+    ("hidden", (), "must be 1..8 integer widths, each in [1, 1024]"),
+    ("hidden", (8,) * 9, "must be 1..8 integer widths, each in [1, 1024]"),
+    ("hidden", (64.0, 64), "must be 1..8 integer widths, each in [1, 1024]"),
+    ("hidden", 64, "must be 1..8 integer widths, each in [1, 1024]"),
+    ("activation", "sigmoid", "is invalid: must be one of ('relu', 'tanh')"),
+    ("double", "yes", "is invalid: must be True or False"),
 ])
 def test_config_errors_name_field_value_and_range(name, value, rng_text):
     with pytest.raises(ValueError) as e:
         DQNConfig(**{name: value})
     msg = str(e.value)
-    assert msg.startswith(f"{name}={value!r}"), msg
+    assert re.search(rf"\bDQNConfig\.{name}'? = {re.escape(repr(value))} ", msg), msg
     assert rng_text in msg, msg
+    description = next(f.metadata["description"] for f in dataclasses.fields(DQNConfig)
+                       if f.name == name)
+    assert msg.endswith(f"({description})"), msg
 
 
 def test_config_cross_field_checks():
-    with pytest.raises(ValueError, match=r"eps_end=0.5 .*eps_start=0.2"):
+    with pytest.raises(ValueError, match=re.escape(
+            "DQNConfig.eps_end = 0.5 is out of range: valid range [0, eps_start = 0.2]")):
         DQNConfig(eps_start=0.2, eps_end=0.5)
-    with pytest.raises(ValueError, match=r"batch_size=64 .*replay_capacity=10"):
+    with pytest.raises(ValueError, match=re.escape(
+            "DQNConfig.batch_size = 64 is out of range: valid range [1, replay_capacity = 10]")):
         DQNConfig(batch_size=64, replay_capacity=10)
+    DQNConfig(eps_start=0.2, eps_end=0.2, batch_size=10, replay_capacity=10)   # bounds valid
 
 
-def test_every_numeric_field_has_metadata_and_defaults_validate():
-    specs = parameter_specs()
-    for f in dataclasses.fields(DQNConfig):
-        meta = f.metadata
-        assert meta.get("description"), f.name
-        if f.type in ("int", "float"):
-            assert "min" in meta and "max" in meta, f.name
-            assert meta["min"] <= f.default <= meta["max"], f.name
-        assert specs[f.name]["default"] == f.default
-    DQNConfig()                                           # defaults are valid
-    assert DQNConfig(hidden=[32, 32]).hidden == (32, 32)  # list accepted, stored as tuple
+@pytest.mark.parametrize("cls,runtime", [(DQNConfig, {"dqn.lr", "dqn.eps_end"}),
+                                         (SACDiscreteConfig, set())])
+def test_every_field_is_declared_with_range_and_defaults_validate(cls, runtime):
+    specs = specs_of(cls, "dqn")
+    assert [s.name for s in specs] == [f"dqn.{f.name}" for f in dataclasses.fields(cls)]
+    for spec, f in zip(specs, dataclasses.fields(cls)):
+        assert spec.description and spec.default == f.default, f.name
+        if f.type in ("int", "float", "tuple[int, ...]"):
+            assert spec.min is not None and spec.max is not None, f.name
+            for v in (f.default if isinstance(f.default, tuple) else (f.default,)):
+                assert spec.min <= v <= spec.max, f.name
+        if f.type == "int" or f.name == "hidden":
+            assert f.name == "seed" or spec.unit, f.name     # counts say what they count
+    assert {s.name for s in specs if s.runtime} == runtime
+    cls()                                                 # defaults are valid
+    assert cls(hidden=[32, 32]).hidden == (32, 32)        # list accepted, stored as tuple
     with pytest.raises(dataclasses.FrozenInstanceError):
-        DQNConfig().gamma = 0.5
+        cls().gamma = 0.5
 
 
 # -- determinism and persistence -----------------------------------------------------------

@@ -162,12 +162,18 @@ def test_fixed_alpha_when_not_autotuned():
 
 
 def test_config_errors_and_determinism():
-    with pytest.raises(ValueError, match=r"^target_entropy_ratio=1.5 .*\[0.0, 1.0\]"):
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.target_entropy_ratio' = 1.5 is "
+                                         r"out of range: valid range \[0, 1\]"):
         SACDiscreteConfig(target_entropy_ratio=1.5)
-    with pytest.raises(ValueError, match=r"^init_alpha=0.0 .*\[1e-06, 100.0\]"):
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.init_alpha' = 0.0 is out of "
+                                         r"range: valid range \[1e-06, 100\]"):
         SACDiscreteConfig(init_alpha=0.0)
-    with pytest.raises(ValueError, match="autotune_alpha"):
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.autotune_alpha = 1 is invalid: "
+                                         r"must be True or False"):
         SACDiscreteConfig(autotune_alpha=1)
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.batch_size = 64 is out of range: "
+                                         r"valid range \[1, replay_capacity = 10\]"):
+        SACDiscreteConfig(batch_size=64, replay_capacity=10)
     a1, i1 = random_run(SACDiscreteAgent(2, CRAWLER_ACTIONS, small_cfg(seed=3)), 150)
     a2, i2 = random_run(SACDiscreteAgent(2, CRAWLER_ACTIONS, small_cfg(seed=3)), 150)
     assert a1 == a2 and [i.value for i in i1] == [i.value for i in i2]

@@ -13,10 +13,10 @@ Modules (each piece usable and tested on its own):
 * ``optim``      :class:`Adam` (Kingma & Ba 2015) on a flat parameter vector; global-norm
                  gradient clipping; Polyak averaging of a target network.
 * ``replay``     :class:`ReplayBuffer` preallocated ring buffer of transitions, uniform sampling.
-* ``configs``    :class:`DQNConfig`, :class:`SACDiscreteConfig`: frozen, validated
-                 hyper-parameters; every numeric field carries
-                 ``metadata={"description", "min", "max"}`` (see :func:`parameter_specs`,
-                 :func:`validate_config`).
+* ``configs``    :class:`DQNConfig`, :class:`SACDiscreteConfig`: frozen hyper-parameters
+                 declared with :func:`kac_ros_common.schema.setting` (description, unit,
+                 range, runtime flag), validated on construction; ``specs_of(DQNConfig,
+                 "dqn")`` of :mod:`kac_ros_common.schema` lists them.
 * ``agent_base`` the agents' shared plumbing: action set, act/observe, n-step queue,
                  warm-up and update loop, train/eval mode, ``state_dict`` /
                  ``load_state_dict`` (a restarted agent continues bit-for-bit; plain arrays
@@ -36,7 +36,7 @@ Both agents are built as ``Agent(state_dim, actions, config)`` where ``actions[i
 No rclpy, no torch: numpy only.
 """
 from .actions import CRAWLER_ACTIONS, tunnel_actions
-from .configs import DQNConfig, SACDiscreteConfig, parameter_specs, validate_config
+from .configs import DQNConfig, SACDiscreteConfig
 from .dqn import DQNAgent
 from .networks import MLP, huber
 from .optim import Adam
@@ -52,8 +52,6 @@ __all__ = [
     "DQNAgent",
     "SACDiscreteConfig",
     "SACDiscreteAgent",
-    "validate_config",
-    "parameter_specs",
     "tunnel_actions",
     "CRAWLER_ACTIONS",
 ]
