@@ -11,7 +11,6 @@ def _assign(dst: np.ndarray, src, what: str) -> None:
     dst[...] = src
 
 
-
 def _plain(v):
     """0-d numpy values (e.g. from an .npz) -> Python scalars."""
     return v.item() if isinstance(v, np.ndarray) and v.ndim == 0 else \

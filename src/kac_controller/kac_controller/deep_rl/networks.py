@@ -130,7 +130,6 @@ class MLP:
         return self.grad
 
 
-
 def huber(x: np.ndarray, delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Elementwise Huber loss of residual ``x`` and its derivative d(loss)/dx.
 
@@ -141,7 +140,6 @@ def huber(x: np.ndarray, delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     quad = ax <= delta
     loss = np.where(quad, 0.5 * x * x, delta * (ax - 0.5 * delta))
     return loss, np.clip(x, -delta, delta)
-
 
 
 def _log_softmax(z: np.ndarray) -> np.ndarray:

@@ -56,7 +56,6 @@ class Adam:
         self.t = int(d["t"])
 
 
-
 def _polyak(target: MLP, online: MLP, tau: float) -> None:
     """``target <- (1 - tau) target + tau online`` (an exact copy for ``tau >= 1``)."""
     if tau >= 1.0:
