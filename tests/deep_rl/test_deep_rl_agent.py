@@ -219,7 +219,7 @@ def test_epsilon_schedule_and_eval_mode():
     ("hidden", (64.0, 64), "must be 1..8 integer widths, each in [1, 1024]"),
     ("hidden", 64, "must be 1..8 integer widths, each in [1, 1024]"),
     ("activation", "sigmoid", "is invalid: must be one of ('relu', 'tanh')"),
-    ("double", "yes", "is invalid: must be True or False"),
+    ("double", "yes", "is not true or false"),
 ])
 def test_config_errors_name_field_value_and_range(name, value, rng_text):
     with pytest.raises(ValueError) as e:

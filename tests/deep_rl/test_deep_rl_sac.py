@@ -162,14 +162,14 @@ def test_fixed_alpha_when_not_autotuned():
 
 
 def test_config_errors_and_determinism():
-    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.target_entropy_ratio' = 1.5 is "
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.target_entropy_ratio = 1.5 is "
                                          r"out of range: valid range \[0, 1\]"):
         SACDiscreteConfig(target_entropy_ratio=1.5)
-    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.init_alpha' = 0.0 is out of "
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.init_alpha = 0.0 is out of "
                                          r"range: valid range \[1e-06, 100\]"):
         SACDiscreteConfig(init_alpha=0.0)
-    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.autotune_alpha = 1 is invalid: "
-                                         r"must be True or False"):
+    with pytest.raises(ValueError, match=r"SACDiscreteConfig\.autotune_alpha = 1 is not true or "
+                                         r"false"):
         SACDiscreteConfig(autotune_alpha=1)
     with pytest.raises(ValueError, match=r"SACDiscreteConfig\.batch_size = 64 is out of range: "
                                          r"valid range \[1, replay_capacity = 10\]"):

@@ -2,8 +2,7 @@
 action index ``i``."""
 from __future__ import annotations
 
-#: The crawler's four motor-direction pairs (joint 1, joint 2).
-CRAWLER_ACTIONS: tuple[tuple[float, float], ...] = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+from kac_controller.config import CRAWLER_ACTIONS  # noqa: F401  (the crawler's, declared once)
 
 
 def tunnel_actions(n_max: int = 32, step: int = 1) -> tuple[tuple[float], ...]:

@@ -5,7 +5,7 @@ Every field is a :func:`~kac_ros_common.schema.setting` with its description, un
 choices, and ``runtime=True`` where a running agent may change it (``DQNConfig.lr`` and
 ``DQNConfig.eps_end``). :class:`~kac_ros_common.schema.Validated` checks types, ranges and
 choices on construction; each class's ``_extra_checks`` adds what the schema does not cover:
-``hidden`` has 1..8 integer widths, the flags are booleans, and the cross-field rules
+``hidden`` has 1..8 integer widths, and the cross-field rules
 (``batch_size <= replay_capacity``, ``eps_end <= eps_start``).
 ``kac_ros_common.schema.specs_of(DQNConfig, "dqn")`` lists the declared parameters.
 """
@@ -44,9 +44,6 @@ class _AgentConfig(Validated):
             width = self._meta("hidden")
             raise self._fail("hidden", f"is invalid: must be {lo}..{hi} integer widths, each "
                                        f"in [{width['min']}, {width['max']}]")
-        for f in dataclasses.fields(self):
-            if isinstance(f.default, bool) and not isinstance(getattr(self, f.name), bool):
-                raise self._fail(f.name, "is invalid: must be True or False")
         if self.batch_size > self.replay_capacity:
             raise self._fail("batch_size", "is out of range: valid range [1, replay_capacity = "
                                            f"{self.replay_capacity}]")
