@@ -4,7 +4,8 @@ import pytest
 
 from kac_controller.baselines import FixedFans, PIController, ThresholdController
 from kac_controller.interface import Action, Controller, Observation, StepInfo
-from tunnel_sim import TunnelConfig, TunnelPlant, run_episode
+from kac_tools.analysis import tunnel_metrics
+from kac_tools.inprocess import run_episode
 
 
 def obs(co, src=2.89, running=None):
@@ -101,10 +102,8 @@ def test_bad_args_refused():
 def test_tuned_baselines_beat_fixed_fans_on_the_plant():
     """Full episode, Table 1 window (Thursday daytime): PI and threshold reduce the CO spread
     and the peak of fixed fans (the tuned results are in docs/tunnel_plant.md)."""
-    fixed = run_episode(TunnelPlant(TunnelConfig(), 1), FixedFans(), steps=5000, seed=1)
-    pi = run_episode(TunnelPlant(TunnelConfig(), 1), PIController(), steps=5000, seed=1)
-    th = run_episode(TunnelPlant(TunnelConfig(), 1), ThresholdController(), steps=5000, seed=1)
-    f, p, t = fixed.summary(500), pi.summary(500), th.summary(500)
+    f, p, t = (tunnel_metrics(run_episode("tunnel", kind, 5000, seed=1), window=500)
+               for kind in ("fixed", "pi", "threshold"))
     assert p["co_std"] < 0.5 * f["co_std"] and p["co_max"] < f["co_max"] - 1.0
     assert t["co_std"] < f["co_std"] and t["co_max"] < f["co_max"]
     assert 24.0 < p["co_mean"] < 25.5

@@ -32,7 +32,6 @@ could not have prepared.
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -43,24 +42,8 @@ from .plant import TunnelPlant
 
 
 def clone_plant(p: TunnelPlant) -> TunnelPlant:
-    """A copy of the plant whose future equals the original's for the same commands.
-
-    About 10 times cheaper than copy.deepcopy: the read-only arrays (cell positions, traffic
-    chunk arrays, which the plant and traffic replace and never change in place) are shared;
-    the CO buffers, the allocator and both random generators are copied.
-    (tests/tunnel/test_tunnel_limit.py checks it against deepcopy over chunk boundaries.)
-    """
-    q = copy.copy(p)
-    q._g = p._g.copy()
-    q._c = q._g[1:p.n + 1]
-    q._d = p._d.copy()
-    q._src = p._src.copy()
-    q.allocator = copy.deepcopy(p.allocator)
-    q.rng_nat = copy.deepcopy(p.rng_nat)
-    t = copy.copy(p.traffic)
-    t.rng = copy.deepcopy(p.traffic.rng)
-    q.traffic = t
-    return q
+    """A copy of the plant whose future equals the original's (``TunnelPlant.clone``)."""
+    return p.clone()
 
 
 @dataclass

@@ -28,6 +28,7 @@ Physics per step
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -227,6 +228,25 @@ class TunnelPlant:
             air_velocity_mean_m_s=float(umean))
 
     # -------------------------------------------------------------------------------------
+    def clone(self) -> "TunnelPlant":
+        """A copy whose future equals this plant's for the same commands (the look-ahead of
+        tunnel_sim.limit).
+
+        About 10 times cheaper than copy.deepcopy: the read-only arrays (cell positions, traffic
+        chunk arrays, which the plant and traffic replace and never change in place) are
+        shared; the CO buffers, the allocator and both random generators are copied
+        (tests/tunnel/test_tunnel_limit_residual.py checks it against deepcopy over chunk
+        boundaries)."""
+        q = copy.copy(self)
+        q._g = self._g.copy()
+        q._c = q._g[1:self.n + 1]
+        q._d = self._d.copy()
+        q._src = self._src.copy()
+        q.allocator = copy.deepcopy(self.allocator)
+        q.rng_nat = copy.deepcopy(self.rng_nat)
+        q.traffic = self.traffic.clone()
+        return q
+
     def step(self, fan_count: int) -> TunnelStepResult:
         """Integrate one control step with ``fan_count`` fans commanded (clipped to range)."""
         cfg = self.cfg

@@ -30,6 +30,7 @@ reason.
 """
 from __future__ import annotations
 
+import copy
 import csv
 import math
 from dataclasses import dataclass
@@ -201,6 +202,13 @@ class TrafficSource:
         if cfg.traffic_mode == "csv" and table is None:
             self.table = load_counts_csv(cfg.traffic_csv)
         self.reset(seed)
+
+    def clone(self) -> "TrafficSource":
+        """A copy with its own random generator; the chunk arrays (replaced, never changed in
+        place) are shared."""
+        t = copy.copy(self)
+        t.rng = copy.deepcopy(self.rng)
+        return t
 
     def reset(self, seed: int) -> None:
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7AFF1C]))
