@@ -2,8 +2,8 @@
 # file serves every controller (the node declares only the parameters of the one it runs).
 # Chosen on tuning seeds 101-105 (5000 steps, last 500 scored), reported on seeds 1-10:
 # docs/tuning.md, scripts/tune_learners.py (stages sweep / final).
-# The decision_period.* wrappers apply to the kernel actor-critics only (factory.py), in ROS
-# runs and in scripts/tune_learners.py alike.
+# The decision_period.* wrappers belong to the kernel actor-critics (factory.build_controller
+# wraps them), in ROS runs, in-process and in scripts/tune_learners.py alike.
 kac_agent:
   ros__parameters:
     task: tunnel
@@ -17,7 +17,7 @@ kac_agent:
       co_low: 15.0             # kept: [20, 30] helped a little alone (-0.60 vs -0.72 reward)
       co_high: 35.0            # but was not better once the features were finer
       use_source: true         # kept: without the source std 1.37 vs 0.95 (feed-forward)
-      use_fans: false          # kept off (flip-flops, notes)
+      use_fans: false          # kept off (period-2 flip-flops of the fan count)
     critic:                    # unchanged: window 120, gamma 0.8/0.9, sigma 0.15 and the
       window: 60               # out-of-sample TD error ('pre_update') all changed the reward
       gamma: 0.5               # by < 0.06 on the tuning seeds (noise level)

@@ -155,7 +155,7 @@ class NACConfig(Validated):
     """Controller 1 of Table 1: RLS-based natural actor-critic (LSTD-Q(lambda), Peters &
     Schaal 2008, recursive form; see docs/learning_core.md)."""
 
-    alpha: float = setting(0.05, "actor step size on the natural gradient w", min=0.0,
+    alpha: float = setting(0.01, "actor step size on the natural gradient w", min=0.0,
                            runtime=True)
     gamma: float = setting(0.5, "discount rate gamma", min=0.0, max=1.0, max_exclusive=True)
     lam: float = setting(0.0, "eligibility-trace decay lambda", min=0.0, max=1.0)

@@ -53,9 +53,11 @@ DEEP_PREFIXES = tuple(prefix for prefix, _, _ in DEEP_KINDS.values())
 # The crawler's are the ones of docs/results_crawler.md (Fig. 1 sweeps the window N).
 TASK_DEFAULTS: dict[str, dict[str, Any]] = {
     # controller 3 starts from the nominal 15 of 32 fans (offset + theta_0^T phi = 15)
-    "tunnel": {"actor.offset": 15.0, "dqn.gamma": 0.9},
+    # controller 1 (the RLS natural actor-critic) takes natural-gradient steps of 0.05 on both
+    "tunnel": {"actor.offset": 15.0, "nac.alpha": 0.05, "dqn.gamma": 0.9},
     "crawler": {"critic.window": 25, "critic.gamma": 0.95, "actor.alpha": 0.005,
-                "features.per_dim": 7, "features.width": 0.1667, "nac.gamma": 0.95},
+                "features.per_dim": 7, "features.width": 0.1667, "nac.gamma": 0.95,
+                "nac.alpha": 0.05},
 }
 
 
