@@ -49,10 +49,11 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
                 on_step: Callable[[int], None] | None = None, episode: int = 1) -> dict:
     """One episode of ``steps`` control steps; returns the arrays of analysis.load_episode
     (plus ``controller``: the controller object, for inspection)."""
-    run = factory.run_config(kind, task, values, seed=seed)
-    profile = factory.build_profile(run)
     if controller is None:
-        controller = factory.build_controller(run)
+        run = factory.run_config(kind, task, values, seed=seed)
+        profile, controller = factory.build_profile(run), factory.build_controller(run)
+    else:   # a controller built elsewhere; ``kind`` only labels its statuses
+        profile = factory.make_profile(task, values)
     controller.reset(seed)
     plant, fill_state, frame = make_plant(task, seed, plant_config)
     result = plant.reset(seed)
