@@ -1,1 +1,3 @@
-"""ROS 2 runtime helpers shared by the kac nodes (tunnel_sim, crawler_sim, kac_controller)."""
+"""What the kac nodes (tunnel_sim, crawler_sim, kac_controller) share: the parameter schema
+(schema, parameters), the plants' topic table (topics), the lockstep plant node (lockstep,
+plant_state) and the runtime helpers (runtime)."""

@@ -1,11 +1,17 @@
-"""How the kac nodes spin and publish. Thin rclpy glue, shared so the three nodes behave alike.
+"""How the kac nodes start, spin and publish. Thin rclpy glue, shared so the three nodes behave
+alike.
 
+* ``run_node``: a node's ``main()``: start it, exit 1 with one line on a bad parameter, spin
+  until shutdown, exit 1 naming what killed it.
 * ``spin_until_shutdown``: the executor loop every node runs.
 * ``publish_waiting``: publishing to a reliable keep-all topic whose history is full.
 """
 from __future__ import annotations
 
+import os
+import sys
 import time
+from typing import Callable, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -14,6 +20,47 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 GIVE_UP_S = 120.0      # publish_waiting: longest wait for a reader before the node fails [s]
 WARN_EVERY_S = 5.0     # publish_waiting: seconds between two "still waiting" warnings [s]
 RETRY_PAUSE_S = 0.01   # publish_waiting: pause after an attempt that failed at once [s]
+
+
+def run_node(name: str, make_node: Callable[[], object], args=None, *,
+             finish: Optional[Callable[[object], int]] = None) -> int:
+    """A node's ``main()``: the exit code of running the node ``make_node()`` builds.
+
+    * DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+    * ``make_node`` raising ValueError (a bad parameter, an unknown name, an unreadable file:
+      the message names it): that message on stderr as ``NAME: message``, exit 1.
+    * Then :func:`spin_until_shutdown` with the node's ``executor_kind``. Ctrl-C and SIGTERM
+      are a normal stop (0). Any other exception while rclpy is still up is logged
+      (``NAME failed: Type: message``) and gives 1; one raised once shutdown has begun (Ctrl-C
+      while a callback was publishing) is a normal stop.
+    * ``finish(node)``, if given, runs before the node is destroyed, also after a failure
+      (the agent saves its learner there); a non-zero return is the exit code.
+    """
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=args)
+    try:
+        node = make_node()
+    except ValueError as exc:
+        text = str(exc)
+        print(text if text.startswith(f"{name}: ") else f"{name}: {text}", file=sys.stderr,
+              flush=True)
+        rclpy.try_shutdown()
+        return 1
+    code = 0
+    try:
+        spin_until_shutdown(node, node.executor_kind)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1
+        if rclpy.ok():
+            node.get_logger().error(f"{name} failed: {type(exc).__name__}: {exc}")
+            code = 1
+    finally:
+        if finish is not None:
+            code = finish(node) or code
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
 
 
 def spin_until_shutdown(node, executor_kind: str) -> None:

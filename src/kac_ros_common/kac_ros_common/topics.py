@@ -1,0 +1,58 @@
+"""The plants' ROS interfaces, written once (no rclpy): which node, which topics, which types.
+
+``PLANTS[task]`` is a :class:`PlantTopics` for ``task`` in ("tunnel", "crawler"): the package
+and executable that run the plant node, its node name, the state and command message types
+(``"kac_msgs/msg/TunnelState"``, as ROS names them) and their default topics, and the reset
+service. Every plant node publishes rosgraph_msgs/Clock on :data:`CLOCK_TOPIC`. The plant
+nodes take their default topics from here (``state_topic`` / ``command_topic`` parameters
+override them); the agent, the orchestrator and the Gymnasium ROS env can do the same.
+
+    >>> PLANTS["tunnel"].state_topic, PLANTS["tunnel"].command_type
+    ('/tunnel/state', 'kac_msgs/msg/JetFanCommand')
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import asdict, dataclass
+
+CLOCK_TOPIC = "/clock"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+
+
+@dataclass(frozen=True)
+class PlantTopics:
+    """One plant's node and interfaces."""
+    task: str            # "tunnel" | "crawler": the agent's ``task`` parameter
+    package: str         # ROS package of the node (``ros2 run PACKAGE EXECUTABLE``)
+    executable: str
+    node: str            # node name
+    state_type: str      # "kac_msgs/msg/TunnelState"
+    command_type: str    # "kac_msgs/msg/JetFanCommand"
+    state_topic: str     # default of the node's ``state_topic`` parameter
+    command_topic: str   # default of the node's ``command_topic`` parameter
+    frame_id: str        # default header.frame_id of the states
+
+    @property
+    def reset_service(self) -> str:
+        """The node's kac_msgs/srv/ResetEpisode service (``~/reset``)."""
+        return f"/{self.node}/reset"
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+PLANTS: dict[str, PlantTopics] = {
+    "tunnel": PlantTopics("tunnel", "tunnel_sim", "tunnel_sim", "tunnel_sim",
+                          "kac_msgs/msg/TunnelState", "kac_msgs/msg/JetFanCommand",
+                          "/tunnel/state", "/tunnel/jet_fan_command", "tunnel"),
+    "crawler": PlantTopics("crawler", "crawler_sim", "crawler_sim", "crawler_sim",
+                           "kac_msgs/msg/CrawlerState", "kac_msgs/msg/MotorCommand",
+                           "/crawler/state", "/crawler/motor_command", "world"),
+}
+
+
+def message_class(type_name: str):
+    """The Python class of a ROS message type: ``"kac_msgs/msg/TunnelState"`` ->
+    ``kac_msgs.msg.TunnelState`` (imports the interface package, so it needs ROS)."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
