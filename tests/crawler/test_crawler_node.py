@@ -124,10 +124,12 @@ def test_bad_parameter_exits_1_naming_it(param, expect):
 
 def test_config_yaml_is_accepted_and_matches_defaults():
     import yaml
-    from crawler_sim.params import all_param_specs
+    from crawler_sim.node import CrawlerAdapter
+    from kac_ros_common.lockstep import parameter_specs
     path = HERE.parents[1] / "src" / "crawler_sim" / "config" / "crawler_sim.yaml"
     values = yaml.safe_load(path.read_text())["crawler_sim"]["ros__parameters"]
-    specs = {s.name: s for s in all_param_specs()}
+    node_specs, plant_specs = parameter_specs(CrawlerAdapter)
+    specs = {s.name: s for s in node_specs + plant_specs}
     assert set(values) == set(specs)
     for k, v in values.items():
         assert v == specs[k].default, k
@@ -334,18 +336,6 @@ def test_parameter_descriptors_and_runtime_validation(sim_and_peer):
     s2 = [s for s in peer.states if s.step == 2][0]
     assert s2.commands_rejected == 2 and not s2.fail_safe
     assert math.isfinite(s2.joint_angle[0])
-
-
-@pytest.mark.parametrize("sim_and_peer", [["command_timeout:=0.5"]], indirect=True)
-def test_lockstep_present_but_silent_commander_triggers_fail_safe(sim_and_peer):
-    """A command publisher that never answers (e.g. its first command was lost): after
-    command_timeout the node holds the motors for a step instead of deadlocking."""
-    sim, peer = sim_and_peer
-    peer.pub = peer.node.create_publisher(MotorCommand, "/crawler/motor_command", QOS)
-    peer.wait(lambda: any(s.step == 1 for s in peer.states), 60, "fail-safe step 1")
-    s1 = [s for s in peer.states if s.step == 1][0]
-    assert s1.fail_safe and s1.displacement == 0.0 and list(s1.joint_angle) == [0.0, 0.0]
-    assert "fail-safe" in stop(sim)
 
 
 @pytest.mark.parametrize("sim_and_peer", [["autostart:=false", "command_timeout:=1.0"]],

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from crawler_sim import (ACTIONS, CrawlerConfig, CrawlerPlant, action_index, config_field_specs,
-                         normalize_angles)
+from crawler_sim import ACTIONS, CrawlerConfig, CrawlerPlant, action_index, normalize_angles
+from kac_ros_common.schema import specs_of
 
 CFG = CrawlerConfig()
 
@@ -28,13 +28,12 @@ def test_invalid_directions_rejected(bad):
 
 
 def test_every_field_has_metadata_and_default_in_range():
-    specs = config_field_specs()
-    assert set(specs) == {f.name for f in dataclasses.fields(CrawlerConfig)}
+    specs = {s.name: s for s in specs_of(CrawlerConfig)}
+    assert list(specs) == [f.name for f in dataclasses.fields(CrawlerConfig)]
     for name, spec in specs.items():
-        assert spec["description"] and "[" in spec["description"], name
-        assert spec["min"] <= spec["default"] <= spec["max"], name
-        assert isinstance(spec["read_only"], bool)
-        assert spec["type"] in (int, float)
+        assert spec.description and spec.min <= spec.default <= spec.max, name
+        assert isinstance(spec.default, (int, float)) and not isinstance(spec.default, bool)
+    assert {n for n, s in specs.items() if s.runtime} == {"angle_noise_std", "step_duration"}
 
 
 @pytest.mark.parametrize("name,value", [("body_length", -1.0), ("arm_levels", 1),
@@ -45,8 +44,8 @@ def test_out_of_range_field_names_field_value_and_range(name, value):
         CrawlerConfig(**{name: value})
     msg = str(exc.value)
     assert name in msg and repr(value) in msg
-    spec = config_field_specs()[name]
-    assert str(spec["min"]) in msg and str(spec["max"]) in msg
+    spec = {s.name: s for s in specs_of(CrawlerConfig)}[name]
+    assert spec.range_text() in msg
 
 
 def test_cross_field_validation():

@@ -107,10 +107,14 @@ def test_fail_safe_on_silent_commander(tmp_path):
 
     command_timeout is 1 s so that a commander slowed by a loaded machine still answers in time
     (a late answer would rightly give a fail-safe step); the commander waits for the fail-safe
-    states themselves (4 of them), not for a fixed time."""
+    states themselves (4 of them), not for a fixed time. The node is armed once the commander
+    is there, and its wait starts with the first state published after it appeared: the
+    republish period of 0.2 s gives the commander five copies of that state within the
+    timeout, so one published before its subscription matched cannot fail it."""
     timeout = 1.0
     domain = new_domain_id()
-    sim = spawn(sim_cmd("seed:=2", f"command_timeout:={timeout}"), domain)
+    sim = spawn(sim_cmd("seed:=2", f"command_timeout:={timeout}", "republish_period:=0.2"),
+                domain)
     try:
         data = run_commander(domain, tmp_path / "f.json", "--fans", "25", "--steps", "100",
                              "--silent-after", "2", "--safe-steps", "4")
@@ -165,10 +169,12 @@ def test_bad_params_file_and_bad_csv_exit_1(tmp_path):
 
 def test_config_yaml_is_accepted_and_matches_defaults():
     import yaml
-    from tunnel_sim.params import all_param_specs
+    from kac_ros_common.lockstep import parameter_specs
+    from tunnel_sim.node import TunnelAdapter
     path = HERE.parents[1] / "src" / "tunnel_sim" / "config" / "tunnel_sim.yaml"
     values = yaml.safe_load(path.read_text())["tunnel_sim"]["ros__parameters"]
-    specs = {s.name: s for s in all_param_specs()}
+    node_specs, plant_specs = parameter_specs(TunnelAdapter)
+    specs = {s.name: s for s in node_specs + plant_specs}
     assert set(values) == set(specs)
     for k, v in values.items():
         assert v == specs[k].default and type(v) is type(specs[k].default), k

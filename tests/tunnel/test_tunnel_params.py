@@ -1,23 +1,22 @@
-"""The node's parameter table and command validation (pure, no ROS needed)."""
+"""The tunnel plant's parameters (schema settings of TunnelConfig) and command validation
+(pure, no ROS needed)."""
 import math
+from dataclasses import fields
 
 import pytest
 
-from dataclasses import fields
-
+from kac_ros_common.schema import build, specs_of
 from tunnel_sim.config import TunnelConfig
-from tunnel_sim.params import (NODE_PARAMS, PLANT_PARAMS, InvalidCommand, check_value,
-                               parse_fan_count, plant_config_from_values)
+from tunnel_sim.ros_conversions import InvalidCommand, parse_fan_count
 
 
-def test_every_config_field_is_a_parameter_with_range():
-    names = {p.name for p in PLANT_PARAMS}
-    assert names == {f.name for f in fields(TunnelConfig)}
-    for p in PLANT_PARAMS:
-        assert p.read_only and p.description
-        if isinstance(p.default, (int, float)) and not isinstance(p.default, bool):
-            assert p.min <= p.default <= p.max
-    assert not names & {p.name for p in NODE_PARAMS}
+def test_every_config_field_is_a_read_only_setting_with_range():
+    specs = specs_of(TunnelConfig)
+    assert [s.name for s in specs] == [f.name for f in fields(TunnelConfig)]
+    for s in specs:
+        assert s.read_only and s.description and s.source, s.name
+        if isinstance(s.default, (int, float)) and not isinstance(s.default, bool):
+            assert s.min <= s.default <= s.max, s.name
 
 
 @pytest.mark.parametrize("v,ok", [(0, True), (15.0, True), (32, True), (math.nan, False),
@@ -30,13 +29,14 @@ def test_parse_fan_count(v, ok):
             parse_fan_count(v, 32)
 
 
-def test_check_value_names_parameter():
-    spec = next(p for p in PLANT_PARAMS if p.name == "cfl")
+def test_building_the_config_from_values_names_the_parameter():
     with pytest.raises(ValueError, match="'cfl'.*range"):
-        check_value(spec, 2.0)
-    spec = next(p for p in PLANT_PARAMS if p.name == "traffic_mode")
+        build(TunnelConfig, {"cfl": 2.0})
     with pytest.raises(ValueError, match="traffic_mode"):
-        check_value(spec, "fast")
+        build(TunnelConfig, {"traffic_mode": "fast"})
     with pytest.raises(ValueError, match="fans_nominal"):
-        plant_config_from_values({"fans_nominal": 40})
-    assert plant_config_from_values({}) == TunnelConfig()
+        build(TunnelConfig, {"fans_nominal": 40})
+    with pytest.raises(ValueError, match="did you mean 'traffic_mode'"):
+        build(TunnelConfig, {"traffic_mod": "smooth"})
+    assert build(TunnelConfig, {}) == TunnelConfig()
+    assert build(TunnelConfig, {"fans_installed": 30.0}).fans_installed == 30   # ROS's 30.0

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from tunnel_sim import TrafficCSVError, TunnelConfig, TunnelPlant, load_counts_csv
-from tunnel_sim.config import field_specs
+from kac_ros_common.schema import specs_of
 from tunnel_sim.traffic import HOURLY_SHAPE, TrafficSource, profile_factor
 
 
@@ -102,13 +102,13 @@ def test_config_validation_names_field_value_range(kw, name):
     with pytest.raises(ValueError) as e:
         TunnelConfig(**kw)
     msg = str(e.value)
-    assert msg.startswith(name) and "range" in msg or "one of" in msg
+    assert name in msg and ("range" in msg or "one of" in msg), msg
 
 
-def test_field_specs_have_metadata():
-    specs = field_specs()
+def test_every_field_is_declared_with_metadata():
+    specs = specs_of(TunnelConfig)
     assert len(specs) > 30
     for s in specs:
-        assert s["description"]
-        if s["type"] in (int, float):
-            assert "min" in s and "max" in s and s["min"] <= s["default"] <= s["max"]
+        assert s.description and s.source
+        if isinstance(s.default, (int, float)):
+            assert s.min is not None and s.max is not None and s.min <= s.default <= s.max

@@ -1,29 +1,29 @@
-# crawler_sim node parameters (defaults). Ranges and descriptions: crawler_sim/params.py and
-# crawler_sim/config.py (the plant's CrawlerConfig); docs/crawler.md explains the model.
-# Read-only (structural) unless marked [runtime].
+# crawler_sim node parameters (defaults). Declared by the lockstep plant node
+# (kac_ros_common/lockstep.py: the node's own) and crawler_sim/config.py (CrawlerConfig, the
+# plant; docs/crawler.md explains the model). Read-only unless marked [runtime].
 crawler_sim:
   ros__parameters:
     # seed of the first episode's random sources (the reset service reseeds later episodes)
     seed: 0
     # true: the next step only when the command answering the current step has arrived; false: free-running on a wall timer
     lockstep: true
-    # free-running: sim seconds per wall second [-] [runtime]
+    # free-running: sim seconds per wall second [runtime]
     real_time_factor: 1.0
-    # wall time without a valid command after which the motors are held still and states are flagged fail_safe; 0 = never [s] [runtime]
+    # wall time without a valid command after which the plant takes a fail-safe step with its safe command (the tunnel: fans_nominal; the crawler: motors held) and flags the state fail_safe; 0 = never [s] [runtime]
     command_timeout: 10.0
     # start the first episode at startup; false: publish nothing and wait for the reset service (an orchestrator's recorder is ready first)
     autostart: true
     # steps per episode after which the node stops stepping until a reset; 0 = unlimited [runtime]
     max_steps: 0
-    # lockstep: wall period at which the current state is published again while its command is awaited (late subscribers) [s]
+    # lockstep: wall period at which the current state is published again while its command is awaited (late subscribers, lost answers) [s] [runtime]
     republish_period: 1.0
-    # publish /clock (rosgraph_msgs/Clock), one step_duration per step
+    # publish /clock (rosgraph_msgs/Clock), one control step of sim time per step
     publish_clock: true
     # rclpy executor: events (EventsExecutor, faster) or single_threaded (SingleThreadedExecutor)
     executor: "events"
-    # kac_msgs/CrawlerState output topic
+    # output topic of the plant's state messages
     state_topic: "/crawler/state"
-    # kac_msgs/MotorCommand input topic
+    # input topic of the plant's commands
     command_topic: "/crawler/motor_command"
     # header.frame_id of the published states
     frame_id: "world"
@@ -43,15 +43,15 @@ crawler_sim:
     hand_angle_min: -2.6179938779914944
     # upper hand joint limit, relative to the arm [rad]
     hand_angle_max: 0.0
-    # arm joint lattice positions, limits included (increment = range/(levels-1)) [-]
+    # arm joint lattice positions, limits included (increment = range/(levels-1))
     arm_levels: 9
-    # hand joint lattice positions, limits included [-]
+    # hand joint lattice positions, limits included
     hand_levels: 13
     # arm angle after reset (a lattice point) [rad]
     initial_arm_angle: 0.0
     # hand angle after reset (a lattice point) [rad]
     initial_hand_angle: 0.0
-    # initial uniform sub-steps per step for contact-event search [-]
+    # initial uniform sub-steps per step for contact-event search
     substeps: 8
     # std of Gaussian noise on the reported joint angles [rad] [runtime]
     angle_noise_std: 0.0

@@ -1,13 +1,10 @@
 """Configuration of the two-link crawling robot plant (a frozen, validated dataclass).
 
-Every field carries ``dataclasses.field(metadata=...)`` with
-
-- ``description``: one line, unit in brackets,
-- ``min`` / ``max``: the closed range the value must lie in (validated here, and the range a
-  ROS node puts into its ParameterDescriptor),
-- ``unit``: SI unit or ``"-"``,
-- ``read_only``: True for structural fields (geometry, lattice) that a running node must not
-  change; False for fields that may change between steps (sensor noise, step duration).
+Every field is declared with ``kac_ros_common.schema.setting``: description, unit, the closed
+range it must lie in (validated here, and the range a ROS node puts into its
+ParameterDescriptor), and ``runtime=True`` for the fields that may change between steps
+(sensor noise, step duration); the structural ones (geometry, limits, lattice) are read-only
+in a running node.
 
 ``CrawlerConfig()`` is the default model documented in docs/crawler.md: the UC Berkeley CS188
 crawler's proportions (body 80 x 40, arm 60, hand 40 pixels) scaled to SI units at
@@ -17,27 +14,20 @@ angle measured *relative to the arm*, and the 9 x 13 joint lattice of CS188's di
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from typing import Any, Dict
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CrawlerConfig", "config_field_specs"]
+from kac_ros_common.schema import Validated, setting
+
+__all__ = ["CrawlerConfig"]
 
 # Relative tolerance for "this angle is a lattice point".
 _LATTICE_TOL = 1e-9
 
 
-def _f(default: Any, description: str, lo: float, hi: float, unit: str, read_only: bool = True):
-    return field(
-        default=default,
-        metadata={"description": description, "min": lo, "max": hi, "unit": unit,
-                  "read_only": read_only},
-    )
-
-
 @dataclass(frozen=True)
-class CrawlerConfig:
+class CrawlerConfig(Validated):
     """Geometry, joint limits, joint lattice, sensor noise and timing of the crawler.
 
     Frames (docs/crawler.md): body frame origin at the heel (rear-bottom corner of the body,
@@ -47,50 +37,38 @@ class CrawlerConfig:
     counter-clockwise seen with x to the right and z up (i.e. positive = tip up).
     """
 
-    body_length: float = _f(0.20, "body length, heel to front edge [m]", 0.01, 5.0, "m")
-    body_height: float = _f(0.10, "body height, underside to shoulder joint [m]", 0.005, 5.0, "m")
-    arm_length: float = _f(0.15, "arm link length, shoulder to elbow [m]", 0.005, 5.0, "m")
-    hand_length: float = _f(0.10, "hand link length, elbow to tip [m]", 0.005, 5.0, "m")
-    arm_angle_min: float = _f(-math.pi / 6, "lower arm joint limit, from the body x axis [rad]",
-                              -math.pi / 2, math.pi / 2, "rad")
-    arm_angle_max: float = _f(math.pi / 6, "upper arm joint limit, from the body x axis [rad]",
-                              -math.pi / 2, math.pi / 2, "rad")
-    hand_angle_min: float = _f(-5 * math.pi / 6, "lower hand joint limit, relative to the arm [rad]",
-                               -math.pi, math.pi, "rad")
-    hand_angle_max: float = _f(0.0, "upper hand joint limit, relative to the arm [rad]",
-                               -math.pi, math.pi, "rad")
-    arm_levels: int = _f(9, "arm joint lattice positions, limits included (increment = range/(levels-1)) [-]",
-                         2, 361, "-")
-    hand_levels: int = _f(13, "hand joint lattice positions, limits included [-]", 2, 361, "-")
-    initial_arm_angle: float = _f(0.0, "arm angle after reset (a lattice point) [rad]",
-                                  -math.pi / 2, math.pi / 2, "rad")
-    initial_hand_angle: float = _f(0.0, "hand angle after reset (a lattice point) [rad]",
-                                   -math.pi, math.pi, "rad")
-    substeps: int = _f(8, "initial uniform sub-steps per step for contact-event search [-]",
-                       1, 10000, "-")
-    angle_noise_std: float = _f(0.0, "std of Gaussian noise on the reported joint angles [rad]",
-                                0.0, 1.0, "rad", read_only=False)
-    step_duration: float = _f(1.0, "plant time of one control step [s]", 1e-3, 3600.0, "s",
-                              read_only=False)
+    body_length: float = setting(0.20, "body length, heel to front edge", unit="m", min=0.01,
+                                 max=5.0)
+    body_height: float = setting(0.10, "body height, underside to shoulder joint", unit="m",
+                                 min=0.005, max=5.0)
+    arm_length: float = setting(0.15, "arm link length, shoulder to elbow", unit="m", min=0.005,
+                                max=5.0)
+    hand_length: float = setting(0.10, "hand link length, elbow to tip", unit="m", min=0.005,
+                                 max=5.0)
+    arm_angle_min: float = setting(-math.pi / 6, "lower arm joint limit, from the body x axis",
+                                   unit="rad", min=-math.pi / 2, max=math.pi / 2)
+    arm_angle_max: float = setting(math.pi / 6, "upper arm joint limit, from the body x axis",
+                                   unit="rad", min=-math.pi / 2, max=math.pi / 2)
+    hand_angle_min: float = setting(-5 * math.pi / 6, "lower hand joint limit, relative to the "
+                                    "arm", unit="rad", min=-math.pi, max=math.pi)
+    hand_angle_max: float = setting(0.0, "upper hand joint limit, relative to the arm", unit="rad",
+                                    min=-math.pi, max=math.pi)
+    arm_levels: int = setting(9, "arm joint lattice positions, limits included (increment = "
+                              "range/(levels-1))", min=2, max=361)
+    hand_levels: int = setting(13, "hand joint lattice positions, limits included", min=2, max=361)
+    initial_arm_angle: float = setting(0.0, "arm angle after reset (a lattice point)", unit="rad",
+                                       min=-math.pi / 2, max=math.pi / 2)
+    initial_hand_angle: float = setting(0.0, "hand angle after reset (a lattice point)",
+                                        unit="rad", min=-math.pi, max=math.pi)
+    substeps: int = setting(8, "initial uniform sub-steps per step for contact-event search",
+                            min=1, max=10000)
+    angle_noise_std: float = setting(0.0, "std of Gaussian noise on the reported joint angles",
+                                     unit="rad", min=0.0, max=1.0, runtime=True)
+    step_duration: float = setting(1.0, "plant time of one control step", unit="s", min=1e-3,
+                                   max=3600.0, runtime=True)
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            lo, hi = f.metadata["min"], f.metadata["max"]
-            if f.type in ("int", int):
-                if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                    raise ValueError(f"CrawlerConfig.{f.name} = {value!r}: must be an integer "
-                                     f"in [{lo}, {hi}]")
-            else:
-                if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
-                                                                     np.floating)):
-                    raise ValueError(f"CrawlerConfig.{f.name} = {value!r}: must be a number "
-                                     f"in [{lo}, {hi}]")
-                if not math.isfinite(float(value)):
-                    raise ValueError(f"CrawlerConfig.{f.name} = {value!r}: must be finite, "
-                                     f"in [{lo}, {hi}]")
-            if not (lo <= value <= hi):
-                raise ValueError(f"CrawlerConfig.{f.name} = {value!r}: out of range [{lo}, {hi}]")
+    def _extra_checks(self) -> None:
+        """The cross-field rules (type and range are checked by ``schema.validate``)."""
         self._check_pair("arm_angle_min", "arm_angle_max")
         self._check_pair("hand_angle_min", "hand_angle_max")
         self._check_on_lattice("initial_arm_angle", self.arm_angle_min, self.arm_angle_max,
@@ -174,15 +152,3 @@ class CrawlerConfig:
         i = round((self.initial_arm_angle - self.arm_angle_min) / self.arm_increment)
         j = round((self.initial_hand_angle - self.hand_angle_min) / self.hand_increment)
         return int(i), int(j)
-
-
-def config_field_specs() -> Dict[str, Dict[str, Any]]:
-    """{name: {"default", "type", "description", "min", "max", "unit", "read_only"}} of every
-    CrawlerConfig field, in declaration order (what a ROS node turns into parameter
-    descriptors)."""
-    specs = {}
-    for f in fields(CrawlerConfig):
-        specs[f.name] = {"default": f.default,
-                         "type": int if f.type in ("int", int) else float,
-                         **dict(f.metadata)}
-    return specs

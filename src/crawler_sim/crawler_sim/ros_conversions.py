@@ -7,29 +7,19 @@ from __future__ import annotations
 
 from typing import Tuple
 
+from kac_ros_common.plant_state import InvalidCommand, fill_common, stamp_from_ns
+
 from .plant import CrawlerStepResult
 
 __all__ = ["InvalidCommand", "fill_state", "parse_command", "stamp_from_ns", "state_fields"]
 
 
-class InvalidCommand(ValueError):
-    """A MotorCommand the node rejects (wrong size, values other than +-1)."""
-
-
-def stamp_from_ns(stamp, ns: int):
-    """Set a builtin_interfaces/Time from integer nanoseconds."""
-    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
-    return stamp
-
-
 def fill_state(msg, result: CrawlerStepResult, *, episode: int, stamp_ns: int, frame_id: str,
-               fail_safe: bool, commands_rejected: int):
+               fail_safe: bool, commands_rejected: int, commands_ignored: int = 0):
     """Fill a kac_msgs/CrawlerState from a plant result plus the node's bookkeeping."""
-    stamp_from_ns(msg.header.stamp, stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.episode = int(episode)
-    msg.step = int(result.step)
-    msg.plant_time = float(result.plant_time)
+    fill_common(msg, step=result.step, plant_time=result.plant_time, episode=episode,
+                stamp_ns=stamp_ns, frame_id=frame_id, fail_safe=fail_safe,
+                commands_rejected=commands_rejected, commands_ignored=commands_ignored)
     msg.joint_angle = [float(v) for v in result.joint_angle]
     msg.joint_angle_normalized = [float(v) for v in result.joint_angle_normalized]
     msg.body_position = float(result.body_position)
@@ -37,8 +27,6 @@ def fill_state(msg, result: CrawlerStepResult, *, episode: int, stamp_ns: int, f
     msg.tip_x = float(result.tip_x)
     msg.tip_z = float(result.tip_z)
     msg.tip_contact = bool(result.tip_contact)
-    msg.fail_safe = bool(fail_safe)
-    msg.commands_rejected = int(min(commands_rejected, 2**32 - 1))
     return msg
 
 

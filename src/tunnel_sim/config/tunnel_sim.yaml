@@ -1,10 +1,11 @@
 # tunnel_sim node parameters (defaults). Every parameter is declared with a descriptor
-# (description, range, read_only) by tunnel_sim/node.py; plant parameters come from
+# (description, range, read_only) by the lockstep plant node: its own from
+# kac_ros_common/lockstep.py (sim_seconds_per_step from tunnel_sim/node.py), the plant's from
 # tunnel_sim.config.TunnelConfig (sources and calibration: docs/tunnel_plant.md).
 # Floats must be written as floats (60.0, not 60): ROS parameters are statically typed.
 tunnel_sim:
   ros__parameters:
-    # --- node
+    # --- node (real_time_factor, command_timeout, max_steps, republish_period: runtime too)
     seed: 0
     lockstep: true
     sim_seconds_per_step: 1.0

@@ -1,10 +1,10 @@
 """Road-tunnel ventilation plant (pure numpy core) and its ROS node (tunnel_sim.node)."""
 from .allocator import JetFanAllocator
-from .config import TunnelConfig, field_specs
+from .config import TunnelConfig
 from .episode import EpisodeLog, run_episode
 from .plant import TunnelPlant, TunnelStepResult, result_signals
 from .traffic import VEHICLE_CLASSES, TrafficCSVError, TrafficSource, load_counts_csv
 
-__all__ = ["JetFanAllocator", "TunnelConfig", "field_specs", "EpisodeLog", "run_episode",
+__all__ = ["JetFanAllocator", "TunnelConfig", "EpisodeLog", "run_episode",
            "TunnelPlant", "TunnelStepResult", "result_signals", "VEHICLE_CLASSES",
            "TrafficCSVError", "TrafficSource", "load_counts_csv"]

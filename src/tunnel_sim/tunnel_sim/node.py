@@ -2,382 +2,72 @@
 
     ros2 run tunnel_sim tunnel_sim --ros-args --params-file src/tunnel_sim/config/tunnel_sim.yaml
 
-A thin shell around ``tunnel_sim.plant.TunnelPlant`` (all physics lives there):
+The node is ``kac_ros_common.lockstep.LockstepPlantNode`` (lockstep and free-running stepping,
+the fail-safe watchdog, republishing, the reset service, /clock, parameters; its docstring
+says how each behaves) around ``tunnel_sim.plant.TunnelPlant``, where all physics lives. This
+module gives it the tunnel's part:
 
-- publishes kac_msgs/TunnelState on ``state_topic`` (default /tunnel/state) after every step and
-  after a reset (step 0), stamped with the simulator's time, and rosgraph_msgs/Clock on /clock.
-  The control loop runs at 1 Hz of sim time: /clock advances ``sim_seconds_per_step`` (1 s) per
-  control step while each step integrates ``plant_seconds_per_step`` (60 s) of tunnel physics;
-  the state carries both (header.stamp and plant_time). The clock never goes backwards (a reset
-  restarts the episode's step and plant_time, not the clock).
-- QoS of state, command and clock: RELIABLE, KEEP_LAST depth 10, volatile. States are
-  sensor-like, but lockstep must not lose the one state the commander is waiting for (a lost
-  state would stall the loop until the fail-safe); depth 10 absorbs bursts when the commander
-  is slow without letting stale states pile up.
-- subscribes to kac_msgs/JetFanCommand on ``command_topic`` (default /tunnel/jet_fan_command).
-- **lockstep** (default): step k+1 is computed only when the command answering step k (its
-  ``step`` field equal to k) has arrived; commands for other steps are stale and ignored. While
-  waiting, the current state is re-published every ``republish_period`` wall seconds so a
-  commander that joins late still gets it. Deterministic and as fast as the machine allows.
-- **free-running** (``lockstep: false``): a wall timer steps the plant every
-  sim_seconds_per_step / real_time_factor wall seconds with the last valid command held (the
-  nominal count until the first one).
-- **fail-safe**: without a valid command for ``command_timeout`` wall seconds the plant runs the
-  nominal fan count (``fans_nominal``, 15), states are flagged ``fail_safe`` and a warning is
-  logged (an info line when valid commands return). In lockstep the timeout counts from the
-  first publication of the awaited state, and only once a valid command has been received since
-  the node started (a simulator started before its agent waits at step 0 instead of running
-  off); each expiry is one nominal step, so the node keeps stepping at the timeout pace. In
-  free-running mode it counts from the last valid command (or the episode start). 0 disables it.
-- ``~/reset`` (kac_msgs/srv/ResetEpisode): refused while the command topic has more than one
-  publisher (naming them); else a new episode with the given seed (episode counter + 1);
-  the step-0 state is published at once.
-- ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset
-  (the last published state, ``step == max_steps``, is the final one; it is logged).
-- invalid commands (NaN/inf, fractional, negative, > fans installed) are rejected, counted
-  (state field ``commands_rejected``) and logged (throttled); valid commands for another step
-  than the awaited one (stale, future, or after ``max_steps``) are ignored and counted
-  (``commands_ignored``).
-
-Parameters: every one declared with a ParameterDescriptor (description, range, read_only) from
-``tunnel_sim.params`` (the plant's from TunnelConfig's field metadata, all read-only).
-``real_time_factor``, ``command_timeout``, ``max_steps`` and ``republish_period`` may change at
-runtime (validated). An invalid value at startup makes the node exit 1 with a message naming the
-parameter.
+- kac_msgs/TunnelState out (``ros_conversions.fill_state``) on /tunnel/state, and
+  kac_msgs/JetFanCommand in on /tunnel/jet_fan_command (``kac_ros_common.topics``); a
+  ``fan_count`` that is NaN/inf, fractional, negative or above ``fans_installed`` is rejected.
+- the fail-safe command: the nominal fan count ``fans_nominal`` (15).
+- time: the control loop runs at 1 Hz of sim time: /clock advances ``sim_seconds_per_step``
+  (1 s) per control step while each step integrates ``plant_seconds_per_step`` (60 s) of
+  tunnel physics; the state carries both (header.stamp and plant_time).
+- parameters: the lockstep node's, ``sim_seconds_per_step`` (read-only) and every
+  ``TunnelConfig`` field, all read-only (they fix the episode's physics).
 """
 from __future__ import annotations
 
-import os
 import sys
-from typing import Optional
+from dataclasses import dataclass
 
-import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock as ClockMsg
+from kac_ros_common.lockstep import LockstepSettings, PlantAdapter, plant_main
+from kac_ros_common.schema import setting
+from kac_ros_common.topics import PLANTS
 
-from kac_msgs.msg import JetFanCommand, TunnelState
-from kac_msgs.srv import ResetEpisode
-from kac_ros_common.parameters import refuse_undeclared
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
-
-from .params import (RUNTIME_PARAMS, InvalidCommand, ParamSpec, all_param_specs, check_value,
-                     parse_fan_count, plant_config_from_values)
-from .plant import TunnelPlant, TunnelStepResult
-from .ros_conversions import fill_state, stamp_from_ns
-
-_NS = 1_000_000_000
-_WATCHDOG_PERIOD = 0.02          # wall seconds between lockstep timeout / republish checks
+from .config import TunnelConfig
+from .plant import TunnelPlant
+from .ros_conversions import fill_state, parse_fan_count
 
 
-def _node_label(info) -> str:
-    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
-    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
-        return "a participant whose node name is not known yet"
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+@dataclass(frozen=True)
+class TunnelNodeSettings(LockstepSettings):
+    """The lockstep node's settings and the tunnel's sim-time step."""
+    sim_seconds_per_step: float = setting(1.0, "sim time (/clock) per control step; each step "
+                                          "integrates plant_seconds_per_step of tunnel "
+                                          "physics", unit="s", min=0.001, max=3600.0)
 
 
-class ConfigError(ValueError):
-    """A parameter value the node refuses; the message names the parameter."""
+class TunnelAdapter(PlantAdapter):
+    """The tunnel plant for the lockstep node: fan counts in, TunnelState out."""
+    topics = PLANTS["tunnel"]
+    config_class, core_class, settings_class = TunnelConfig, TunnelPlant, TunnelNodeSettings
+    fill_state = staticmethod(fill_state)
 
+    def parse_command(self, msg) -> int:
+        return parse_fan_count(msg.fan_count, self.config.fans_installed)
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """ParameterDescriptor with description, read_only and (numbers) the closed range."""
-    text = spec.description
-    if spec.choices:
-        text += f" (one of {', '.join(spec.choices)})"
-    d = ParameterDescriptor(description=text, read_only=spec.read_only)
-    if isinstance(spec.default, bool) or spec.min is None:
-        return d
-    if isinstance(spec.default, int):
-        d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
-    else:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min),
-                                                     to_value=float(spec.max), step=0.0)]
-    return d
+    def safe_step(self):
+        return self.core.step(self.config.fans_nominal)
 
+    def safe_action(self) -> str:
+        return f"running the nominal {self.config.fans_nominal} fans"
 
+    def sim_seconds_per_step(self, settings: TunnelNodeSettings) -> float:
+        return settings.sim_seconds_per_step
 
+    def describe(self) -> str:
+        c = self.config
+        return (f"tunnel plant ({c.n_cells} cells, {c.fans_installed} fans, {c.traffic_mode} "
+                f"traffic, {c.plant_seconds_per_step:g} s per step)")
 
-class TunnelSimNode(Node):
-    def __init__(self, **kwargs):
-        super().__init__("tunnel_sim", **kwargs)
-        self.specs = {s.name: s for s in all_param_specs()}
-        self.values = {name: self._declare(spec) for name, spec in self.specs.items()}
-        self._reset_seed = None     # the seed of the last reset (a repeated request is answered)
-        try:
-            refuse_undeclared(self, known=("use_sim_time",))
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-        try:
-            config = plant_config_from_values(self.values)
-        except ValueError as exc:
-            raise ConfigError(f"invalid plant parameters: {exc}") from exc
-        self.config = config
-        self.lockstep = bool(self.values["lockstep"])
-        self.frame_id = str(self.values["frame_id"])
-        self.executor_kind = str(self.values["executor"])
-        self.step_ns = int(round(float(self.values["sim_seconds_per_step"]) * _NS))
-        self.plant = TunnelPlant(config, seed=int(self.values["seed"]))   # may raise (CSV)
-        self.last_result = self.plant.reset(int(self.values["seed"]))
-
-        qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-        # Keep-all publisher history: a sample stays until every reliable reader (the recorder)
-        # has acknowledged it. With keep-last 1000, a recorder starved of CPU by two parallel
-        # runs lost about 200 samples of a topic in 1 of 60 episodes (NOTES.md).
-        pub_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-        self._state_msg, self._clock_msg = TunnelState(), ClockMsg()
-        self.state_pub = self.create_publisher(TunnelState, self.values["state_topic"], pub_qos)
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", pub_qos)
-                          if self.values["publish_clock"] else None)
-        self.create_subscription(JetFanCommand, self.values["command_topic"], self._on_command,
-                                 qos)
-        self.create_service(ResetEpisode, "~/reset", self._on_reset)
-
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.sim_ns = 0                       # simulator time, never reset
-        self.episode = 0
-        self.commands_rejected = 0
-        self.commands_ignored = 0           # valid, but not for the awaited step
-        self.armed = False                    # a valid command has been received (lockstep)
-        self.fail_safe = False
-        self.done = self._episode_over()      # max_steps reached in this episode
-        self.held: Optional[int] = None       # free-running: last valid command
-        self.last_command_ns: Optional[int] = None
-        self.episode_start_ns = self._now()
-        self.await_since_ns = self._now()
-        self.last_publish_ns = 0
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-
-        self.step_timer = None
-        if self.lockstep:
-            self.watchdog = self.create_timer(_WATCHDOG_PERIOD, self._on_watchdog,
-                                              clock=self.steady)
-        else:
-            self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
-                                                clock=self.steady)
-        self.started = bool(self.values["autostart"])   # false: idle until the first reset
-        if self.started:
-            self._publish(self.last_result)
-        else:
-            self.done = True
-        mode = "lockstep" if self.lockstep else f"free-running x{self.values['real_time_factor']}"
-        self.get_logger().info(
-            f"tunnel plant ({config.n_cells} cells, {config.fans_installed} fans, "
-            f"{config.traffic_mode} traffic, {config.plant_seconds_per_step:g} s per step), "
-            f"{mode}: {self.values['command_topic']} -> {self.values['state_topic']}"
-            f"{', /clock' if self.clock_pub else ''}")
-
-    # ------------------------------------------------------------------ parameters
-    def _declare(self, spec: ParamSpec):
-        try:
-            value = self.declare_parameter(spec.name, spec.default, descriptor(spec)).value
-        except ParameterException as exc:
-            raise ConfigError(f"parameter '{spec.name}': {exc}") from exc
-        if isinstance(spec.default, float) and isinstance(value, int) \
-                and not isinstance(value, bool):
-            value = float(value)
-        try:
-            check_value(spec, value)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from exc
-        return value
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        new = dict(self.values)
-        for p in params:
-            if p.name not in self.specs:
-                continue
-            if p.name not in RUNTIME_PARAMS:
-                return SetParametersResult(successful=False,
-                                           reason=f"parameter '{p.name}' is read-only")
-            value = p.value
-            if isinstance(self.specs[p.name].default, float) and isinstance(value, int):
-                value = float(value)
-            try:
-                check_value(self.specs[p.name], value)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            new[p.name] = value
-        changed = [k for k in new if new[k] != self.values[k]]
-        self.values = new
-        if self.step_timer is not None and "real_time_factor" in changed:
-            self.step_timer.cancel()
-            self.destroy_timer(self.step_timer)
-            self.step_timer = self.create_timer(self._free_period(), self._on_free_tick,
-                                                clock=self.steady)
-        if "max_steps" in changed:
-            was_done, self.done = self.done, self._episode_over() or not self.started
-            if was_done and not self.done:
-                self.await_since_ns = self._now()
-        for k in changed:
-            self.get_logger().info(f"{k} set to {new[k]}")
-        return SetParametersResult(successful=True)
-
-    def _free_period(self) -> float:
-        return float(self.values["sim_seconds_per_step"]) / float(self.values["real_time_factor"])
-
-    # ------------------------------------------------------------------ helpers
-    def _now(self) -> int:
-        return self.steady.now().nanoseconds
-
-    def _episode_over(self) -> bool:
-        m = int(self.values["max_steps"])
-        return m > 0 and self.plant.step_index >= m
-
-    def _publish(self, result: TunnelStepResult) -> None:
-        # one message object of each type, refilled (fill_state sets every field): publish()
-        # serializes at once, and building a fresh TunnelState costs more than filling it
-        msg = fill_state(self._state_msg, result, episode=self.episode, stamp_ns=self.sim_ns,
-                         frame_id=self.frame_id, fail_safe=self.fail_safe,
-                         commands_rejected=self.commands_rejected)
-        msg.commands_ignored = min(self.commands_ignored, 2**32 - 1)
-        # the state first: the agent acts on it at once, and the /clock message (same sim
-        # time) arrives while the agent computes instead of ahead of the state
-        publish_waiting(self.state_pub, msg, self.get_logger())
-        if self.clock_pub is not None:
-            stamp_from_ns(self._clock_msg.clock, self.sim_ns)
-            publish_waiting(self.clock_pub, self._clock_msg, self.get_logger())
-        self.last_publish_ns = self._now()
-
-    def _advance(self, fan_count: Optional[int], fail_safe: bool) -> None:
-        """One plant step (fan_count None: the nominal count, fail-safe), then publish."""
-        if fail_safe and not self.fail_safe:
-            self.get_logger().warning(
-                f"no valid command for {self.values['command_timeout']} s at step "
-                f"{self.plant.step_index}: running the nominal {self.config.fans_nominal} fans "
-                "(fail-safe)")
-        elif self.fail_safe and not fail_safe:
-            self.get_logger().info(f"valid commands again at step {self.plant.step_index}: "
-                                   "fail-safe cleared")
-        self.fail_safe = fail_safe
-        n = self.config.fans_nominal if fan_count is None else fan_count
-        self.last_result = self.plant.step(n)
-        self.sim_ns += self.step_ns
-        self._publish(self.last_result)
-        self.await_since_ns = self.last_publish_ns
-        if self._episode_over() and not self.done:
-            self.done = True
-            self.get_logger().info(f"episode {self.episode}: max_steps = "
-                                   f"{self.values['max_steps']} reached; stepping stopped "
-                                   "until a reset")
-
-    # ------------------------------------------------------------------ callbacks
-    def _on_command(self, msg: JetFanCommand) -> None:
-        try:
-            n = parse_fan_count(msg.fan_count, self.config.fans_installed)
-        except InvalidCommand as exc:
-            self.commands_rejected += 1
-            self.get_logger().warning(
-                f"rejected command for step {msg.step}: {exc} "
-                f"({self.commands_rejected} rejected so far)", throttle_duration_sec=5.0)
-            return
-        self.armed = True
-        if not self.lockstep:
-            self.held = n
-            self.last_command_ns = self._now()
-            return
-        if self.done or msg.step != self.plant.step_index:
-            self.commands_ignored += 1
-            self.get_logger().debug(f"ignored command for step {msg.step} "
-                                    f"(awaiting {self.plant.step_index})")
-            return
-        self._advance(n, fail_safe=False)
-
-    def _on_watchdog(self) -> None:
-        if self.done:
-            return
-        now = self._now()
-        timeout = float(self.values["command_timeout"])
-        if self.armed and timeout > 0.0 and now - self.await_since_ns > timeout * _NS:
-            self._advance(None, fail_safe=True)
-        elif now - self.last_publish_ns > float(self.values["republish_period"]) * _NS:
-            self._publish(self.last_result)
-
-    def _on_free_tick(self) -> None:
-        if self.done:
-            return
-        now = self._now()
-        timeout = float(self.values["command_timeout"])
-        since = self.last_command_ns if self.last_command_ns is not None \
-            else self.episode_start_ns
-        stale = timeout > 0.0 and now - since > timeout * _NS
-        self._advance(None if stale or self.held is None else self.held, fail_safe=stale)
-
-    def _foreign_commanders(self) -> str:
-        """Why a reset is refused ('' = it is not): more than one publisher on the command
-        topic (a foreign node, or a second run on the same ROS domain)."""
-        topic = self.values["command_topic"]
-        infos = self.get_publishers_info_by_topic(topic)
-        if len(infos) <= 1:
-            return ""
-        names = sorted(_node_label(i) for i in infos)
-        return (f"foreign publisher on {topic}: {len(infos)} publishers ({', '.join(names)}), "
-                "expected only the agent")
-
-    def _on_reset(self, request, response):
-        foreign = self._foreign_commanders()
-        if foreign:
-            response.success, response.episode, response.message = False, self.episode, foreign
-            self.get_logger().error(f"reset refused: {foreign}")
-            return response
-        seed = int(request.seed)
-        if self.started and seed == self._reset_seed and self.plant.step_index == 0:
-            # a caller that got no answer in time asks again (a request or reply can be lost
-            # right after discovery): the episode it asked for is waiting at step 0
-            response.success, response.episode = True, self.episode
-            response.message = f"episode {self.episode} already started with seed {seed}"
-            self.get_logger().info(response.message + " (repeated request)")
-            return response
-        self._reset_seed = seed
-        self.last_result = self.plant.reset(seed)
-        self.episode += 1
-        self.started = True
-        self.done = self._episode_over()
-        self.fail_safe = False
-        self.held = None
-        self.last_command_ns = None
-        self.episode_start_ns = self._now()
-        self._publish(self.last_result)
-        self.await_since_ns = self.last_publish_ns
-        response.success = True
-        response.episode = self.episode
-        response.message = (f"episode {self.episode} started with seed {seed} "
-                            f"(co_peak {self.last_result.co_peak_ppm:.2f} ppm)")
-        self.get_logger().info(response.message)
-        return response
+    def reset_note(self, result) -> str:
+        return f" (co_peak {result.co_peak_ppm:.2f} ppm)"
 
 
 def main(args=None) -> int:
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=args)
-    try:
-        node = TunnelSimNode()
-    except (ConfigError, ValueError) as exc:
-        print(f"tunnel_sim: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 1
-    code = 0
-    try:
-        spin_until_shutdown(node, node.executor_kind)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1
-        node.get_logger().error(f"tunnel_sim failed: {type(exc).__name__}: {exc}")
-        code = 1
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return plant_main(TunnelAdapter, args)
 
 
 if __name__ == "__main__":

@@ -1,15 +1,19 @@
-"""Plant results -> kac_msgs/TunnelState (the node's only conversion code).
+"""Plant results <-> kac_msgs messages: TunnelState out, JetFanCommand in (the node's only
+conversion code).
 
-No message import here: the functions fill message instances (or any object with the same
-attributes, as the in-process runner uses) they are given, so this imports without ROS.
+No message import here: the functions fill or read message instances (or any object with the
+same attributes, as the in-process runner uses) they are given, so this imports without ROS.
 """
 from __future__ import annotations
 
+import math
 from array import array
+
+from kac_ros_common.plant_state import InvalidCommand, fill_common, stamp_from_ns
 
 from .plant import TunnelStepResult
 
-_NS = 1_000_000_000
+__all__ = ["InvalidCommand", "fill_state", "parse_fan_count", "stamp_from_ns"]
 
 
 def _doubles(values) -> array:
@@ -17,19 +21,12 @@ def _doubles(values) -> array:
     return array("d", values.astype(float, copy=False).tobytes())
 
 
-def stamp_from_ns(stamp, ns: int) -> None:
-    stamp.sec = ns // _NS
-    stamp.nanosec = ns % _NS
-
-
-def fill_state(msg, r: TunnelStepResult, *, episode: int, stamp_ns: int,
-               frame_id: str, fail_safe: bool, commands_rejected: int):
+def fill_state(msg, r: TunnelStepResult, *, episode: int, stamp_ns: int, frame_id: str,
+               fail_safe: bool, commands_rejected: int, commands_ignored: int = 0):
     """Fill a kac_msgs/TunnelState (or any object with its attributes) from a plant result."""
-    stamp_from_ns(msg.header.stamp, stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.episode = int(episode)
-    msg.step = int(r.step)
-    msg.plant_time = float(r.plant_time_s)
+    fill_common(msg, step=r.step, plant_time=r.plant_time_s, episode=episode,
+                stamp_ns=stamp_ns, frame_id=frame_id, fail_safe=fail_safe,
+                commands_rejected=commands_rejected, commands_ignored=commands_ignored)
     msg.cell_position = _doubles(r.cell_position_m)
     msg.co = _doubles(r.co_ppm)
     msg.co_peak = float(r.co_peak_ppm)
@@ -44,6 +41,17 @@ def fill_state(msg, r: TunnelStepResult, *, episode: int, stamp_ns: int,
     msg.jet_fans_running = int(r.fans_running)
     msg.jet_fans_started = int(r.fans_started)
     msg.energy = float(r.energy_kwh)
-    msg.fail_safe = bool(fail_safe)
-    msg.commands_rejected = int(commands_rejected)
     return msg
+
+
+def parse_fan_count(value: float, fans_installed: int) -> int:
+    """The commanded count (JetFanCommand.fan_count) as an int; InvalidCommand if NaN/inf,
+    fractional or outside [0, fans_installed]."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise InvalidCommand(f"fan_count {v} is not finite")
+    if v != math.floor(v):
+        raise InvalidCommand(f"fan_count {v} is not a whole number")
+    if not (0 <= v <= fans_installed):
+        raise InvalidCommand(f"fan_count {v:g} outside [0, {fans_installed}]")
+    return int(v)
