@@ -7,11 +7,11 @@ from __future__ import annotations
 
 from typing import Tuple
 
-from kac_ros_common.plant_state import InvalidCommand, fill_common, stamp_from_ns
+from kac_ros_common.plant_state import InvalidCommand, fill_common
 
 from .plant import CrawlerStepResult
 
-__all__ = ["InvalidCommand", "fill_state", "parse_command", "stamp_from_ns", "state_fields"]
+__all__ = ["InvalidCommand", "fill_state", "parse_command", "state_fields"]
 
 
 def fill_state(msg, result: CrawlerStepResult, *, episode: int, stamp_ns: int, frame_id: str,

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 from array import array
 
-from kac_ros_common.plant_state import InvalidCommand, fill_common, stamp_from_ns
+from kac_ros_common.plant_state import InvalidCommand, fill_common
 
 from .plant import TunnelStepResult
 
-__all__ = ["InvalidCommand", "fill_state", "parse_fan_count", "stamp_from_ns"]
+__all__ = ["InvalidCommand", "fill_state", "parse_fan_count"]
 
 
 def _doubles(values) -> array:
