@@ -35,10 +35,10 @@ safe command); :class:`LockstepPlantNode` does the rest, the same for every plan
     appeared after it, the next publication (a republish). A late commander is never failed
     before it could have seen the state.
 
-  This is the safer of the two rules the plants had: arming only after a first valid command
-  leaves a plant whose commander is there but never gets a valid command through waiting for
-  ever without its safe command. In free-running mode the timeout counts from the last valid
-  command (or the episode start).
+  Arming only after a first valid command would be the weaker rule: a plant whose commander
+  is there but never gets a valid command through would wait for ever without its safe
+  command. In free-running mode the timeout counts from the last valid command (or the
+  episode start).
 - ``~/reset`` (kac_msgs/srv/ResetEpisode): refused while the command topic has more than one
   publisher (naming them); else a new episode with the given seed (episode counter + 1), its
   step-0 state published at once. A repeated request (same seed, the episode still at step 0:
