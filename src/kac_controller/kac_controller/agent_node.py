@@ -32,23 +32,19 @@ message naming the parameter.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
-from pathlib import Path
 
-import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from kac_msgs.msg import CrawlerState, JetFanCommand, LearnerStatus, MotorCommand, TunnelState
+from kac_msgs.msg import LearnerStatus
 from kac_msgs.srv import ResetEpisode, SaveState
 from kac_ros_common.parameters import declare_all, refuse_undeclared
-from kac_ros_common.runtime import publish_waiting, spin_until_shutdown
+from kac_ros_common.runtime import publish_waiting, run_node
+from kac_ros_common.topics import PLANTS, message_class
 
 from kac_controller import factory
 from kac_controller.interface import Action
@@ -58,7 +54,6 @@ from kac_controller.profiles import InvalidState
 from kac_controller.runtime_params import apply_runtime_value, check_runtime_value
 from kac_controller.status import fill_status
 
-TASK_MSGS = {"tunnel": (TunnelState, JetFanCommand), "crawler": (CrawlerState, MotorCommand)}
 _IMAX = 2**63 - 1
 
 
@@ -96,7 +91,8 @@ class AgentNode(Node):
         self.seed, self.state_file = own["seed"], own["state_file"]
         restore, self.save_on_shutdown = own["restore_state"], own["save_on_shutdown"]
         self.executor_kind, self.learning = own["executor"], own["learning"]
-        state_type, command_type = TASK_MSGS[self.task]
+        state_type = message_class(PLANTS[self.task].state_type)
+        command_type = message_class(PLANTS[self.task].command_type)
         state_topic, command_topic = own["state_topic"], own["command_topic"]
         status_topic = own["status_topic"]
         # the plant's declared geometry: a state with another cell count is refused before
@@ -276,34 +272,18 @@ class AgentNode(Node):
         publish_waiting(self.status_pub, status, self.get_logger())
 
 
-def main(args=None) -> int:
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(args=args)
+def _save_on_exit(node: "AgentNode") -> int:
+    """The learner saved as the node stops (also after a failure); 1 if that fails."""
     try:
-        node = AgentNode()
-    except (ConfigError, ValueError) as exc:
-        print(f"kac_agent: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
+        node.save_state()
+    except (OSError, ValueError, TypeError) as exc:
+        print(f"kac_agent: saving the learner state failed: {exc}", file=sys.stderr)
         return 1
-    code = 0
-    try:
-        spin_until_shutdown(node, node.executor_kind)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001 - log what killed the node, then save and exit 1
-        if rclpy.ok():
-            node.get_logger().error(f"agent failed: {type(exc).__name__}: {exc}")
-            code = 1
-        # else: Ctrl-C arrived while a callback was publishing; a normal shutdown
-    finally:
-        try:
-            node.save_state()
-        except (OSError, ValueError, TypeError) as exc:
-            print(f"kac_agent: saving the learner state failed: {exc}", file=sys.stderr)
-            code = 1
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return 0
+
+
+def main(args=None) -> int:
+    return run_node("kac_agent", AgentNode, args, finish=_save_on_exit)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from typing import Any, Mapping, Optional
 
 from kac_ros_common import schema
 from kac_ros_common.schema import Spec
+from kac_ros_common.topics import PLANTS
 
 from kac_controller import baselines, config as cfg
 from kac_controller.decision_period import DecisionPeriodConfig, wrap_from_config
@@ -65,14 +66,11 @@ TASK_DEFAULTS: dict[str, dict[str, Any]] = {
 SELECTORS = (Spec("controller", "kernel_ac_main", "controller to run", choices=CONTROLLERS,
                   owner="agent"),
              Spec("task", "tunnel", "task profile", choices=TASKS, owner="agent"))
-# The plant topics the agent talks to by default, per task (state, command).
-TASK_TOPICS = {"tunnel": ("/tunnel/state", "/tunnel/jet_fan_command"),
-               "crawler": ("/crawler/state", "/crawler/motor_command")}
 
 
 def node_specs(task: str) -> list[Spec]:
     """The agent node's own parameters on ``task`` (the controller's: :func:`parameter_specs`)."""
-    state_topic, command_topic = TASK_TOPICS[task]
+    state_topic, command_topic = PLANTS[task].state_topic, PLANTS[task].command_topic
     own = [
         Spec("seed", 0, "seed of the controller's random generator", min=0, max=2**63 - 1),
         Spec("state_topic", state_topic, "plant state topic"),

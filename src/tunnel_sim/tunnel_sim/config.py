@@ -27,7 +27,7 @@ class TunnelConfig(Validated):
                                      source="[src] Dunnae tunnel, 3.3 km per tube")
     cell_length_m: float = setting(50.0, "finite-volume cell length (the tube length is divided "
                                    "into round(L/dx) equal cells)", unit="m", min=5.0, max=500.0,
-                                   structural=True, source="[choice] notes: ~50 m cells")
+                                   structural=True, source="[choice] ~50 m cells")
     cross_section_m2: float = setting(70.0, "tube cross-section", unit="m2", min=20.0, max=200.0,
                                       source="[src] typical 2-lane tube")
     hydraulic_diameter_m: float = setting(8.5, "hydraulic diameter", unit="m", min=3.0, max=20.0,
@@ -60,9 +60,9 @@ class TunnelConfig(Validated):
     fan_startup_duration_s: float = setting(60.0, "duration of the start-up surcharge", unit="s",
                                             min=0.0, max=3600.0, source="[paper] first minute")
     fan_min_on_time_s: float = setting(300.0, "minimum time a started fan stays on", unit="s",
-                                       min=0.0, max=86400.0, source="[choice] notes: 5-10 min")
+                                       min=0.0, max=86400.0, source="[choice] typical 5-10 min")
     fan_min_off_time_s: float = setting(300.0, "minimum time a stopped fan stays off", unit="s",
-                                        min=0.0, max=86400.0, source="[choice] notes: 5-10 min")
+                                        min=0.0, max=86400.0, source="[choice] typical 5-10 min")
     fan_rotation_threshold_h: float = setting(4.0, "rotate one running fan for an idle one when "
                                               "their run-hours differ by more than this (0 "
                                               "disables rotation)", unit="h", min=0.0, max=1000.0,
@@ -73,7 +73,7 @@ class TunnelConfig(Validated):
                                             unit="s", min=1.0, max=3600.0,
                                             source="[paper] one minute")
     cfl: float = setting(0.9, "Courant number limit of the explicit upwind sub-steps", min=0.05,
-                         max=1.0, source="[choice] notes: dt <= 0.9 dx/|u|")
+                         max=1.0, source="[choice] CFL stability: dt <= 0.9 dx/|u|")
     max_substep_s: float = setting(10.0, "largest sub-step (bounds the velocity integration "
                                    "step)", unit="s", min=0.1, max=60.0,
                                    source="[choice] << air time constant ~35 s")
@@ -128,7 +128,7 @@ class TunnelConfig(Validated):
     traffic_mean_veh_h: float = setting(1000.0, "mean traffic over the week", unit="veh/h",
                                         min=0.0, max=10000.0, source="[choice] not public")
     traffic_noise_sigma: float = setting(0.1, "std of the slow log-normal traffic noise", min=0.0,
-                                         max=2.0, source="[choice] notes: ~0.1")
+                                         max=2.0, source="[choice] ~0.1")
     traffic_noise_tau_s: float = setting(1800.0, "correlation time of the traffic noise", unit="s",
                                          min=1.0, max=1e6, source="[choice]")
     start_weekday: int = setting(0, "weekday at plant time 0 (0 = Monday)", min=0, max=6,
@@ -143,9 +143,9 @@ class TunnelConfig(Validated):
     congestion_max_s: float = setting(1800.0, "longest congestion episode", unit="s", min=0.0,
                                       max=86400.0, source="[choice]")
     congestion_speed_min_kmh: float = setting(10.0, "slowest congestion speed", unit="km/h",
-                                              min=1.0, max=150.0, source="[src] notes: 10-30 km/h")
+                                              min=1.0, max=150.0, source="[choice] congested flow 10-30 km/h")
     congestion_speed_max_kmh: float = setting(30.0, "fastest congestion speed", unit="km/h",
-                                              min=1.0, max=150.0, source="[src] notes: 10-30 km/h")
+                                              min=1.0, max=150.0, source="[choice] congested flow 10-30 km/h")
     congestion_flow_factor: float = setting(0.8, "entering flow during congestion / normal flow",
                                             min=0.0, max=1.0, source="[choice]")
 
