@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "scripts"):
+for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
 from kac_tools import sweep  # noqa: E402

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "scripts"):
+for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "src/kac_tools"):
     if str(ROOT / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / sub))
 

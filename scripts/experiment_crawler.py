@@ -68,7 +68,7 @@ from pathlib import Path  # noqa: E402
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim"):  # fallback when not sourced
+for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim", "kac_tools"):  # fallback when not sourced
     sys.path.append(str(ROOT / "src" / _pkg))
 
 import numpy as np  # noqa: E402

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "scripts"):
+for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
 from kac_tools.sweep import seeds_arg  # noqa: E402

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
 from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
 

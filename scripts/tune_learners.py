@@ -37,7 +37,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT / "src" / "kac_controller", ROOT / "src" / "tunnel_sim", ROOT / "scripts"):
+for p in (ROOT / "src" / "kac_controller", ROOT / "src" / "tunnel_sim", ROOT / "src" / "kac_tools"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 

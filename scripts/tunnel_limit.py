@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/tunnel_sim", "src/kac_controller", "scripts"):
+for sub in ("src/tunnel_sim", "src/kac_controller", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
 from kac_tools.sweep import seeds_arg  # noqa: E402

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PURE = ("kac_controller", "tunnel_sim", "crawler_sim", "kac_ros_common")
-for path in [ROOT / "src" / pkg for pkg in PURE] + [ROOT / "scripts"]:
+PURE = ("kac_controller", "tunnel_sim", "crawler_sim", "kac_ros_common", "kac_tools")
+for path in [ROOT / "src" / pkg for pkg in PURE]:
     path = str(path)
     if path not in sys.path:
         sys.path.insert(0, path)

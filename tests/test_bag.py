@@ -2,17 +2,18 @@
 reader (mcap_ros2), metadata consistent, readable after the writer was killed, and recorded by
 the recorder process from real DDS traffic."""
 import math
+import os
 import queue
 import shutil
+import signal
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
 import yaml
 
-from ros_helpers import ROOT, new_domain_id, require_ros, ros_env, wait_for
+from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, wait_for
 
 require_ros()
 
@@ -115,10 +116,12 @@ class _Recorder:
     recorder fails the test instead of blocking it)."""
 
     def __init__(self, domain, *args):
+        # through `ros2 run`, as the orchestrator starts it; its own session, so a kill
+        # reaches the recorder behind the `ros2 run` process too
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "kac_tools.recorder", *args],
-            env=ros_env(domain, PYTHONPATH=f"{ROOT / 'scripts'}:" + ros_env(domain).get("PYTHONPATH", "")),
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            ros2_command() + ["run", "kac_tools", "recorder", *args], env=ros_env(domain),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
         self.lines: queue.Queue = queue.Queue()
         self.seen: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
@@ -181,7 +184,7 @@ class _Recorder:
                 self.proc.stdin.flush()
             self.proc.wait(30)
         except (subprocess.TimeoutExpired, BrokenPipeError, OSError):
-            self.proc.kill()
+            os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
             raise
 

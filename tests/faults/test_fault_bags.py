@@ -29,7 +29,7 @@ STEPS = 600
 
 
 def _env(domain):
-    return ros_env(domain, PYTHONPATH=os.pathsep.join([str(ROOT / "scripts"), os.environ.get("PYTHONPATH", "")]))
+    return ros_env(domain, PYTHONPATH=os.pathsep.join([str(ROOT / "src" / "kac_tools"), os.environ.get("PYTHONPATH", "")]))
 
 
 def _tstate(t, cells=4, episode=1, co=None):

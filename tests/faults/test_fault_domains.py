@@ -45,7 +45,7 @@ def test_a_domain_held_by_another_process_is_refused_until_it_ends(tmp_path):
             "lease = reserve_domain(211, lock_dir=Path(sys.argv[1])); print('held', flush=True); "
             "sys.stdin.readline()")
     from ros_helpers import ROOT
-    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path), str(ROOT / "scripts")],
+    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path), str(ROOT / "src" / "kac_tools")],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert "held" in read_until(holder, "held", 60)

@@ -36,8 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kac_tools import shm
-
-ROOT = Path(__file__).resolve().parents[2]
+from kac_tools.paths import ROOT
 
 PLANTS = {
     "tunnel": dict(package="tunnel_sim", executable="tunnel_sim", node="tunnel_sim",
@@ -218,18 +217,18 @@ def node_env(domain: int) -> dict[str, str]:
                PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
                # three processes share two cores: threaded BLAS only adds contention here
                OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "scripts"), env.get("PYTHONPATH", "")])
     return env
 
 
 def recorder_command(plant: dict, with_status: bool) -> list[str]:
-    """The recorder recording ``plant``'s per-step topics (and the agent's status)."""
+    """``ros2 run kac_tools recorder`` recording ``plant``'s per-step topics (and the agent's
+    status)."""
     topics = [f"{plant['state_topic']}={plant['state_type']}",
               f"{plant['command_topic']}={plant['command_type']}"]
     if with_status:
         topics.append(f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus")
     topics.append("/clock=rosgraph_msgs/msg/Clock")
-    cmd = [sys.executable, "-m", "kac_tools.recorder", "--discover"]
+    cmd = [ros2_executable(), "run", "kac_tools", "recorder", "--discover"]
     for topic in topics:
         cmd += ["--topic", topic]
     return cmd

@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import os
 import sys
-from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-ROOT = Path(__file__).resolve().parents[2]
+from kac_tools.paths import ROOT
+
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
-                                            "kac_ros_common")] + [ROOT / "scripts"]
+                                            "kac_ros_common", "kac_tools")] + [ROOT / "scripts"]
 
 
 def seeds_arg(text: str) -> list[int]:
