@@ -14,7 +14,7 @@ Crash safety: chunks are written (and flushed) as they fill, and ``metadata.yaml
 open, while recording (``update_metadata``; the recorder does it every 0.5 s) and at close, so a
 bag whose writer was killed stays readable up to its last complete chunk. ``read_bag`` and
 ``iter_bag`` read such a file, and files damaged in the middle (every chunk that passes its CRC
-is read), and report ``truncated`` / ``damaged``. ``recover_bag`` (``python -m kac_tools.bag
+is read), and report ``truncated`` / ``damaged``. ``recover_bag`` (``ros2 run kac_tools bag
 recover BAG_DIR``, like ``ros2 bag reindex``) rewrites a crashed or damaged bag into a finished
 MCAP file that every reader opens, with a metadata.yaml that counts what it holds.
 
@@ -44,9 +44,12 @@ ROS_DISTRO = os.environ.get("ROS_DISTRO", "kilted")
 _INF = "    sec: 9223372036\n    nsec: 854775807\n"
 
 
-def qos_yaml(reliable: bool = True, transient_local: bool = False, depth: int = 10) -> str:
-    """The ``offered_qos_profiles`` string rosbag2 stores for a publisher (enum values as ints)."""
-    return ("- history: 1\n"
+def qos_yaml(reliable: bool = True, transient_local: bool = False, depth: int = 10,
+             history: int = 1) -> str:
+    """The ``offered_qos_profiles`` string rosbag2 stores for a publisher (enum values as ints:
+    history 1 keep-last, 2 keep-all, 3 unknown, which is what DDS discovery reports for another
+    process's publisher, with depth 0)."""
+    return (f"- history: {history}\n"
             f"  depth: {depth}\n"
             f"  reliability: {1 if reliable else 2}\n"
             f"  durability: {1 if transient_local else 2}\n"
@@ -54,6 +57,21 @@ def qos_yaml(reliable: bool = True, transient_local: bool = False, depth: int = 
             "  liveliness: 1\n"
             f"  liveliness_lease_duration:\n{_INF}"
             "  avoid_ros_namespace_conventions: false\n")
+
+
+def parse_qos(text: str) -> list[dict]:
+    """An ``offered_qos_profiles`` string as a list of dicts (one per recorded publisher) with
+    ``history``, ``depth``, ``reliability`` and ``durability`` as ints; [] if empty."""
+    import yaml
+
+    try:
+        offers = yaml.safe_load(text or "") or []
+    except yaml.YAMLError as exc:
+        raise ValueError(f"offered_qos_profiles is not YAML: {exc}") from None
+    if not isinstance(offers, list) or not all(isinstance(o, dict) for o in offers):
+        raise ValueError(f"offered_qos_profiles is not a list of profiles: {text!r}")
+    return [{k: int(o.get(k, d)) for k, d in (("history", 3), ("depth", 0), ("reliability", 1),
+                                               ("durability", 2))} for o in offers]
 
 
 def _share_dirs() -> list[Path]:
@@ -638,7 +656,7 @@ def recover_summary(report: Mapping) -> str:
 def main(argv=None) -> int:
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m kac_tools.bag",
+    parser = argparse.ArgumentParser(prog="ros2 run kac_tools bag",
                                      description="Inspect or recover rosbag2-layout MCAP bags.")
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recover", help="rebuild a crashed or damaged bag (like ros2 bag reindex)")

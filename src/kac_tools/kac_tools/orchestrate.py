@@ -13,6 +13,12 @@ and whether the plant had fallen back to its fail-safe; a bag the recorder could
 recovered and the report says how many steps it saved. Ctrl-C stops everything the same way
 (the open bag is closed and stays readable).
 
+Provenance: every bag's metadata.yaml (``custom_data``) says what made it: ``task``,
+``controller``, ``episode``, ``seed`` (the episode's), ``steps``, ``run``, ``agent_params`` and
+``plant_params`` (the overrides, JSON), ``agent_params_file``, ``effective_params`` (every
+parameter of the controller with the value it ran with, JSON) and ``commit`` (the checkout's
+HEAD, ``+dirty`` with uncommitted changes). ``ros2 run kac_tools analyze`` prints them.
+
 Domains: a run holds its ROS_DOMAIN_ID with a lock file (``reserve_domain``) for as long as it
 runs, so two runs never share one: a run given a domain that another holds fails at once, and
 a run given none takes a free one. Before every episode the ROS graph must hold nothing
@@ -197,6 +203,41 @@ def foreign_participants(nodes: list[str], publishers: dict[str, list[str]],
         if extra:
             out.append(f"{topic} has foreign subscriber(s) {extra}")
     return out
+
+
+def source_commit(root: Path = ROOT) -> str:
+    """The commit the run's code comes from, ``+dirty`` if tracked files differ from it, or
+    ``unknown`` outside a git checkout (a bag's provenance)."""
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=30)
+        if head.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--"],
+                               capture_output=True, timeout=30).returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def effective_agent_params(controller: str, task: str, params_file: Path | None,
+                           overrides: dict) -> dict:
+    """Every parameter the agent's controller takes, with the value the run gives it: the
+    declared default, else the parameter file's value, else the override (a bag's
+    provenance; runtime changes through set_parameters are not in it). Empty if the
+    controller or task is unknown or the file unreadable (the agent then refuses to start,
+    naming it)."""
+    from kac_controller import factory
+    from kac_tools.inprocess import params_file_values
+
+    try:
+        specs = factory.parameter_specs(controller, task)
+        from_file = params_file_values(params_file) if params_file and Path(params_file).exists() else {}
+    except Exception:  # noqa: BLE001 - an unknown controller, an unreadable file: the agent says so
+        return {}
+    values = {s.name: from_file.get(s.name, s.default) for s in specs}
+    values.update({k: v for k, v in overrides.items() if k in values})
+    return values
 
 
 def _plant_geometry(spec: RunSpec) -> dict:
@@ -541,6 +582,12 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 raise RunFailed(f"refusing to start an episode: foreign participants on "
                                 f"ROS_DOMAIN_ID {domain}: " + "; ".join(problems))
 
+        # where the run comes from, in every bag's metadata beside the run's own settings
+        provenance = {
+            "commit": source_commit(),
+            "agent_params_file": str(params_file) if params_file and Path(params_file).exists() else "",
+            "effective_params": json.dumps(effective_agent_params(
+                spec.controller, spec.task, params_file, agent_args), sort_keys=True)}
         label = spec.run_name()
         bar = Progress(label, spec.episodes * spec.steps) if progress else None
         for episode in range(spec.episodes):
@@ -551,7 +598,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             meta = {"task": spec.task, "controller": spec.controller, "episode": episode,
                     "seed": seed, "steps": spec.steps, "run": label,
                     "agent_params": json.dumps(spec.agent_params, sort_keys=True),
-                    "plant_params": json.dumps(spec.plant_params, sort_keys=True)}
+                    "plant_params": json.dumps(spec.plant_params, sort_keys=True),
+                    **provenance}
             # the recorder splits its command line with shlex: quote (JSON values hold spaces)
             check_graph()
             recorder.send("open " + " ".join([shlex.quote(str(bag_dir))] +

@@ -1,6 +1,6 @@
 """The recorder process: subscribes to topics as raw CDR bytes and writes MCAP bags (rosbag2 layout).
 
-    python -m kac_tools.recorder --topic /tunnel/state=kac_msgs/msg/TunnelState ... [--discover]
+    ros2 run kac_tools recorder --topic /tunnel/state=kac_msgs/msg/TunnelState ... [--discover]
 
 It subscribes at start (so nothing published after its subscriptions match is missed) and writes
 into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
@@ -20,7 +20,7 @@ from the CDR bytes without decoding; messages without one get the node's (sim) c
 ``--discover`` also records any other topic that appears (e.g. /rosout), like `ros2 bag record -a`.
 SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk, and
 its metadata.yaml at most 0.5 s old (it is rewritten with every progress line);
-``python -m kac_tools.bag recover BAG_DIR`` then makes a finished file of it.
+``ros2 run kac_tools bag recover BAG_DIR`` then makes a finished file of it.
 """
 from __future__ import annotations
 
@@ -115,7 +115,7 @@ class Recorder(Node):
         q = infos[0].qos_profile
         return qos_yaml(reliable=q.reliability == ReliabilityPolicy.RELIABLE,
                         transient_local=q.durability == DurabilityPolicy.TRANSIENT_LOCAL,
-                        depth=int(q.depth))
+                        depth=int(q.depth), history=int(q.history))
 
     def _has_stamp(self, topic: str) -> bool:
         t = self._types[topic]
@@ -216,7 +216,7 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="ros2 run kac_tools recorder", description=__doc__.split("\n")[0])
     parser.add_argument("--topic", action="append", default=[], metavar="TOPIC=TYPE",
                         help="topic to record and its type, e.g. /tunnel/state=kac_msgs/msg/TunnelState")
     parser.add_argument("--discover", action="store_true", help="also record topics that appear later")
