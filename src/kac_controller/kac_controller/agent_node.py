@@ -26,8 +26,8 @@ than one publisher (a foreign node or a second run on the domain), naming them.
 
 Parameters: ``controller``, ``task`` and the structural ones are read-only; the learning rate
 and exploration (``actor.alpha``, ``actor.sigma_a``, ``actor.temperature``, ...) and
-``learning`` may change at runtime (validated). A bad value makes the node exit 1 with a
-message naming the parameter.
+``learning`` and ``explore`` may change at runtime (validated). A bad value makes the node exit
+1 with a message naming the parameter.
 """
 from __future__ import annotations
 
@@ -120,6 +120,11 @@ class AgentNode(Node):
             "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded"))
         self.learning = self._declare("learning", True, "learn online (false: act only)",
                                       read_only=False)
+        # evaluation of a stochastic policy (kernel actor-critics, NAC, residual): its mean or
+        # most probable action; DQN and SAC act greedily when learning is off
+        self.explore = self._declare("explore", True, "sample actions from the policy (false: "
+                                     "its mean or most probable action, for evaluation)",
+                                     read_only=False)
 
         # the plant's declared geometry: a state with another cell count is refused before
         # any bookkeeping (a foreign publisher on the state topic); 0 = the first valid state
@@ -195,7 +200,7 @@ class AgentNode(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
-            if p.name == "learning":
+            if p.name in ("learning", "explore"):
                 continue
             if p.name in factory.RUNTIME and p.name in self.values:
                 try:
@@ -205,6 +210,9 @@ class AgentNode(Node):
         for p in params:
             if p.name == "learning":
                 self._set_learning(bool(p.value))
+            elif p.name == "explore":
+                self.explore = bool(p.value)
+                self._set_learning(self.learning)
             elif p.name in factory.RUNTIME and p.name in self.values:
                 factory.apply_runtime_value(self.controller, p.name, p.value)
                 self.values[p.name] = p.value
@@ -217,6 +225,8 @@ class AgentNode(Node):
             self.controller.learning_enabled = on
         elif hasattr(self.controller, "training"):
             self.controller.training = on
+        if hasattr(self.controller, "explore"):
+            self.controller.explore = self.explore
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):
