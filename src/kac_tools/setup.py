@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder = kac_tools.recorder:main',
+            'analyze = kac_tools.analyze:main',
             'bag = kac_tools.bag:main',
         ],
     },

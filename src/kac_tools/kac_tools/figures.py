@@ -7,6 +7,8 @@ in-process runner). Every function writes one PNG and returns its path. matplotl
 - fig_crawler_window: crawler speed vs window size, main vs alternative, optimum and random (Fig. 1)
 - fig_learning:       reward and TD error over an episode (moving averages)
 - fig_settling:       where the learned peak CO settles under different E_JF units
+- fig_overlay:        several episodes on one time axis: peak CO and fans (tunnel), or body
+                      position (crawler)
 """
 from __future__ import annotations
 
@@ -149,3 +151,36 @@ def fig_settling(rows: Mapping[str, Sequence[float]], path, co_ref: float = 25.0
     ax.set_ylabel("mean peak CO, last 500 steps [ppm]")
     ax.set_title("Where the learned CO settles vs the unit of E_JF in Eq. 47")
     return _save(fig, path)
+
+
+def fig_overlay(cases: Mapping[str, Mapping], path, co_ref: float = 25.0) -> Path:
+    """Several episodes (one per case) over the control step on shared axes. Tunnel: peak CO
+    with the limit above, fans running below; crawler: body position."""
+    tunnel = all("co_peak" in ep for ep in cases.values())
+    if tunnel:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True,
+                                     gridspec_kw={"height_ratios": [2, 1]})
+    else:
+        fig, a1 = plt.subplots(figsize=(10, 4))
+    for name, ep in cases.items():
+        t = np.asarray(ep["step"])
+        if tunnel:
+            line, = a1.plot(t, ep["co_peak"], lw=0.8, label=name)
+            a2.step(t, ep["fans_running"], where="post", lw=0.7, color=line.get_color(), label=name)
+        else:
+            a1.plot(t, ep["body_position"], lw=0.8, label=name)
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    if tunnel:
+        a1.axhline(co_ref, color="k", ls="--", lw=1)
+        a1.set_ylabel("peak CO along the tube [ppm]")
+        a2.set_ylabel("jet fans running [-]")
+        a2.set_xlabel("control step [min]")
+        a2.grid(alpha=0.3)
+        a1.set_title(f"Peak CO (limit {co_ref:g} ppm) and fans running, side by side")
+    else:
+        a1.set_ylabel("body position [m]")
+        a1.set_xlabel("control step")
+        a1.set_title("Crawler body position, side by side")
+    return _save(fig, path)
+
