@@ -7,7 +7,9 @@ each test its own ROS_DOMAIN_ID so tests, parallel runs and a developer's shell 
 from __future__ import annotations
 
 import os
+import queue
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -198,3 +200,82 @@ def read_until(proc: subprocess.Popen, text: str, timeout: float = 60.0) -> str:
             break
     sel.close()
     return "".join(out)
+
+
+class RecorderProcess:
+    """The recorder (``ros2 run kac_tools recorder ARGS``) under stdin/stdout control. Its
+    output is read by a thread, so every wait for a line is bounded and fails naming what it
+    waited for (a hung or dead recorder fails the test instead of blocking it)."""
+
+    def __init__(self, domain, *args):
+        # through `ros2 run`, as the orchestrator starts it; its own session, so a kill
+        # reaches the recorder behind the `ros2 run` process too
+        self.proc = subprocess.Popen(
+            ros2_command() + ["run", "kac_tools", "recorder", *args], env=ros_env(domain),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line)
+        self.lines.put(None)                      # end of output: the recorder exited
+
+    def line(self, prefix: str, what: str, timeout: float = 60.0) -> str:
+        """The next output line starting with ``prefix`` (others are skipped)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                line = self.lines.get(timeout=max(left, 0.0))
+            except queue.Empty:
+                pytest.fail(f"timed out after {timeout} s waiting for the recorder's {what} "
+                            f"(a line starting {prefix!r}); its last lines: {self.seen[-5:]}")
+            if line is None:
+                self.lines.put(None)
+                pytest.fail(f"the recorder exited (code {self.proc.wait()}) before its {what}; "
+                            f"its last lines: {self.seen[-5:]}")
+            self.seen.append(line.rstrip())
+            assert not line.startswith("error"), f"the recorder refused: {line.strip()}"
+            if line.startswith(prefix):
+                return line.strip()
+
+    def ask(self, command: str, prefix: str, timeout: float = 60.0) -> str:
+        """Send one control line and return its first reply starting with prefix."""
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+        return self.line(prefix, f"reply to {command!r}", timeout)
+
+    def wait_matched(self, topics, timeout: float = 60.0) -> None:
+        """Until the recorder's own subscriptions have matched a publisher on every topic:
+        our publisher matching first does not mean the recorder's side has (NOTES.md)."""
+        wait_for(lambda: all(f"{t}=0" not in self.ask("matched", "matched").split()
+                             for t in topics), timeout=timeout,
+                 what=f"the recorder's subscriptions matched on {', '.join(topics)}")
+
+    def wait_progress(self, counts: dict[str, int], what: str, timeout: float = 60.0) -> None:
+        """Until the recorder's progress line counts at least ``counts[topic]`` per topic."""
+        last = [""]
+
+        class Last:                  # read when wait_for fails: the last progress line then
+            def __str__(self):
+                return f"{what} (at least {counts}; the recorder's last report: {last[0]!r})"
+
+        def reached():
+            last[0] = self.ask("progress", "progress")
+            have = dict(w.split("=", 1) for w in last[0].split()[1:])
+            return all(int(have.get(t, 0)) >= n for t, n in counts.items())
+        wait_for(reached, timeout=timeout, what=Last())
+
+    def quit(self):
+        try:
+            if self.proc.poll() is None:
+                self.proc.stdin.write("quit\n")
+                self.proc.stdin.flush()
+            self.proc.wait(30)
+        except (subprocess.TimeoutExpired, BrokenPipeError, OSError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+            raise

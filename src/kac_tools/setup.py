@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'recorder = kac_tools.recorder:main',
             'analyze = kac_tools.analyze:main',
+            'play = kac_tools.play:main',
             'bag = kac_tools.bag:main',
         ],
     },
