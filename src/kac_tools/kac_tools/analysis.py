@@ -362,3 +362,43 @@ def excess_metrics(ep: Mapping, window: int = 500, limit_ppm: float = 25.0) -> d
     co = np.asarray(ep["co_peak"])[-window:]
     return {"excess_ppm_min": float(np.maximum(co - limit_ppm, 0.0).sum()),
             "over_limit": float(np.mean(co > limit_ppm))}
+
+
+COMMAND_TYPES = {"kac_msgs/msg/JetFanCommand": "fan_count", "kac_msgs/msg/MotorCommand": "direction"}
+
+
+def commands_by_step(bag_dir: str | Path) -> dict[int, tuple]:
+    """The plant commands a bag holds (JetFanCommand fan counts, MotorCommand directions), as
+    tuples keyed by the plant step they answer; the first one of a step (an agent answers a
+    republished state again, with the same command)."""
+    metadata = read_metadata(bag_dir)
+    info = metadata.get("rosbag2_bagfile_information") or {}
+    topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count") or []
+              if t["topic_metadata"]["type"] in COMMAND_TYPES]
+    out: dict[int, tuple] = {}
+    for m in iter_bag(bag_dir, topics=topics or None):
+        field = COMMAND_TYPES.get(m.type)
+        if field is None:
+            continue
+        value = getattr(m.message, field)
+        value = tuple(float(v) for v in value) if hasattr(value, "__len__") else (float(value),)
+        out.setdefault(int(m.message.step), value)
+    return out
+
+
+def compare_commands(sent: Mapping[int, tuple], replayed: Mapping[int, tuple]) -> dict:
+    """Commands sent in a run against those a policy gave for the same states, step by step:
+    how many steps each has, which replayed steps are missing, the share of identical commands
+    and, per command component, the mean and largest absolute difference and both means."""
+    steps = sorted(set(sent) & set(replayed))
+    out = {"steps_sent": len(sent), "steps_replayed": len(replayed), "steps_compared": len(steps),
+           "missing": sorted(set(sent) - set(replayed))}
+    if not steps:
+        return out
+    a = np.array([sent[s] for s in steps], dtype=float)
+    b = np.array([replayed[s] for s in steps], dtype=float)
+    diff = np.abs(a - b)
+    out.update(identical=float(np.mean(np.all(a == b, axis=1))),
+               mean_abs_diff=diff.mean(axis=0).tolist(), max_abs_diff=diff.max(axis=0).tolist(),
+               mean_sent=a.mean(axis=0).tolist(), mean_replayed=b.mean(axis=0).tolist())
+    return out

@@ -7,6 +7,7 @@ in-process runner). Every function writes one PNG and returns its path. matplotl
 - fig_crawler_window: crawler speed vs window size, main vs alternative, optimum and random (Fig. 1)
 - fig_learning:       reward and TD error over an episode (moving averages)
 - fig_settling:       where the learned peak CO settles under different E_JF units
+- fig_replay:         commands sent vs a replayed policy's, over the step
 - fig_overlay:        several episodes on one time axis: peak CO and fans (tunnel), or body
                       position (crawler)
 """
@@ -184,3 +185,27 @@ def fig_overlay(cases: Mapping[str, Mapping], path, co_ref: float = 25.0) -> Pat
         a1.set_title("Crawler body position, side by side")
     return _save(fig, path)
 
+
+def fig_replay(ep: Mapping, sent: Mapping[int, Sequence[float]], replayed: Mapping[int, Sequence[float]],
+               path, label: str = "policy (replayed)", co_ref: float = 25.0) -> Path:
+    """The commands a run sent and those a policy gave for the same recorded states, over the
+    step (first command component: the fan count), with the states' peak CO (tunnel)."""
+    tunnel = "co_peak" in ep
+    fig, axes = plt.subplots(2 if tunnel else 1, 1, figsize=(10, 6 if tunnel else 3.5), sharex=True,
+                             squeeze=False)
+    ax = axes[0][0]
+    for commands, name, style in ((sent, "sent in the run", "-"), (replayed, label, "--")):
+        steps = sorted(commands)
+        ax.step(steps, [commands[s][0] for s in steps], where="post", ls=style, lw=0.9, label=name)
+    ax.set_ylabel("fans commanded [-]" if tunnel else "first motor direction [-]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title("Commands sent vs the policy's for the same recorded states (open loop)")
+    if tunnel:
+        a2 = axes[1][0]
+        a2.plot(ep["step"], ep["co_peak"], lw=0.8, color="tab:red")
+        a2.axhline(co_ref, color="k", ls="--", lw=1)
+        a2.set_ylabel("peak CO [ppm]")
+        a2.grid(alpha=0.3)
+    axes[-1][0].set_xlabel("control step")
+    return _save(fig, path)
