@@ -157,8 +157,9 @@ def test_a_value_owned_by_the_exploration_schedule_refuses_a_runtime_change(agen
         assert not owned.results[0].successful
         assert "owned by the exploration schedule" in owned.results[0].reason
         free = peer.call(SetParameters, "/kac_agent/set_parameters", SetParameters.Request(
-            parameters=[Parameter("learning", value=True).to_parameter_msg()]))
-        assert free.results[0].successful, free.results[0].reason
+            parameters=[Parameter("learning", value=True).to_parameter_msg(),
+                        Parameter("explore", value=False).to_parameter_msg()]))
+        assert all(r.successful for r in free.results), free.results
     finally:
         peer.close()
 

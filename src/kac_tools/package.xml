@@ -14,6 +14,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>kac_msgs</exec_depend>
+  <exec_depend>kac_ros_common</exec_depend>
   <exec_depend>kac_controller</exec_depend>
   <exec_depend>tunnel_sim</exec_depend>
   <exec_depend>crawler_sim</exec_depend>

@@ -178,6 +178,8 @@ def test_start_offset_and_loop(listener, tmp_path):
     (["--topics", "/nope"], 2, "has no topic /nope (it has /clock, /t/state)"),
     (["--rate", "0"], 2, "--rate: 0.0 must be in [0.001, 1000000]"),
     (["--clock", "-1"], 2, "--clock: -1.0 must be a finite number >= 0"),
+    (["--ros-args", "-p", "rat:=2.0"], 1, "kac_player: unknown parameter 'rat' (did you mean 'rate'?)"),
+    (["--ros-args", "-p", "rate:=0.0"], 1, "kac_player: parameter 'rate'"),
 ])
 def test_bad_arguments_are_refused_with_one_line(tmp_path, args, code, message):
     bag = _synthetic_bag(tmp_path / "b", n=2)

@@ -119,35 +119,45 @@ def _fail(code: int, text: str) -> int:
     return code
 
 
+def player_specs(rate: float = 1.0, paused: bool = False) -> list:
+    """The player node's parameters (both may change at runtime); the command line's
+    ``--rate`` and ``--paused`` are their initial values."""
+    from kac_ros_common.schema import Spec
+    return [Spec("paused", bool(paused), "true: hold the playback where it is (set false to "
+                 "start or resume)", runtime=True, owner="player"),
+            Spec("rate", float(rate), "playback speed: recorded seconds per wall second",
+                 unit="-", min=1e-3, max=1e6, runtime=True, owner="player")]
+
+
 class Player:
     """The node and its publishers; ``run`` plays the messages (module docstring)."""
 
     def __init__(self, topics: dict[str, TopicInfo], rate: float, paused: bool,
                  clock_hz: float | None):
         import rclpy
-        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+        from rcl_interfaces.msg import SetParametersResult
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
 
+        from kac_ros_common.parameters import declare_all, refuse_undeclared
         from kac_tools.recorder import _message_class
 
         self._rclpy = rclpy
         self._Clock = Clock
         self.node = rclpy.create_node("kac_player")
-        self.node.declare_parameter("paused", paused, ParameterDescriptor(
-            description="true: hold the playback where it is (resume by setting false)"))
-        self.node.declare_parameter("rate", rate, ParameterDescriptor(
-            description="playback speed: recorded seconds per wall second [-]",
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e6, step=0.0)]))
-        from kac_ros_common.runtime import refuse_undeclared_overrides
-        refuse_undeclared_overrides(self.node)      # ValueError naming a -p typo
+        specs = {s.name: s for s in player_specs(rate, paused)}
+        declare_all(self.node, specs.values())     # ValueError naming a bad -p value
+        refuse_undeclared(self.node)               # ValueError naming a -p typo
         self._changed = True
 
         def on_set(params):
-            for p in params:
-                if p.name == "rate" and not (isinstance(p.value, float) and math.isfinite(p.value)):
-                    return SetParametersResult(successful=False, reason="rate must be a finite float")
+            for p in params:          # rclpy refused bad types and out-of-range values
+                if p.name in specs:
+                    try:
+                        specs[p.name].coerce(p.value)
+                    except ValueError as exc:
+                        return SetParametersResult(successful=False, reason=str(exc))
             self._changed = True     # re-anchor the timing at the next message
             return SetParametersResult(successful=True)
         self.node.add_on_set_parameters_callback(on_set)
