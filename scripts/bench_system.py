@@ -113,7 +113,7 @@ class CpuSampler:
         while not self._stop.is_set():
             for name, pid in pids.items():
                 if name not in resolved:
-                    node = _node_pid(pid, wrapped=name != "recorder")
+                    node = _node_pid(pid, wrapped=True)   # all three run through ros2 run
                     if node is None:
                         continue
                     resolved[name] = node

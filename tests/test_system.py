@@ -169,7 +169,7 @@ def _run_with_frozen_recorder(out, stall_s: float | None = None, until_logged: s
                 if run_over.is_set() or time.monotonic() > deadline:
                     return
                 time.sleep(0.05)
-            os.kill(pids["recorder"], signal.SIGSTOP)
+            os.killpg(pids["recorder"], signal.SIGSTOP)   # ros2 run and the recorder with it
             frozen.set()
             try:
                 if until_logged is None:
@@ -183,7 +183,7 @@ def _run_with_frozen_recorder(out, stall_s: float | None = None, until_logged: s
                         return
                     time.sleep(0.02)
             finally:
-                os.kill(pids["recorder"], signal.SIGCONT)
+                os.killpg(pids["recorder"], signal.SIGCONT)
         threading.Thread(target=staller, daemon=True).start()
 
     spans = []

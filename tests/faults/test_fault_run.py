@@ -43,7 +43,7 @@ def test_killed_recorder_run_reports_steps_saved_and_leaves_a_readable_bag(tmp_p
                 if time.monotonic() > deadline:
                     return
                 time.sleep(0.05)
-            os.kill(pids["recorder"], signal.SIGKILL)
+            os.killpg(pids["recorder"], signal.SIGKILL)   # ros2 run and the recorder with it
             killed.set()
         threading.Thread(target=wait_and_kill, daemon=True).start()
 
