@@ -15,8 +15,10 @@ On a ROS domain of its own it starts three processes, each through ``ros2 run``:
   the learner as the run left it, i.e. after its last episode). Without a state file the agent
   starts untrained, which suits the baselines (``--controller pi``);
 - a recorder of the agent's commands and learner statuses (``OUT/decisions/``, a bag);
-- ``kac_tools play BAG --topics STATE_TOPIC --clock --wait-for-subscribers 1 --rate R``: the
-  recorded states, with the bag's time on /clock.
+- ``kac_tools play BAG --topics STATE_TOPIC --clock --wait-for-subscribers 1 --rate R
+  --answered-by COMMAND_TOPIC``: the recorded states, with the bag's time on /clock, each
+  sent once the agent has answered the previous one (at most R times the recorded pace), so
+  an agent slower than the rate skips none.
 
 Then, step by step, it compares the commands the policy gave with those the run sent
 (``OUT/comparison.json``, ``OUT/comparison.csv``, ``OUT/replay_commands.png``) and prints a
@@ -109,7 +111,8 @@ def replay(bag: Path, args, out: Path) -> dict:
                     "--topic", f"{plant['command_topic']}={plant['command_type']}",
                     "--topic", f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus"]
     player_cmd = [ros2, "run", "kac_tools", "play", str(bag), "--topics", plant["state_topic"],
-                  "--clock", "--rate", str(args.rate), "--wait-for-subscribers", "1"]
+                  "--clock", "--rate", str(args.rate), "--wait-for-subscribers", "1",
+                  "--answered-by", f"{plant['command_topic']}={plant['command_type']}"]
     children: list[Child] = []
     pids: list[int] = []
     files: set[str] = set()
@@ -161,7 +164,7 @@ def replay(bag: Path, args, out: Path) -> dict:
                 line = ""
             if line.startswith("progress"):
                 counts = orchestrate._counts(line)
-                total = counts.get(plant["command_topic"], 0)
+                total = counts.get(STATUS_TOPIC, 0)
                 if total != last_total:
                     last_total, last_change = total, time.monotonic()
             if played is None and not player.alive():
@@ -173,8 +176,8 @@ def replay(bag: Path, args, out: Path) -> dict:
                 played = int(found[-1].split()[1])
                 states = played
                 last_change = time.monotonic()
-            if states is not None and counts.get(plant["command_topic"], 0) >= states \
-                    and counts.get(STATUS_TOPIC, 0) >= states:
+            # one status per new state (a state sent again is answered with a command only)
+            if states is not None and counts.get(STATUS_TOPIC, 0) >= states:
                 break
             if states is not None and time.monotonic() - last_change > NO_PROGRESS_S:
                 break      # some states went unanswered: the comparison says which
@@ -254,8 +257,9 @@ def main(argv=None) -> int:
     p.add_argument("--controller", help="another controller on the same states (default: the bag's)")
     p.add_argument("--explore", action="store_true", help="sample from the policy instead of "
                    "acting with its mean / most probable action")
-    p.add_argument("--rate", type=_rate, default=100.0,
-                   help="playback speed, recorded seconds per wall second (default 100)")
+    p.add_argument("--rate", type=_rate, default=1000.0,
+                   help="fastest playback speed, recorded seconds per wall second; the agent's "
+                        "answers set the actual pace (default 1000)")
     p.add_argument("--out", type=Path, help="output folder (default results/replay/RUN_EPISODE)")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one)")
     args = p.parse_args(argv)

@@ -2,6 +2,7 @@
 same messages (decoded) in the same order with the same times and QoS, at the asked rate; /clock
 from the bag's time; --start and --loop; bad arguments refused with one line. Every wait is for
 an event (a line, a match, a message) with a bound."""
+import re
 import subprocess
 import time
 
@@ -161,7 +162,7 @@ def test_start_offset_and_loop(listener, tmp_path):
     domain, node, sub, got, spin = listener
     bag = _synthetic_bag(tmp_path / "b")
     player = play(bag, "--topics", "/t/state", "--start", 15, "--loop", "--rate", 20, "--paused",
-                  domain=domain)
+                  "--wait-for-subscribers", 1, domain=domain)
     try:
         assert "ready: 5 messages" in read_until(player, "ready:", 60)
         wait_for(lambda: sub.get_publisher_count() > 0, 60, spin=spin, what="our side matched")
@@ -172,6 +173,44 @@ def test_start_offset_and_loop(listener, tmp_path):
     finally:
         stop(player)
     assert got["states"][:11] == [15, 16, 17, 18, 19] * 2 + [15]
+
+
+def test_lockstep_waits_for_each_answer_and_sends_an_unanswered_message_again(listener, tmp_path):
+    """--answered-by: each state goes out once the previous one was answered (here by this
+    test, as an agent would), at up to 1000 times the recorded pace; a state left unanswered
+    (step 3, the first time) is sent again after --answer-timeout."""
+    from kac_msgs.msg import JetFanCommand
+    domain, node, sub, got, spin = listener
+    answer = node.create_publisher(JetFanCommand, "/t/answer",
+                                   QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    seen: list[int] = []
+
+    def on_state(m):
+        seen.append(m.step)
+        if m.step != 3 or seen.count(3) > 1:
+            answer.publish(JetFanCommand(step=m.step))
+    node.create_subscription(TunnelState, "/t/state", on_state,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    bag = _synthetic_bag(tmp_path / "b")
+    player = play(bag, "--topics", "/t/state", "--rate", 1000, "--paused", "--answered-by",
+                  "/t/answer", "--answer-timeout", 0.5, "--wait-for-subscribers", 1, domain=domain)
+    try:
+        assert "paused:" in read_until(player, "paused:", 60)     # its answer reader exists
+        wait_for(lambda: sub.get_publisher_count() > 0 and answer.get_subscription_count() > 0,
+                 60, spin=spin, what="our state reader and answer writer matched")
+        unpause(node, spin)
+        # this node answers from its callbacks: spin it until the player is done
+        wait_for(lambda: player.poll() is not None, 90, spin=spin, what="the player to finish")
+        text = stop(player)
+        assert player.returncode == 0, text
+    finally:
+        stop(player)
+    found = re.search(r"played 20 messages \((\d+) sent again, unanswered for 0.5 s\)", text)
+    assert found and int(found.group(1)) >= 1, text
+    # every state once in order, each sent again only while unanswered (a message lost to a
+    # match still under way would be sent again too, and the order kept)
+    assert [x for i, x in enumerate(seen) if i == 0 or x != seen[i - 1]] == list(range(20))
+    assert seen.count(3) >= 2
 
 
 @pytest.mark.parametrize("args, code, message", [

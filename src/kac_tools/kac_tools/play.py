@@ -26,6 +26,13 @@ player keeps all, as the project's nodes do, so a reliable reader is never overr
   matched subscriptions (at most ``--wait-timeout`` s, then exit 1), then 0.3 s more: a match
   seen on the publisher's side can precede the subscriber's by a moment (NOTES.md), and a
   message sent in between is lost to a volatile subscriber.
+- ``--answered-by TOPIC[=TYPE]`` (beyond ``ros2 bag play``; the plants' lockstep): after each
+  message, wait until a message arrives on TOPIC (an agent's command answering a state), and
+  send the message again every ``--answer-timeout`` s (default 1) while none does, as the
+  plants republish an unanswered state; after 60 s without an answer, exit 1. The recorded
+  timing then sets the fastest pace (at ``--rate``), the answers the actual one, so a consumer
+  slower than the bag never loses a message to its queue. The type comes from the ROS graph
+  unless given.
 
 Before exiting, the player waits (at most ``--ack-timeout`` s) until every reliable subscriber
 has acknowledged every message, so a slow reader gets the end of the bag too. A truncated or
@@ -39,6 +46,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -48,6 +56,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.3          # after the publisher-side matches: the subscriber side catches up [s]
+ANSWER_GIVE_UP_S = 60.0  # lockstep: no answer at all for this long is a failure [s]
 
 
 @dataclass
@@ -173,6 +182,9 @@ class Player:
         self.executor.add_node(self.node)
         self._last_clock_ns = None
         self._last_clock_wall = -math.inf
+        self.answers = None           # lockstep off (answer_on turns it on)
+        self._answered = 0
+        self.republished = 0
 
     @property
     def paused(self) -> bool:
@@ -194,6 +206,16 @@ class Player:
             msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
             self.clock_pub.publish(msg)
             self._last_clock_ns, self._last_clock_wall = bag_ns, now
+
+    def topic_type(self, topic: str, timeout: float) -> str:
+        """The type of ``topic`` from the ROS graph ('' if it does not show within timeout)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for name, types in self.node.get_topic_names_and_types():
+                if name == topic and types:
+                    return types[0]
+            self.spin(0.05)
+        return ""
 
     def wait_for_subscribers(self, n: int, timeout: float) -> list[str]:
         """Until every publisher has ``n`` matched subscriptions; the topics short of it if
@@ -243,9 +265,51 @@ class Player:
                     self.publish_clock(m.time_ns, force=True)
                 publish_waiting(self.publishers[m.topic], m.data, logger)
                 sent += 1
+                if self.answers is not None:
+                    self.await_answer(m, sent, logger)
+                    self._changed = True     # the timing goes on from here, at most --rate
             if not loop:
                 return sent
             _say(f"loop: {sent} messages so far, starting again")
+
+    def answer_on(self, topic: str, type_name: str, timeout: float, give_up: float) -> None:
+        """Lockstep: after each message, wait for a message on ``topic`` (module docstring)."""
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from kac_tools.recorder import _message_class
+
+        self.answers, self.answer_timeout, self.answer_give_up = 0, timeout, give_up
+        self.republished = 0
+        self.answer_topic = topic
+
+        def count(_data):
+            self.answers += 1
+        self._answer_sub = self.node.create_subscription(
+            _message_class(type_name), topic, count,
+            QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE),
+            raw=True)
+
+    def await_answer(self, m: Recorded, index: int, logger) -> None:
+        """Until an answer has arrived that was not counted for an earlier message; ``m`` is
+        published again every answer_timeout while none does, and after answer_give_up
+        RuntimeError."""
+        from kac_ros_common.runtime import publish_waiting
+
+        want = self._answered + 1
+        sent_at = started = time.monotonic()
+        while self.answers < want:
+            now = time.monotonic()
+            if now - started > self.answer_give_up:
+                raise RuntimeError(f"no message on {self.answer_topic} within "
+                                   f"{self.answer_give_up:g} s of message {index} ({m.topic})")
+            if now - sent_at > self.answer_timeout:
+                publish_waiting(self.publishers[m.topic], m.data, logger)
+                self.republished += 1
+                sent_at = now
+            self.spin(0.01)
+        # every answer so far is used up: an answer to a message sent again, arriving late,
+        # lets at most the next message go without waiting (one in flight, never a queue)
+        self._answered = self.answers
 
     def wait_acked(self, timeout: float) -> list[str]:
         from rclpy.duration import Duration
@@ -316,6 +380,11 @@ def parser() -> argparse.ArgumentParser:
                    help="first wait until every played topic has N subscriptions")
     p.add_argument("--wait-timeout", type=_nonneg_float, default=60.0, metavar="S",
                    help="longest wait for subscribers [s] (default 60)")
+    p.add_argument("--answered-by", metavar="TOPIC[=TYPE]",
+                   help="lockstep: after each message wait for one on TOPIC (an agent's "
+                        "command), sending it again every --answer-timeout s while none comes")
+    p.add_argument("--answer-timeout", type=_nonneg_float, default=1.0, metavar="S",
+                   help="lockstep: send a message again after S s without an answer (default 1)")
     p.add_argument("--ack-timeout", type=_nonneg_float, default=30.0, metavar="S",
                    help="longest wait at the end for reliable subscribers' acknowledgements "
                         "[s] (default 30)")
@@ -326,6 +395,7 @@ def main(argv=None) -> int:
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -364,7 +434,15 @@ def main(argv=None) -> int:
         except ValueError as exc:
             return _fail(1, f"{bag}: topic {info.name}: {exc}")
 
-    rclpy.init(args=["play", *argv])
+    # Ctrl-C and SIGTERM end the playback once: `ros2 run` forwards the terminal's Ctrl-C that
+    # the node also got, and a second KeyboardInterrupt must not cut the clean-up short
+    def interrupt(_signum, _frame):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        raise KeyboardInterrupt
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
+    rclpy.init(args=["play", *argv], signal_handler_options=SignalHandlerOptions.NO)
     player = None
     code = 0
     try:
@@ -380,17 +458,29 @@ def main(argv=None) -> int:
             deadline = time.monotonic() + SETTLE_S
             while time.monotonic() < deadline:
                 player.spin(deadline - time.monotonic())
+        if args.answered_by:
+            topic, _, type_name = args.answered_by.partition("=")
+            type_name = type_name or player.topic_type(topic, args.wait_timeout)
+            if not type_name:
+                return _fail(1, f"--answered-by {topic}: no publisher of it within "
+                                f"{args.wait_timeout:g} s to tell its type (give TOPIC=TYPE)")
+            player.answer_on(topic, type_name, args.answer_timeout, ANSWER_GIVE_UP_S)
         if player.paused:
             _say("paused: set the parameter paused:=false on /kac_player to start")
         sent = player.run(messages, args.loop)
         short = player.wait_acked(args.ack_timeout)
-        _say(f"played {sent} messages" + (f"; not acknowledged within {args.ack_timeout:g} s "
-                                          f"on {', '.join(short)}" if short else ""))
+        _say(f"played {sent} messages"
+             + (f" ({player.republished} sent again, unanswered for {args.answer_timeout:g} s)"
+                if player.republished else "")
+             + (f"; not acknowledged within {args.ack_timeout:g} s on {', '.join(short)}"
+                if short else ""))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:        # an unknown message type (the recorder's one-line refusal)
         code = _fail(1, str(exc.code))
     except (ParameterException, ValueError) as exc:   # a bad -p value or name
+        code = _fail(1, str(exc))
+    except RuntimeError as exc:                       # lockstep: no answer at all
         code = _fail(1, str(exc))
     finally:
         if player is not None:
