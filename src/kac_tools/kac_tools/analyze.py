@@ -168,10 +168,15 @@ def crawler_optimum(plant_params: str) -> float:
     """The exact optimal speed [m/step] of the crawler configured by ``plant_params`` (the
     JSON the orchestrator records); the default plant if empty."""
     if plant_params not in _optima:
+        import dataclasses
+
+        from crawler_sim.config import CrawlerConfig
         from crawler_sim.gait import optimal_gait
-        from crawler_sim.params import plant_config_from_values
+        from kac_ros_common.schema import build
+        fields = {f.name for f in dataclasses.fields(CrawlerConfig)}
         values = json.loads(plant_params) if plant_params else {}
-        _optima[plant_params] = float(optimal_gait(plant_config_from_values(values)).speed)
+        config = build(CrawlerConfig, {k: v for k, v in values.items() if k in fields})
+        _optima[plant_params] = float(optimal_gait(config).speed)
     return _optima[plant_params]
 
 
