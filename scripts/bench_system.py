@@ -20,7 +20,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
 PROCESSES = ("plant", "agent", "recorder")
 
@@ -113,7 +113,7 @@ class CpuSampler:
         while not self._stop.is_set():
             for name, pid in pids.items():
                 if name not in resolved:
-                    node = _node_pid(pid, wrapped=name != "recorder")
+                    node = _node_pid(pid, wrapped=True)   # all three run through ros2 run
                     if node is None:
                         continue
                     resolved[name] = node

@@ -26,8 +26,8 @@ than one publisher (a foreign node or a second run on the domain), naming them.
 
 Parameters: ``controller``, ``task`` and the structural ones are read-only; the learning rate
 and exploration (``actor.alpha``, ``actor.sigma_a``, ``actor.temperature``, ...) and
-``learning`` may change at runtime (validated). A bad value makes the node exit 1 with a
-message naming the parameter.
+``learning`` and ``explore`` may change at runtime (validated). A bad value makes the node exit
+1 with a message naming the parameter.
 """
 from __future__ import annotations
 
@@ -91,6 +91,7 @@ class AgentNode(Node):
         self.seed, self.state_file = own["seed"], own["state_file"]
         restore, self.save_on_shutdown = own["restore_state"], own["save_on_shutdown"]
         self.executor_kind, self.learning = own["executor"], own["learning"]
+        self.explore = own["explore"]
         state_type = message_class(PLANTS[self.task].state_type)
         command_type = message_class(PLANTS[self.task].command_type)
         state_topic, command_topic = own["state_topic"], own["command_topic"]
@@ -134,7 +135,7 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
-            if p.name == "learning":
+            if p.name in ("learning", "explore"):
                 continue
             if p.name in self.specs:      # rclpy refused read-only ones and bad types/ranges
                 try:
@@ -145,6 +146,9 @@ class AgentNode(Node):
         for p in params:
             if p.name == "learning":
                 self._set_learning(bool(p.value))
+            elif p.name == "explore":
+                self.explore = bool(p.value)
+                self._set_learning(self.learning)
             elif p.name in self.specs:
                 value = self.specs[p.name].coerce(p.value)
                 apply_runtime_value(self.controller, p.name, value)
@@ -158,6 +162,8 @@ class AgentNode(Node):
             self.controller.learning_enabled = on
         elif hasattr(self.controller, "training"):
             self.controller.training = on
+        if hasattr(self.controller, "explore"):
+            self.controller.explore = self.explore
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):

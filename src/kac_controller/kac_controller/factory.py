@@ -84,6 +84,9 @@ def node_specs(task: str) -> list[Spec]:
              "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded")),
         Spec("learning", True, "learn online (false: act only, e.g. to evaluate a policy)",
              runtime=True),
+        Spec("explore", True, "sample actions from the policy (false: its mean or most "
+             "probable action, to evaluate it; DQN and SAC act greedily when learning is off)",
+             runtime=True),
     ]
     if task == "tunnel":
         own.append(Spec("plant_cells", 0, "cells of the tunnel plant's states (its geometry; "
