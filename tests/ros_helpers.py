@@ -108,7 +108,9 @@ class _DdsFiles:
     def clean(self) -> list[str]:
         with self._lock:
             pids, names = set(self.pids), set(self.names)
-        shm.wait_released(pids, 5.0)
+        # wait only for processes that hold Fast DDS files (a local Ray's object store keeps
+        # its own /dev/shm file open for as long as Ray runs)
+        shm.wait_released({p for p in pids if shm.owned_shm([p])}, 5.0)
         removed = shm.remove_unused(names)
         with self._lock:
             self.names -= set(removed)

@@ -1,4 +1,9 @@
 """Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results."""
+import os
+import sys
+import time
+
+import numpy as np
 import pytest
 
 from kac_tools import sweep
@@ -14,11 +19,22 @@ def one_local_ray():
     sweep.shutdown()
 
 
-def test_four_trials_on_local_ray_equal_the_serial_run():
-    serial = sweep.run_all(sweep.episode_metrics, TRIALS, jobs=1)
-    on_ray = sweep.run_all(sweep.episode_metrics, TRIALS, jobs=2)
+def serial_and_ray(fn, arg_tuples, drop=()):
+    """The trials run serially (no Ray) and on the local Ray with 2 CPUs; wall-time fields
+    (``drop``) left out of dict results."""
+    serial = sweep.run_all(fn, arg_tuples, jobs=1)
+    on_ray = sweep.run_all(fn, arg_tuples, jobs=2)
     import ray
     assert ray.is_initialized(), "jobs=2 did not run on Ray"
+
+    def strip(r):
+        return {k: v for k, v in r.items() if k not in drop} if isinstance(r, dict) else r
+    return [strip(r) for r in serial], [strip(r) for r in on_ray]
+
+
+def test_four_trials_on_local_ray_equal_the_serial_run():
+    serial, on_ray = serial_and_ray(sweep.episode_metrics, TRIALS)
+    import ray
     # a local Ray stays on this machine's loopback address
     assert [n["NodeManagerAddress"] for n in ray.nodes()] == ["127.0.0.1"]
     assert on_ray == serial
@@ -29,3 +45,28 @@ def test_a_failing_trial_is_named():
     with pytest.raises(RuntimeError, match="trial 1 .*no_such_kind"):
         sweep.run_all(sweep.episode_metrics, [TRIALS[0], ("crawler", "no_such_kind", 10, 1)],
                       jobs=2)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_errors_return_keeps_the_sweep_going(jobs):
+    out = sweep.run_all(sweep.episode_metrics, [("crawler", "no_such_kind", 10, 1), TRIALS[0]],
+                        jobs=jobs, errors="return")
+    assert isinstance(out[0], sweep.TrialFailed) and out[0].index == 0
+    assert "no_such_kind" in str(out[0].cause)
+    assert out[1] == sweep.episode_metrics(*TRIALS[0])
+
+
+def _slow(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_tick_runs_while_no_trial_completes(jobs):
+    from ray import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # _slow: the workers have no tests/
+    ticks = []
+    out = sweep.run_all(_slow, [(1.5,), (0.0,)], jobs=jobs, tick=lambda: ticks.append(1),
+                        tick_s=0.2)
+    assert out == [1.5, 0.0]
+    assert len(ticks) >= 3

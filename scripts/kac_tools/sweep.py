@@ -4,12 +4,14 @@
     for index, result in sweep.run(trial_fn, [args0, args1, ...], jobs=2):
         ...                                    # results as they complete
 
-Every sweep script (tuning, the crawler experiment, the SB3 comparison) runs its trials
-through :func:`run`. By default it starts a local Ray in this process with ``jobs`` CPUs, so
-nothing changes for a user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts'
-``--ray-address``) runs the same trials on a running Ray cluster. ``jobs=1`` without an address
-runs the trials in this process, in order, without Ray (debugging, and the reference the
-tests compare Ray against).
+Sweep scripts (compare_sb3.py, ...) run their trials through :func:`run`, with the options
+of :func:`add_arguments`. By default it starts
+a local Ray in this process with ``jobs`` CPUs, so nothing changes for a user on one machine;
+``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``) runs the same trials on
+a running Ray cluster. ``jobs=1`` without an address runs the trials in this process, in
+order, without Ray (debugging, and the reference the tests compare Ray against). The scripts
+keep their caches, resume and progress display on the machine that runs them: a trial returns
+its result, and the script stores it.
 
 Workers import the project from the same paths as this process: ``src/*`` and ``scripts/`` go
 into their ``PYTHONPATH``. On a cluster every node needs the repository at the same path and
@@ -73,32 +75,110 @@ def _init_ray(jobs: int, address: str | None):
     return ray
 
 
+class TrialFailed(RuntimeError):
+    """A trial that raised: its index, its arguments and the exception (the worker's, when it
+    ran on Ray). :func:`run` raises it, or yields it as the trial's result with
+    ``errors="return"``."""
+
+    def __init__(self, index: int, args: tuple, cause: BaseException | str):
+        super().__init__(index, args, cause)
+        self.index, self.args_, self.cause = index, args, cause
+
+    def __str__(self) -> str:
+        return f"trial {self.index} {self.args_!r} failed: {self.cause!r}"
+
+
 def run(fn: Callable, arg_tuples: Sequence[tuple], jobs: int = 2, address: str | None = None,
-        ) -> Iterator[tuple[int, Any]]:
+        *, errors: str = "raise", tick: Callable[[], None] | None = None, tick_s: float = 5.0,
+        stop_s: float = 10.0) -> Iterator[tuple[int, Any]]:
     """Run ``fn(*args)`` for each tuple of ``arg_tuples``; yield ``(index, result)`` as the
-    trials complete (in order when serial). A trial that raises re-raises here, naming it."""
+    trials complete (in order when serial).
+
+    ``errors``: "raise" (a trial that raises re-raises here; on Ray as :class:`TrialFailed`,
+    naming it, and the other trials are stopped) or "return" (its result is the
+    :class:`TrialFailed`, and the sweep goes on). ``tick()``, if given, is called every
+    ``tick_s`` seconds while no trial completes (a progress display that reads files the trials
+    write); when serial, from a second thread while a trial runs, never while this generator's
+    caller runs. Stopping early (an exception in the caller, Ctrl-C, a failed trial) cancels the
+    trials still on Ray: running ones get a KeyboardInterrupt and ``stop_s`` seconds to clean up
+    (stop their child processes) before their workers are killed."""
+    if errors not in ("raise", "return"):
+        raise ValueError(f"errors={errors!r}: 'raise' or 'return'")
     arg_tuples = list(arg_tuples)
     if not arg_tuples:
         return
     if jobs <= 1 and address is None:
-        for i, args in enumerate(arg_tuples):
-            yield i, fn(*args)
+        yield from _run_serial(fn, arg_tuples, errors, tick, tick_s)
         return
     ray = _init_ray(jobs, address)
-    remote = ray.remote(num_cpus=1, max_retries=0)(fn)
-    pending = {remote.remote(*args): i for i, args in enumerate(arg_tuples)}
+    remote = ray.remote(num_cpus=1, max_retries=0)(_trial)
+    pending = {remote.remote(fn, *args): i for i, args in enumerate(arg_tuples)}
     try:
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+            done, _ = ray.wait(list(pending), num_returns=1,
+                               timeout=tick_s if tick is not None else None)
+            if not done:
+                tick()
+                continue
             i = pending.pop(done[0])
             try:
                 result = ray.get(done[0])
-            except ray.exceptions.RayTaskError as exc:
-                raise RuntimeError(f"trial {i} {arg_tuples[i]!r} failed: {exc.cause!r}") from exc
+            except ray.exceptions.RayError as exc:
+                failed = TrialFailed(i, arg_tuples[i], getattr(exc, "cause", None) or exc)
+                if errors == "raise":
+                    raise failed from exc
+                result = failed
             yield i, result
     finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
+        _cancel(ray, list(pending), stop_s)
+
+
+def _trial(fn: Callable, *args):
+    """``fn(*args)`` on a Ray worker, with SIGINT deliverable. Ray starts its processes with
+    SIGINT blocked, and a blocked signal stays blocked in every process a trial starts: a ROS
+    run's nodes would then ignore the SIGINT that stops them cleanly."""
+    import signal
+    old = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        return fn(*args)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _run_serial(fn, arg_tuples, errors, tick, tick_s):
+    import threading
+    for i, args in enumerate(arg_tuples):
+        stop = threading.Event()
+        ticker = None
+        if tick is not None:
+            def ticking():
+                while not stop.wait(tick_s):
+                    tick()
+            ticker = threading.Thread(target=ticking, daemon=True)
+            ticker.start()
+        try:
+            result = fn(*args)
+        except Exception as exc:
+            if errors == "raise":
+                raise
+            result = TrialFailed(i, args, exc)
+        finally:
+            stop.set()
+            if ticker is not None:
+                ticker.join()
+        yield i, result
+
+
+def _cancel(ray, refs: list, stop_s: float) -> None:
+    """Cancel ``refs``: a KeyboardInterrupt in the running ones, then, after ``stop_s``
+    seconds, kill the workers of those still running."""
+    if not refs or not ray.is_initialized():
+        return
+    for ref in refs:
+        ray.cancel(ref, force=False)
+    _, running = ray.wait(refs, num_returns=len(refs), timeout=stop_s)
+    for ref in running:
+        ray.cancel(ref, force=True)
 
 
 def shutdown() -> None:
@@ -110,11 +190,11 @@ def shutdown() -> None:
 
 
 def run_all(fn: Callable, arg_tuples: Iterable[tuple], jobs: int = 2,
-            address: str | None = None) -> list:
-    """:func:`run`, results in the order of ``arg_tuples``."""
+            address: str | None = None, **options) -> list:
+    """:func:`run` (``options``: its keyword options), results in the order of ``arg_tuples``."""
     arg_tuples = list(arg_tuples)
     out: list = [None] * len(arg_tuples)
-    for i, result in run(fn, arg_tuples, jobs, address):
+    for i, result in run(fn, arg_tuples, jobs, address, **options):
         out[i] = result
     return out
 
