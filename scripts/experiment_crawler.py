@@ -33,13 +33,16 @@ uniformly random policy's exact speed (crawler_sim.gait.random_policy_speed) is 
 
 Backends. ``--backend inprocess`` (default) runs kac_tools.inprocess.run_episode: the exact
 control loop of the ROS system (same factory, profile, message conversion and learner status),
-in one process per trial, ``--jobs`` at a time. It is the default because the full experiment
+one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or on a cluster with
+``--ray-address``; ``--jobs 1`` runs them in this process). It is the default because the full experiment
 is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant, agent and recorder
 as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine) that would take well
 over an hour (2-3 h), in-process about 15-25 min. ``--backend ros`` runs each setting through
-kac_tools.orchestrate.run (one run per setting, episodes = trials, seed = --seed) and records one
-MCAP bag per trial under OUT/bags/<method>_N<N>/episode_NNN; the metrics are then read back from
-the bags. Use it for small configurations or to spot-check the in-process numbers.
+kac_tools.orchestrate.run (one run per setting, episodes = trials, seed = --seed, one Ray task per
+setting, each run on a ROS domain of its own) and records one MCAP bag per trial under
+OUT/bags/<method>_N<N>/episode_NNN; the task reads the metrics back from its bags. Use it for
+small configurations or to spot-check the in-process numbers. On a cluster the bags stay on the
+node that ran the setting (the trial JSONs come back to this machine).
 
 Every finished trial is stored as JSON under OUT/trials/<backend>/ (so an interrupted run
 resumes and ``--analyze-only`` works); a stored trial is reused only if its steps and parameters
@@ -62,7 +65,6 @@ import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -293,10 +295,12 @@ class Bar:
 
 
 def run_inprocess(args, jobs, optimum: float) -> None:
+    from kac_tools import sweep
     todo = [j for j in jobs if load_trial(j[4], args.steps, j[3]) is None]
+    where = f"on Ray at {args.ray_address}" if args.ray_address else \
+        f"{args.jobs} at a time ({'in this process' if args.jobs == 1 else 'local Ray'})"
     print(f"[crawler] {len(jobs)} trials planned, {len(jobs) - len(todo)} already done, "
-          f"{len(todo)} to run x {args.steps:,} steps, {args.jobs} at a time (in-process)",
-          file=sys.stderr)
+          f"{len(todo)} to run x {args.steps:,} steps, {where} (in-process)", file=sys.stderr)
     if not todo:
         return
     # Seed-major order (all settings' trial 0, then trial 1, ...): a run stopped early leaves
@@ -304,29 +308,27 @@ def run_inprocess(args, jobs, optimum: float) -> None:
     todo.sort(key=lambda j: (j[2], -(j[1] or 30)))
     bar = Bar(len(todo), "crawler in-process: trials")
     done = 0
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {pool.submit(_inprocess_job, (m, n, s, args.steps, v, optimum)): (m, n, s, p)
-                   for m, n, s, v, p in todo}
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=5, return_when=FIRST_COMPLETED)
-            for f in finished:
-                m, n, s, p = futures[f]
-                rec = f.result()
-                save_trial(p, rec)
-                done += 1
-                bar.show(done, f"trials; last {setting_name(m, n)} seed {s}: "
-                               f"{rec['fraction_last']:.2f} of optimum")
-            if not finished:
-                bar.show(done, "trials")
+    trials = [((m, n, s, args.steps, v, optimum),) for m, n, s, v, _ in todo]
+    try:
+        for i, rec in sweep.run(_inprocess_job, trials, args.jobs, args.ray_address,
+                                tick=lambda: bar.show(done, "trials"), tick_s=5.0):
+            m, n, s, _, p = todo[i]
+            save_trial(p, rec)
+            done += 1
+            bar.show(done, f"trials; last {setting_name(m, n)} seed {s}: "
+                           f"{rec['fraction_last']:.2f} of optimum")
+    finally:
+        sweep.shutdown()
     bar.finish()
 
 
 def _ros_job(job):
-    """One setting through real ROS 2 nodes (runs in its own process: orchestrate.run installs
-    signal handlers, which needs a main thread)."""
-    method, window, trials, steps, seed, values, out_dir, domain = job
+    """One setting through real ROS 2 nodes, and its trials' records read back from the bags.
+    It runs where the sweep puts it (a Ray worker's main thread, or this process's when
+    serial): orchestrate.run installs signal handlers, which needs a main thread."""
+    method, window, trials, steps, seed, values, out_dir, domain, optimum = job
     import yaml
+    from kac_tools import analysis
     from kac_tools.orchestrate import RunSpec, run
     # The setting's parameters go in as a parameter file (the YAML's values merged with the
     # method's, --set and N), not as RunSpec.agent_params: orchestrate.run writes agent_params
@@ -348,50 +350,60 @@ def _ros_job(job):
                    domain_id=domain, name=setting_name(method, window))
     t0 = time.monotonic()
     bags = run(spec, progress=False)
-    return [str(b) for b in bags], time.monotonic() - t0
+    seconds = time.monotonic() - t0
+    recs = []
+    for i, bag in enumerate(bags):
+        ep = analysis.load_episode(bag, with_profiles=False)
+        rec = trial_record(ep, method, window, seed + i, steps, values, optimum, "ros",
+                           seconds / len(bags))
+        rec["bag"] = str(Path(bag).resolve())
+        recs.append(rec)
+    return recs
 
 
 def run_ros(args, jobs, optimum: float) -> None:
-    from kac_tools import analysis
+    from kac_tools import sweep
     from kac_tools.orchestrate import recorded_steps
     groups: dict = {}
     for m, n, s, v, p in jobs:
         groups.setdefault((m, n), (v, []))[1].append((s, p))
     todo = [(m, n, v) for (m, n), (v, items) in groups.items()
             if any(load_trial(p, args.steps, v) is None for _, p in items)]
+    where = f"on Ray at {args.ray_address}" if args.ray_address else f"{args.jobs} at a time"
     print(f"[crawler] {len(groups)} settings, {len(todo)} to run through ROS 2 "
-          f"({args.trials} episodes x {args.steps:,} steps each, {args.jobs} at a time)", file=sys.stderr)
+          f"({args.trials} episodes x {args.steps:,} steps each, {where})", file=sys.stderr)
     if not todo:
         return
     bar = Bar(len(todo) * args.trials * args.steps, "crawler ros: steps")
+    run_dirs = [args.out / "bags" / setting_name(m, n) for m, n, _ in todo]
+    finished: set = set()
     failures = []
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {}
-        for i, (m, n, v) in enumerate(todo):
-            run_dir = args.out / "bags" / setting_name(m, n)
-            # each run reserves a free domain itself unless the first one is given
-            domain = None if args.domain_id is None else args.domain_id + i
-            job = (m, n, args.trials, args.steps, args.seed, v, str(run_dir), domain)
-            futures[pool.submit(_ros_job, job)] = (m, n, v, run_dir)
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=2, return_when=FIRST_COMPLETED)
-            for f in finished:
-                m, n, v, run_dir = futures[f]
-                try:
-                    bags, seconds = f.result()
-                except Exception as exc:  # RunFailed or a crash of the worker
-                    failures.append(f"{setting_name(m, n)}: {exc}")
-                    continue
-                for i, bag in enumerate(bags):
-                    ep = analysis.load_episode(bag, with_profiles=False)
-                    seed = args.seed + i
-                    rec = trial_record(ep, m, n, seed, args.steps, v, optimum, "ros",
-                                       seconds / len(bags))
-                    rec["bag"] = str(Path(bag).resolve())
-                    save_trial(trial_path(args.out, "ros", m, n, seed), rec)
-            done = sum(recorded_steps(futures[f][3], args.steps, "/crawler/state") for f in futures)
-            bar.show(done, "steps")
+
+    def show():
+        # the bags of running settings (on this machine), whole settings once they are done
+        done = sum(args.trials * args.steps if i in finished else
+                   recorded_steps(d, args.steps, "/crawler/state") for i, d in enumerate(run_dirs))
+        bar.show(done, "steps")
+
+    settings_jobs = []
+    for i, (m, n, v) in enumerate(todo):
+        # each run reserves a free domain itself unless the first one is given
+        domain = None if args.domain_id is None else args.domain_id + i
+        settings_jobs.append(((m, n, args.trials, args.steps, args.seed, v, str(run_dirs[i]),
+                               domain, optimum),))
+    try:
+        for i, recs in sweep.run(_ros_job, settings_jobs, args.jobs, args.ray_address,
+                                 errors="return", tick=show, tick_s=2.0, stop_s=60.0):
+            m, n, _ = todo[i]
+            if isinstance(recs, sweep.TrialFailed):   # RunFailed or a crash of the worker
+                failures.append(f"{setting_name(m, n)}: {recs.cause}")
+                continue
+            finished.add(i)
+            for rec in recs:
+                save_trial(trial_path(args.out, "ros", m, n, rec["seed"]), rec)
+            show()
+    finally:
+        sweep.shutdown()
     bar.finish()
     if failures:
         raise SystemExit("experiment_crawler: settings failed:\n  " + "\n  ".join(failures))
@@ -669,7 +681,6 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1, help="trial i uses seed SEED + i (every setting)")
     p.add_argument("--windows", type=int, nargs="+", default=list(WINDOWS), help="window sizes N")
     p.add_argument("--methods", nargs="+", default=list(PAPER_METHODS), choices=list(METHODS))
-    p.add_argument("--jobs", type=int, default=2, help="trials (inprocess) or settings (ros) at a time")
     p.add_argument("--backend", choices=("inprocess", "ros"), default="inprocess")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "crawler")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -678,6 +689,8 @@ def main(argv=None) -> int:
     p.add_argument("--analyze-only", action="store_true", help="no new trials: tables and figures")
     p.add_argument("--reference", type=Path, help="a stored summary.json whose rows fill in "
                    "selected settings that have no trials here (e.g. the published paper rows)")
+    from kac_tools import sweep
+    sweep.add_arguments(p)
     args = p.parse_args(argv)
     if args.trials < 1 or args.steps < METRIC_WINDOW // 10 or args.jobs < 1:
         p.error("--trials and --jobs must be >= 1, --steps >= 100")

@@ -1,4 +1,5 @@
-"""Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results."""
+"""Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results, for the sweep
+itself and for the trial function of every script that runs its trials through it."""
 import os
 import sys
 import time
@@ -70,3 +71,17 @@ def test_tick_runs_while_no_trial_completes(jobs):
                         tick_s=0.2)
     assert out == [1.5, 0.0]
     assert len(ticks) >= 3
+
+
+# ------------------------------------------------------------- the scripts' trial functions
+
+def test_experiment_crawler_inprocess_trials():
+    import experiment_crawler as ec
+    base = ec.yaml_params()
+    opt = ec.references()["optimum_m_per_step"]
+    jobs = [((m, 15, s, 300, ec.agent_values(m, 15, {}, base), opt),)
+            for m in ("main", "alternative") for s in (3, 4)]
+    serial, on_ray = serial_and_ray(ec._inprocess_job, jobs, drop=("seconds",))
+    assert on_ray == serial
+    assert [(r["method"], r["seed"]) for r in serial] == [(m, s) for m in ("main", "alternative")
+                                                          for s in (3, 4)]
