@@ -22,7 +22,9 @@ Usage:
     python scripts/tune_learners.py --stage sweep --only kac     # a subset of the sweep
     python scripts/tune_learners.py --stage table
 
-At most 2 worker processes (the machine is shared), each at nice 10 with OPENBLAS threads 1.
+Episodes run as Ray tasks (kac_tools.sweep): on a local Ray with --jobs CPUs, at most 2 (the
+machine is shared), or on a cluster with --ray-address; --jobs 1 runs them in this process.
+Every trial runs at nice 10 at least, with OPENBLAS threads 1.
 """
 from __future__ import annotations
 
@@ -32,7 +34,6 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -125,11 +126,20 @@ def case_key(c: dict, seed: int) -> str:
 
 
 # ----------------------------------------------------------------------------- one episode
-def _init_worker():
+def _nice(level: int = 10) -> None:
+    """This process at nice ``level`` at least (a worker runs many trials: no compounding)."""
     try:
-        os.nice(10)
+        now = os.getpriority(os.PRIO_PROCESS, 0)
+        if now < level:
+            os.setpriority(os.PRIO_PROCESS, 0, level)
     except OSError:
         pass
+
+
+def run_one_nice(c: dict, seed: int) -> dict:
+    """:func:`run_one` at nice 10 (the sweep's trial)."""
+    _nice(10)
+    return run_one(c, seed)
 
 
 def run_one(c: dict, seed: int) -> dict:
@@ -177,29 +187,33 @@ class Cache:
         return None if row is None else row["metrics"]
 
 
-def run_cases(cases: list[dict], seeds: list[int], cache: Cache, jobs: int = 2) -> None:
+def run_cases(cases: list[dict], seeds: list[int], cache: Cache, jobs: int = 2,
+              ray_address: str | None = None) -> None:
+    from kac_tools import sweep
     todo = [(c, s) for c in cases for s in seeds if cache.get(c, s) is None]
+    if ray_address is None:
+        jobs = min(jobs, 2)
+    where = f"on Ray at {ray_address}" if ray_address else f"{jobs} workers"
     print(f"{len(todo)} episodes to run ({len(cases)} cases x {len(seeds)} seeds, "
-          f"{len(cases) * len(seeds) - len(todo)} cached), {jobs} workers", flush=True)
+          f"{len(cases) * len(seeds) - len(todo)} cached), {where}", flush=True)
     if not todo:
         return
     t0 = time.time()
-    with ProcessPoolExecutor(max_workers=min(jobs, 2), initializer=_init_worker) as ex:
-        futs = {ex.submit(run_one, c, s): (c, s) for c, s in todo}
-        for i, fut in enumerate(as_completed(futs), 1):
-            c, s = futs[fut]
-            try:
-                m = fut.result()
-            except Exception as exc:  # report and go on
-                print(f"  FAILED {c['name']} seed {s}: {exc!r}", flush=True)
-                continue
-            cache.add({"key": case_key(c, s), "name": c["name"], "kind": c["kind"],
-                       "seed": s, "values": c["values"], "wrap": c["wrap"], "metrics": m})
-            el = time.time() - t0
-            print(f"  [{i}/{len(todo)}] {c['name']:<40s} seed {s:>3d}: CO {m['co_mean']:.2f} "
-                  f"std {m['co_std']:.2f} max {m['co_max']:.2f} E {m['energy_kwh']:.0f} "
-                  f"starts {m['starts_per_min']:.2f} r {m['reward_mean']:.3f} "
-                  f"({el:.0f} s, eta {el / i * (len(todo) - i):.0f} s)", flush=True)
+    # the local Ray stays up for the next call (the sweep stage runs one call per group);
+    # main() stops it
+    for i, (k, m) in enumerate(sweep.run(run_one_nice, todo, jobs, ray_address,
+                                         errors="return"), 1):
+        c, s = todo[k]
+        if isinstance(m, sweep.TrialFailed):  # report and go on
+            print(f"  FAILED {c['name']} seed {s}: {m.cause!r}", flush=True)
+            continue
+        cache.add({"key": case_key(c, s), "name": c["name"], "kind": c["kind"],
+                   "seed": s, "values": c["values"], "wrap": c["wrap"], "metrics": m})
+        el = time.time() - t0
+        print(f"  [{i}/{len(todo)}] {c['name']:<40s} seed {s:>3d}: CO {m['co_mean']:.2f} "
+              f"std {m['co_std']:.2f} max {m['co_max']:.2f} E {m['energy_kwh']:.0f} "
+              f"starts {m['starts_per_min']:.2f} r {m['reward_mean']:.3f} "
+              f"({el:.0f} s, eta {el / i * (len(todo) - i):.0f} s)", flush=True)
 
 
 def summary(c: dict, seeds: list[int], cache: Cache) -> dict | None:
@@ -353,25 +367,34 @@ def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
     return g
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    from kac_tools import sweep
+    try:
+        stages(argv)
+    finally:
+        sweep.shutdown()
+
+
+def stages(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stage", choices=("baseline", "ejf", "sweep", "final", "table"),
                     required=True)
     ap.add_argument("--only", default=None, help="sweep: only groups starting with this")
-    ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=None, help="use only the first N seeds")
     ap.add_argument("--cache", default="/tmp/tuning/results.jsonl")
-    args = ap.parse_args()
+    from kac_tools import sweep
+    sweep.add_arguments(ap)
+    args = ap.parse_args(argv)
     cache = Cache(Path(args.cache))
     ev = EVAL_SEEDS[: args.seeds] if args.seeds else EVAL_SEEDS
     tu = TUNE_SEEDS[: args.seeds] if args.seeds else TUNE_SEEDS
     if args.stage == "baseline":
         cs = baseline_cases()
-        run_cases(cs, ev, cache, args.jobs)
+        run_cases(cs, ev, cache, args.jobs, args.ray_address)
         print(table(cs, ev, cache, "paper settings, seeds 1-10"))
     elif args.stage == "ejf":
         cs = ejf_cases()
-        run_cases(cs, ev, cache, args.jobs)
+        run_cases(cs, ev, cache, args.jobs, args.ray_address)
         print(table(cs, ev, cache, "E_JF unit, seeds 1-10"))
         for c in cs:
             rows = [cache.get(c, s) for s in ev]
@@ -381,11 +404,11 @@ def main() -> None:
         groups = sweep_cases(args.only)
         for name, cs in groups.items():
             print(f"== {name}", flush=True)
-            run_cases(cs, tu, cache, args.jobs)
+            run_cases(cs, tu, cache, args.jobs, args.ray_address)
             print(table(cs, tu, cache, f"{name}, tuning seeds {tu[0]}-{tu[-1]}"), flush=True)
     elif args.stage == "final":
         cs = final_cases()
-        run_cases(cs, ev, cache, args.jobs)
+        run_cases(cs, ev, cache, args.jobs, args.ray_address)
         print(table(cs, ev, cache, "evaluation seeds 1-10"))
     else:
         print(table(baseline_cases(), ev, cache, "paper settings, seeds 1-10"))

@@ -85,3 +85,12 @@ def test_experiment_crawler_inprocess_trials():
     assert on_ray == serial
     assert [(r["method"], r["seed"]) for r in serial] == [(m, s) for m in ("main", "alternative")
                                                           for s in (3, 4)]
+
+
+def test_tune_learners_trials():
+    import tune_learners as tl
+    cases = [tl.case("pi (paper)", "pi"), tl.case("fixed (paper)", "fixed")]
+    todo = [(cases[0], 1), (cases[1], 2)]          # run_one: always 5,000 steps
+    serial, on_ray = serial_and_ray(tl.run_one, todo, drop=("wall_s",))
+    assert on_ray == serial
+    assert serial[0]["co_std"] != serial[1]["co_std"]
