@@ -10,7 +10,9 @@ physical limit (scripts/tunnel_limit.py), in smooth and realistic traffic.
 In-process runs (kac_tools.inprocess.run_episode: the agent node's loop without ROS), 5,000
 steps per episode, the last 500 scored. Evaluation seeds 1-10 were used by no tuning (the
 baselines were tuned on seeds 1-10 by scripts/tune_baselines.py before this study: that
-favours the PI, not the learner). Progress goes to stderr.
+favours the PI, not the learner). Episodes run as Ray tasks (kac_tools.sweep): ``--jobs`` at a
+time on a local Ray (default 1: in this process, no Ray), or on a cluster with ``--ray-address``.
+Progress goes to stderr.
 """
 from __future__ import annotations
 
@@ -18,7 +20,6 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "scripts"):
     sys.path.insert(0, str(ROOT / sub))
 
+from kac_tools import sweep as trials  # noqa: E402  (sweep is the results' name here)
 from kac_tools.sweep import seeds_arg  # noqa: E402
 
 CONFIG = ROOT / "src/kac_controller/config"
@@ -74,12 +76,19 @@ def run(args) -> int:
     path = Path(args.out)
     res = json.loads(path.read_text()) if path.exists() else {}
     t0 = time.time()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for i, (name, kv, mode, seed, m) in enumerate(pool.map(_job, jobs)):
-            res.setdefault(mode, {}).setdefault(name, {}).setdefault(str(kv), {})[str(seed)] = m
-            print(f"[{time.time() - t0:6.0f} s] {i + 1}/{len(jobs)} {mode} {name} {kv} seed "
+    results: list = [None] * len(jobs)
+    try:
+        for done, (i, r) in enumerate(trials.run(_job, [(j,) for j in jobs], args.jobs,
+                                                args.ray_address), start=1):
+            results[i] = r
+            name, kv, mode, seed, m = r
+            print(f"[{time.time() - t0:6.0f} s] {done}/{len(jobs)} {mode} {name} {kv} seed "
                   f"{seed}: {m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%}, max "
                   f"{m['co_max']:.2f}", file=sys.stderr, flush=True)
+    finally:
+        trials.shutdown()
+    for name, kv, mode, seed, m in results:        # in job order, whatever order they finished in
+        res.setdefault(mode, {}).setdefault(name, {}).setdefault(str(kv), {})[str(seed)] = m
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(res, indent=1))
     print(f"wrote {path}", file=sys.stderr)
@@ -257,9 +266,10 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", default="1-10")
     p.add_argument("--controllers", nargs="+", default=list(SWEEPS), choices=list(SWEEPS))
     p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", default=str(OUT / "sweep.json"))
     p.add_argument("--limit", default=str(OUT / "limit.json"))
+    trials.add_arguments(p)
+    p.set_defaults(jobs=1)
     args = p.parse_args(argv)
     args.seeds_text = args.seeds
     args.seeds = seeds_arg(args.seeds)

@@ -94,3 +94,12 @@ def test_tune_learners_trials():
     serial, on_ray = serial_and_ray(tl.run_one, todo, drop=("wall_s",))
     assert on_ray == serial
     assert serial[0]["co_std"] != serial[1]["co_std"]
+
+
+def test_experiment_pareto_trials():
+    import experiment_pareto as ep
+    jobs = [((name, kv, mode, 1, 600),) for name, kv in (("pi", 24.5), ("residual", 24.75))
+            for mode in ("smooth", "realistic")]
+    serial, on_ray = serial_and_ray(ep._job, jobs)
+    assert on_ray == serial
+    assert [r[:4] for r in serial] == [j[0][:4] for j in jobs]
