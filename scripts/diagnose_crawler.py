@@ -21,6 +21,8 @@ about the action (independent truth, not the critic's own fit).
 Outputs (OUT, default results/crawler_diagnosis): diagnosis_<tag>.json (per-block numbers),
 fig_diag_<tag>_curves.png (TD error, corr(TD, A), entropy, visited states, speed over time) and
 fig_diag_<tag>_values.png (critic V and exact V^pi over the lattice at three times).
+Trials run as Ray tasks (kac_tools.sweep): ``--jobs`` at a time on a local Ray, or on a cluster
+with ``--ray-address``; ``--jobs 1`` runs them in this process.
 """
 from __future__ import annotations
 
@@ -33,7 +35,6 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
@@ -43,8 +44,6 @@ for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim"):
     sys.path.append(str(ROOT / "src" / _pkg))
 
 import numpy as np  # noqa: E402
-
-OPT = None  # exact optimum [m/step], set in main()
 
 
 def exact_policy_value(table, probs: np.ndarray, reward_per_m: float, gamma: float) -> np.ndarray:
@@ -58,7 +57,8 @@ def exact_policy_value(table, probs: np.ndarray, reward_per_m: float, gamma: flo
 
 
 def run_trial(job) -> dict:
-    method, window, seed, steps, every = job
+    """One instrumented trial; ``job`` = (method, N, seed, steps, every, exact optimum [m/step])."""
+    method, window, seed, steps, every, opt = job
     from crawler_sim.config import CrawlerConfig
     from crawler_sim.plant import CrawlerPlant, normalize_angles
     from kac_controller import factory
@@ -133,7 +133,7 @@ def run_trial(job) -> dict:
         ent = np.asarray(snaps[b]["entropy"])
         blocks.append({
             "t_end": (b + 1) * every,
-            "speed_fraction": float(arr["reward"][sl].mean() / rpm / OPT),
+            "speed_fraction": float(arr["reward"][sl].mean() / rpm / opt),
             "abs_td_used": float(np.abs(arr["td_used"][sl]).mean()),
             "abs_td_in": float(np.abs(arr["td_in"][sl]).mean()),
             "abs_td_pre": float(np.abs(arr["td_pre"][sl]).mean()),
@@ -226,7 +226,6 @@ def fig_values(trials, path: Path, title: str) -> None:
 
 
 def main(argv=None) -> int:
-    global OPT
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("--methods", nargs="+", default=["main", "alternative"],
@@ -236,23 +235,27 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[101, 102, 103])
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--every", type=int, default=1000, help="block / snapshot length [steps]")
-    p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, default=ROOT / "results" / "crawler_diagnosis")
+    from kac_tools import sweep
+    sweep.add_arguments(p)
     args = p.parse_args(argv)
     from crawler_sim.gait import optimal_gait
-    OPT = float(optimal_gait().speed)
+    opt = float(optimal_gait().speed)
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = [(m, n, s, args.steps, args.every)
+    jobs = [(m, n, s, args.steps, args.every, opt)
             for m in args.methods for n in args.windows for s in args.seeds]
     t0 = time.monotonic()
-    trials = []
-    with ProcessPoolExecutor(args.jobs, initializer=_init, initargs=(OPT,)) as pool:
-        for i, tr in enumerate(pool.map(run_trial, jobs)):
-            trials.append(tr)
+    trials: list = [None] * len(jobs)
+    try:
+        for done, (i, tr) in enumerate(sweep.run(run_trial, [(j,) for j in jobs], args.jobs,
+                                                 args.ray_address), start=1):
+            trials[i] = tr           # in job order, whatever order they finished in
             b = tr["blocks"][-1]
-            print(f"[diagnose {i + 1}/{len(jobs)}, {(time.monotonic() - t0) / 60:.1f} min] "
+            print(f"[diagnose {done}/{len(jobs)}, {(time.monotonic() - t0) / 60:.1f} min] "
                   f"{tr['method']} N={tr['window']} seed {tr['seed']}: speed {b['speed_fraction']:.2f}, "
                   f"corr(TD,A) {b['corr_td_used_adv']:.2f}", file=sys.stderr, flush=True)
+    finally:
+        sweep.shutdown()
     (args.out / f"diagnosis_{args.tag}.json").write_text(json.dumps(
         [{k: v for k, v in t.items() if k != "snapshots"} for t in trials], indent=1))
     title = f"crawler diagnosis, configuration {args.tag}"
@@ -277,11 +280,6 @@ def main(argv=None) -> int:
                       f"{mean('entropy_visited'):.2f} | {mean('window_distinct'):.1f} | "
                       f"{mean('zero_reward_window'):.2f} |")
     return 0
-
-
-def _init(opt):
-    global OPT
-    OPT = opt
 
 
 if __name__ == "__main__":

@@ -103,3 +103,13 @@ def test_experiment_pareto_trials():
     serial, on_ray = serial_and_ray(ep._job, jobs)
     assert on_ray == serial
     assert [r[:4] for r in serial] == [j[0][:4] for j in jobs]
+
+
+def test_diagnose_crawler_trials():
+    import diagnose_crawler as dc
+    from crawler_sim.gait import optimal_gait
+    opt = float(optimal_gait().speed)
+    jobs = [((m, 15, s, 600, 200, opt),) for m in ("main", "alternative") for s in (101, 102)]
+    serial, on_ray = serial_and_ray(dc.run_trial, jobs)
+    assert on_ray == serial
+    assert len(serial[0]["blocks"]) == 3
