@@ -13,8 +13,12 @@ paper's settings (config/tunnel.yaml), and controllers 2, 3 and DQN tuned beyond
 (config/tunnel_tuned.yaml, docs/tuning.md) as the *_tuned cases, and the residual kernel
 actor-critic beyond the paper (config/tunnel_residual.yaml) as residual_beyond.
 ``--backend ros`` (default) runs each case through real ROS 2 nodes with MCAP recording
-(scripts/run_experiment.py, up to --jobs cases at a time, each on its own ROS_DOMAIN_ID);
-``--backend inprocess`` runs the same loop without ROS (no bags) for quick studies.
+(scripts/run_experiment.py, each on its own ROS_DOMAIN_ID); ``--backend inprocess`` runs the same
+loop without ROS (no bags) for quick studies, and so does ``--ejf-study``. Cases (ros) and
+episodes (in-process) run as Ray tasks (kac_tools.sweep): up to ``--jobs`` at a time on a local
+Ray, or on a cluster with ``--ray-address``; ``--jobs 1`` runs them one after another from this
+process. On a cluster a ROS case writes its bags on the node that runs it, and the analysis
+reads OUT/bags here: OUT must be a directory every node shares at the same path.
 Outputs in OUT (default results/tunnel): bags/<case>/episode_NNN, table1.md, table1.csv,
 summary.json, fig*.png.
 """
@@ -23,10 +27,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -70,42 +74,70 @@ PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
 }
 
 
+def _ros_case(cmd: list[str], log_path: str) -> int:
+    """One case: scripts/run_experiment.py in a child process, its output in ``log_path``;
+    returns its exit code. Interrupted (the sweep stopped), it stops the child with SIGINT
+    (run_experiment.py then stops its nodes) and waits for it."""
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            while True:          # a bounded wait, so that an interrupt is seen at once
+                try:
+                    return proc.wait(timeout=1.0)
+                except subprocess.TimeoutExpired:
+                    pass
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=45)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+
+
 def run_ros(cases, args) -> None:
-    pending = list(cases.items())
-    running: dict[str, subprocess.Popen] = {}
+    from kac_tools import sweep
+    names = list(cases)
+    trials = []
+    for index, (name, kind) in enumerate(cases.items()):
+        cmd = [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--task", "tunnel",
+               "--controller", kind, "--name", f"tunnel_{name}", "--params-file", str(params_file(name)),
+               "--episodes", str(args.episodes), "--steps", str(args.steps),
+               "--seed", str(args.seed), "--out", str(args.out / "bags"), "--no-progress",
+               "--no-summary"]
+        if args.domain_id is not None:     # else each run reserves a free domain itself
+            cmd += ["--domain-id", str(args.domain_id + index)]
+        for item in args.set:
+            cmd += ["--set", item]
+        trials.append((cmd, str(args.out / f"run_{name}.log")))
     total = len(cases) * args.episodes * args.steps
     t0 = time.monotonic()
+    finished: set[str] = set()
     failures = []
-    index = 0
-    while pending or running:
-        while pending and len(running) < args.jobs:
-            name, kind = pending.pop(0)
-            cmd = [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--task", "tunnel",
-                   "--controller", kind, "--name", f"tunnel_{name}", "--params-file", str(params_file(name)),
-                   "--episodes", str(args.episodes), "--steps", str(args.steps),
-                   "--seed", str(args.seed), "--out", str(args.out / "bags"), "--no-progress",
-                   "--no-summary"]
-            if args.domain_id is not None:     # else each run reserves a free domain itself
-                cmd += ["--domain-id", str(args.domain_id + index)]
-            for item in args.set:
-                cmd += ["--set", item]
-            index += 1
-            log = open(args.out / f"run_{name}.log", "w")
-            running[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-        time.sleep(1.0)
-        for name, proc in list(running.items()):
-            if proc.poll() is not None:
-                del running[name]
-                if proc.returncode != 0:
-                    failures.append(name)
-                    print(f"\n{name} failed (exit {proc.returncode}); see {args.out / f'run_{name}.log'}",
-                          file=sys.stderr)
-        done = sum(recorded_steps(run_dir(args, name), args.steps, "/tunnel/state") for name in cases)
+
+    def show():
+        steps = {name: recorded_steps(run_dir(args, name), args.steps, "/tunnel/state") for name in cases}
+        done = sum(steps.values())
         rate = done / max(1e-9, time.monotonic() - t0)   # wall-clock, start-ups included
         eta = f"{(total - done) / rate / 60:,.1f} min" if rate > 0 else "?"
+        running = [n for n in names if n not in finished and steps[n] > 0]
         sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, ETA {eta}, "
-                         f"running: {', '.join(running) or '-'}".ljust(110))
+                         f"recording: {', '.join(running) or '-'}".ljust(110))
         sys.stderr.flush()
+
+    try:
+        for i, code in sweep.run(_ros_case, trials, args.jobs, args.ray_address,
+                                 errors="return", tick=show, tick_s=1.0, stop_s=60.0):
+            name = names[i]
+            finished.add(name)
+            if isinstance(code, sweep.TrialFailed) or code != 0:
+                failures.append(name)
+                why = code.cause if isinstance(code, sweep.TrialFailed) else f"exit {code}"
+                print(f"\n{name} failed ({why}); see {args.out / f'run_{name}.log'}", file=sys.stderr)
+            show()
+    finally:
+        sweep.shutdown()
     sys.stderr.write("\n")
     if failures:
         raise SystemExit(f"experiment_tunnel: cases failed: {', '.join(failures)}")
@@ -121,16 +153,23 @@ def _inprocess_job(job):
 
 
 def run_inprocess(cases, args) -> dict:
+    from kac_tools import sweep
     from run_experiment import _pairs
     values = _pairs(args.set, "--set")
     jobs = [(name, (name, kind, args.steps, args.seed + e, values)) for name, kind in cases.items()
             for e in range(args.episodes)]
-    out: dict = {name: [] for name in cases}
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for i, ((name, _), ep) in enumerate(zip(jobs, pool.map(_inprocess_job, [j for _, j in jobs]))):
-            out[name].append(ep)
-            sys.stderr.write(f"\r[tunnel in-process] {i + 1}/{len(jobs)} episodes")
+    eps: list = [None] * len(jobs)
+    try:
+        for done, (i, ep) in enumerate(sweep.run(_inprocess_job, [(j,) for _, j in jobs],
+                                                 args.jobs, args.ray_address), start=1):
+            eps[i] = ep
+            sys.stderr.write(f"\r[tunnel in-process] {done}/{len(jobs)} episodes")
+    finally:
+        sweep.shutdown()
     sys.stderr.write("\n")
+    out: dict = {name: [] for name in cases}
+    for (name, _), ep in zip(jobs, eps):       # in episode order, whatever order they finished in
+        out[name].append(ep)
     return out
 
 
@@ -147,9 +186,12 @@ def settling_study(args) -> dict:
     controller 3 at the paper's settings, the same seeds): kWh/16 (fraction of full fan power,
     our default) and kWh."""
     readings = {"E_JF = kWh / 16 (default)": 16.0, "E_JF = kWh": 1.0}
+    from kac_tools import sweep
     jobs = [(unit, args.seed + e, args.steps) for unit in readings.values() for e in range(args.episodes)]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(_settling_job, jobs))
+    try:
+        results = sweep.run_all(_settling_job, [(j,) for j in jobs], args.jobs, args.ray_address)
+    finally:
+        sweep.shutdown()
     rows = {name: results[i * args.episodes:(i + 1) * args.episodes] for i, name in enumerate(readings)}
     figures.fig_settling(rows, args.out / "fig_ejf_settling.png")
     (args.out / "ejf_settling.json").write_text(json.dumps(rows, indent=2))
@@ -210,14 +252,15 @@ def main(argv=None) -> int:
                    help="default: all; the *_tuned cases use config/tunnel_tuned.yaml")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "tunnel")
     p.add_argument("--backend", choices=("ros", "inprocess"), default="ros")
-    p.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2 + 1),
-                   help="cases (ros) or episodes (inprocess) at a time")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="agent parameter override for every case")
     p.add_argument("--domain-id", type=int)
     p.add_argument("--analyze-only", action="store_true")
     p.add_argument("--ejf-study", action="store_true",
                    help="only the E_JF-unit study (in-process): where the learned CO settles")
+    from kac_tools import sweep
+    sweep.add_arguments(p)
+    p.set_defaults(jobs=max(1, (os.cpu_count() or 2) // 2 + 1))   # cases (ros) or episodes at a time
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     cases = {name: CASES[name] for name in args.cases}

@@ -113,3 +113,58 @@ def test_diagnose_crawler_trials():
     serial, on_ray = serial_and_ray(dc.run_trial, jobs)
     assert on_ray == serial
     assert len(serial[0]["blocks"]) == 3
+
+
+def test_experiment_tunnel_inprocess_and_settling_trials():
+    import experiment_tunnel as et
+    jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
+            for seed in (1, 2)]
+    serial, on_ray = serial_and_ray(et._inprocess_job, jobs)
+    for a, b in zip(serial, on_ray):
+        assert a.keys() == b.keys()
+        for key in set(a) - {"critic_solve_time"}:      # a wall time
+            x, y = np.asarray(a[key]), np.asarray(b[key])
+            same = np.array_equal(x, y, equal_nan=x.dtype.kind in "fc")   # step 0 has no reward
+            assert same, key
+    assert "co" in serial[0]                     # with the CO profiles
+    settling = [((unit, seed, 600),) for unit in (16.0, 1.0) for seed in (1, 2)]
+    serial, on_ray = serial_and_ray(et._settling_job, settling)
+    assert on_ray == serial and len(set(serial)) == 4
+
+
+def test_experiment_tunnel_ros_case_runner(tmp_path):
+    """The ROS cases' runner (a child process per case) returns the child's exit code, logs
+    its output, and stops its child with SIGINT when the sweep stops early."""
+    import experiment_tunnel as et
+    script = ("import os, sys, time\nprint('case', sys.argv[1], flush=True)\n"
+              "open(sys.argv[2], 'w').write(str(os.getpid()))\n"
+              "try:\n    time.sleep(float(sys.argv[3]))\n"
+              "except KeyboardInterrupt:\n    open(sys.argv[2] + '.sigint', 'w').write('')\n"
+              "    raise\n"
+              "sys.exit(int(sys.argv[1]))")
+
+    def case(code, seconds):
+        return ([sys.executable, "-c", script, str(code), str(tmp_path / f"pid_{code}"),
+                 str(seconds)], str(tmp_path / f"case_{code}.log"))
+    assert sweep.run_all(et._ros_case, [case(0, 0), case(3, 0)], jobs=2) == [0, 3]
+    assert (tmp_path / "case_3.log").read_text() == "case 3\n"
+    # stopped early: the long case's child is stopped, not left running
+    trials = sweep.run(et._ros_case, [case(0, 0), case(7, 600)], jobs=2, stop_s=30)
+    assert next(trials) == (0, 0)
+    pid_file = tmp_path / "pid_7"
+    deadline = time.monotonic() + 60
+    while not pid_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    pid = int(pid_file.read_text())
+    trials.close()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        os.kill(pid, 9)
+        pytest.fail("the long case's child still runs after the sweep stopped")
+    assert (tmp_path / "pid_7.sigint").exists(), "the child was killed, not stopped with SIGINT"

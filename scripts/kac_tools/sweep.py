@@ -4,8 +4,9 @@
     for index, result in sweep.run(trial_fn, [args0, args1, ...], jobs=2):
         ...                                    # results as they complete
 
-Sweep scripts (compare_sb3.py, ...) run their trials through :func:`run`, with the options
-of :func:`add_arguments`. By default it starts
+The sweep scripts run their trials through :func:`run`: compare_sb3.py, experiment_crawler.py,
+experiment_tunnel.py (ROS cases and in-process studies), tune_learners.py, experiment_pareto.py
+and diagnose_crawler.py, each with the options of :func:`add_arguments`. By default it starts
 a local Ray in this process with ``jobs`` CPUs, so nothing changes for a user on one machine;
 ``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``) runs the same trials on
 a running Ray cluster. ``jobs=1`` without an address runs the trials in this process, in
