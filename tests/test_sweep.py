@@ -42,6 +42,21 @@ def test_four_trials_on_local_ray_equal_the_serial_run():
     assert len({str(r) for r in serial}) == 4      # four different trials, not one repeated
 
 
+def test_the_local_ray_is_our_own(tmp_path):
+    """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
+    ``ray start`` runs on this machine) says."""
+    import subprocess
+    code = ("from kac_tools import sweep\n"
+            "print(sweep.run_all(sweep.episode_metrics, [('crawler', 'kernel_ac_main', 50, 1)], "
+            "jobs=2)[0] == sweep.episode_metrics('crawler', 'kernel_ac_main', 50, 1))\n"
+            "sweep.shutdown()\n")
+    env = dict(os.environ, RAY_ADDRESS="127.0.0.1:9", PYTHONPATH=os.pathsep.join(
+        [str(p) for p in sweep.PROJECT_PATHS] + [os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.strip() == "True", out.stderr[-2000:]
+
+
 def test_a_failing_trial_is_named():
     with pytest.raises(RuntimeError, match="trial 1 .*no_such_kind"):
         sweep.run_all(sweep.episode_metrics, [TRIALS[0], ("crawler", "no_such_kind", 10, 1)],

@@ -69,7 +69,9 @@ def _init_ray(jobs: int, address: str | None):
     kwargs: dict[str, Any] = dict(runtime_env={"env_vars": env_vars}, log_to_driver=True,
                                   include_dashboard=False)
     if address is None:
-        kwargs.update(num_cpus=jobs)
+        # "local": always a new Ray of our own, never a cluster that `ray start` runs on this
+        # machine (or left its address behind), nor one that RAY_ADDRESS names
+        kwargs.update(address="local", num_cpus=jobs)
     else:
         kwargs.update(address=address)
     ray.init(**kwargs)
