@@ -10,7 +10,9 @@ the future traffic and the plant: a bound for comparison, not a controller.
     python scripts/tunnel_limit.py --only-caps --max-deltas 0.25 0.5 1.0 --modes smooth   # adds
         # the least energy holding the CO max within 0.25 / 0.5 / 1 ppm of the all-fans floor
 
-Progress goes to stderr; the result is one JSON file of per-episode metrics (last 500 steps).
+Episodes run as Ray tasks (kac_tools.sweep): ``--jobs`` at a time on a local Ray (default 1: in
+this process, no Ray), or on a cluster with ``--ray-address``. Progress goes to stderr; the
+result is one JSON file of per-episode metrics (last 500 steps).
 """
 from __future__ import annotations
 
@@ -24,12 +26,52 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "scripts"):
     sys.path.insert(0, str(ROOT / sub))
 
+from kac_tools import sweep  # noqa: E402
 from kac_tools.sweep import seeds_arg  # noqa: E402
 from tunnel_sim import limit  # noqa: E402
 from tunnel_sim.config import TunnelConfig  # noqa: E402
 
 LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
 
+
+def limit_trial(what: str, mode: str, seed: int, value, steps: int, horizon: int) -> dict:
+    """One episode's metrics: ``what`` is "all_fans", "foresight" (``value``: the price of a
+    minute above 25 ppm) or "cap" (``value``: the ppm allowed above the episode's all-fans CO
+    max)."""
+    cfg = TunnelConfig(traffic_mode=mode)
+    if what == "all_fans":
+        return limit.all_fans_episode(cfg, seed, steps).metrics()
+    if what == "foresight":
+        traj, _ = limit.foresight_episode(cfg, seed, value, steps=steps, horizon=horizon)
+        return traj.metrics()
+    floor = limit.all_fans_episode(cfg, seed, steps).metrics()["co_max"]
+    traj, _ = limit.foresight_episode(cfg, seed, 30.0, steps=steps, horizon=horizon,
+                                      co_ref=floor + value, excess_weight=10.0)
+    m = traj.metrics()
+    m["cap_ppm"] = floor + value
+    return m
+
+
+def run_trials(trials: list[tuple], args) -> list[dict]:
+    """:func:`limit_trial` for each (what, mode, seed, value); results in the order given."""
+    t0 = time.time()
+    out: list = [None] * len(trials)
+    try:
+        for i, m in sweep.run(limit_trial, [t + (args.steps, args.horizon) for t in trials],
+                              args.jobs, args.ray_address):
+            out[i] = m
+            what, mode, seed, value = trials[i]
+            if what == "foresight":
+                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} lam {value:g}: "
+                      f"{m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%} > 25 ppm, "
+                      f"max {m['co_max']:.2f}", file=sys.stderr, flush=True)
+            elif what == "cap":
+                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} cap floor+{value:g}: "
+                      f"{m['energy_kwh']:.0f} kWh, max {m['co_max']:.2f} (cap "
+                      f"{m['cap_ppm']:.2f})", file=sys.stderr, flush=True)
+    finally:
+        sweep.shutdown()
+    return out
 
 
 def main(argv=None) -> int:
@@ -47,44 +89,35 @@ def main(argv=None) -> int:
     p.add_argument("--only-caps", action="store_true",
                    help="run only the --max-deltas searches and merge them into --out")
     p.add_argument("--out", default=str(ROOT / "results/pareto/limit.json"))
+    sweep.add_arguments(p)
+    p.set_defaults(jobs=1)
     args = p.parse_args(argv)
     out = {"steps": args.steps, "horizon": args.horizon, "modes": {}}
-    t0 = time.time()
     if args.only_caps:
         out = json.loads(Path(args.out).read_text())
         for mode in args.modes:
-            cfg = TunnelConfig(traffic_mode=mode)
-            res = out["modes"].setdefault(mode, {})
-            caps = res.setdefault("cap", {})
-            for seed in args.seeds:
-                floor = limit.all_fans_episode(cfg, seed, args.steps).metrics()["co_max"]
-                for delta in args.max_deltas:
-                    traj, _ = limit.foresight_episode(cfg, seed, 30.0, steps=args.steps,
-                                                      horizon=args.horizon,
-                                                      co_ref=floor + delta, excess_weight=10.0)
-                    m = traj.metrics()
-                    m["cap_ppm"] = floor + delta
-                    caps.setdefault(str(delta), {})[str(seed)] = m
-                    print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} cap floor+{delta:g}: "
-                          f"{m['energy_kwh']:.0f} kWh, max {m['co_max']:.2f} (cap "
-                          f"{floor + delta:.2f})", file=sys.stderr, flush=True)
+            out["modes"].setdefault(mode, {}).setdefault("cap", {})
+        trials = [("cap", mode, seed, delta) for mode in args.modes for seed in args.seeds
+                  for delta in args.max_deltas]
+        for (_, mode, seed, delta), m in zip(trials, run_trials(trials, args)):
+            out["modes"][mode]["cap"].setdefault(str(delta), {})[str(seed)] = m
         Path(args.out).write_text(json.dumps(out, indent=1))
         print(f"wrote {args.out}", file=sys.stderr)
         return 0
+    trials = []
     for mode in args.modes:
-        cfg = TunnelConfig(traffic_mode=mode)
-        res = {"all_fans": {}, "foresight": {str(lam): {} for lam in args.lams}}
         for seed in args.seeds:
-            res["all_fans"][str(seed)] = limit.all_fans_episode(cfg, seed, args.steps).metrics()
-            for lam in args.lams:
-                traj, _ = limit.foresight_episode(cfg, seed, lam, steps=args.steps,
-                                                  horizon=args.horizon)
-                m = traj.metrics()
-                res["foresight"][str(lam)][str(seed)] = m
-                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} lam {lam:g}: "
-                      f"{m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%} > 25 ppm, "
-                      f"max {m['co_max']:.2f}", file=sys.stderr, flush=True)
-        out["modes"][mode] = res
+            trials.append(("all_fans", mode, seed, None))
+            trials += [("foresight", mode, seed, lam) for lam in args.lams]
+    results = run_trials(trials, args)
+    for mode in args.modes:
+        out["modes"][mode] = {"all_fans": {}, "foresight": {str(lam): {} for lam in args.lams}}
+    for (what, mode, seed, value), m in zip(trials, results):
+        res = out["modes"][mode]
+        if what == "all_fans":
+            res["all_fans"][str(seed)] = m
+        else:
+            res["foresight"][str(value)][str(seed)] = m
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}", file=sys.stderr)

@@ -183,3 +183,12 @@ def test_experiment_tunnel_ros_case_runner(tmp_path):
         os.kill(pid, 9)
         pytest.fail("the long case's child still runs after the sweep stopped")
     assert (tmp_path / "pid_7.sigint").exists(), "the child was killed, not stopped with SIGINT"
+
+
+def test_tunnel_limit_trials():
+    import tunnel_limit as tlim
+    trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),
+              ("cap", "realistic", 2, 0.5, 540, 3)]            # >= the scored 500 + lead-in
+    serial, on_ray = serial_and_ray(tlim.limit_trial, trials)
+    assert on_ray == serial
+    assert "cap_ppm" in serial[2] and serial[0] != serial[1]

@@ -5,14 +5,14 @@
         ...                                    # results as they complete
 
 The sweep scripts run their trials through :func:`run`: compare_sb3.py, experiment_crawler.py,
-experiment_tunnel.py (ROS cases and in-process studies), tune_learners.py, experiment_pareto.py
-and diagnose_crawler.py, each with the options of :func:`add_arguments`. By default it starts
-a local Ray in this process with ``jobs`` CPUs, so nothing changes for a user on one machine;
-``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``) runs the same trials on
-a running Ray cluster. ``jobs=1`` without an address runs the trials in this process, in
-order, without Ray (debugging, and the reference the tests compare Ray against). The scripts
-keep their caches, resume and progress display on the machine that runs them: a trial returns
-its result, and the script stores it.
+experiment_tunnel.py (ROS cases and in-process studies), tune_learners.py, experiment_pareto.py,
+tunnel_limit.py and diagnose_crawler.py, each with the options of :func:`add_arguments`. By
+default it starts a local Ray in this process with ``jobs`` CPUs, so nothing changes for a
+user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``)
+runs the same trials on a running Ray cluster. ``jobs=1`` without an address runs the trials
+in this process, in order, without Ray (debugging, and the reference the tests compare Ray
+against). The scripts keep their caches, resume and progress display on the machine that runs
+them: a trial returns its result, and the script stores it.
 
 Workers import the project from the same paths as this process: ``src/*`` and ``scripts/`` go
 into their ``PYTHONPATH``. On a cluster every node needs the repository at the same path and
