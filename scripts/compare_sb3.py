@@ -139,29 +139,32 @@ def run_cases(cases: dict, seeds, modes, steps: int, out: Path, jobs: int,
                 fn = sb3_trial if spec[0] == "sb3" else project_trial
                 todo.append((name, mode, (out / "trials" / f"{slug}_{mode}_seed{seed}.json", key,
                                           fn, (spec[1], spec[2], seed, mode, steps))))
-    results: dict = {}
+    metrics_of: list = [None] * len(todo)     # per trial, in the order of todo
     missing = []
-    for name, mode, (path, key, fn, fn_args) in todo:
+    for t, (name, mode, (path, key, fn, fn_args)) in enumerate(todo):
         old = json.loads(path.read_text()) if path.exists() else {}
         if old.get("key") == key:          # resume: this trial is done
-            results.setdefault((name, mode), []).append(old["metrics"])
+            metrics_of[t] = old["metrics"]
         else:
-            missing.append((name, mode, path, key, fn, fn_args))
+            missing.append((t, path, key, fn, fn_args))
     print(f"{len(todo)} trials, {len(todo) - len(missing)} cached", file=sys.stderr)
     t0 = time.monotonic()
     try:
-        for done, (i, metrics) in enumerate(sweep.run(_call, [(m[4], m[5]) for m in missing],
+        for done, (i, metrics) in enumerate(sweep.run(_call, [(m[3], m[4]) for m in missing],
                                                       jobs, ray_address), start=1):
-            name, mode, path, key, _, _ = missing[i]
+            t, path, key, _, _ = missing[i]
             path.parent.mkdir(parents=True, exist_ok=True)   # written here, not on a worker
             path.write_text(json.dumps({"key": key, "metrics": metrics}, indent=1))
-            results.setdefault((name, mode), []).append(metrics)
+            metrics_of[t] = metrics
             rate = done / max(time.monotonic() - t0, 1e-9)
             print(f"\r{done}/{len(missing)} trials, ETA {(len(missing) - done) / rate / 60:.1f} min   ",
                   end="", file=sys.stderr, flush=True)
     finally:
         sweep.shutdown()
     print(file=sys.stderr)
+    results: dict = {}          # seeds in order, whatever order the trials finished in
+    for (name, mode, _), metrics in zip(todo, metrics_of):
+        results.setdefault((name, mode), []).append(metrics)
     return {k: aggregate(v) for k, v in results.items()}
 
 
