@@ -33,11 +33,11 @@ uniformly random policy's exact speed (crawler_sim.gait.random_policy_speed) is 
 
 Backends. ``--backend inprocess`` (default) runs kac_tools.inprocess.run_episode: the exact
 control loop of the ROS system (same factory, profile, message conversion and learner status),
-one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or on a cluster with
-``--ray-address``; ``--jobs 1`` runs them in this process). It is the default because the full experiment
-is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant, agent and recorder
-as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine) that would take well
-over an hour (2-3 h), in-process about 15-25 min. ``--backend ros`` runs each setting through
+one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or on a cluster
+with ``--ray-address``; ``--jobs 1`` runs them in this process). It is the default because the
+full experiment is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant,
+agent and recorder as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine)
+that would take well over an hour (2-3 h), in-process about 15-25 min. ``--backend ros`` runs each setting through
 kac_tools.orchestrate.run (one run per setting, episodes = trials, seed = --seed, one Ray task per
 setting, each run on a ROS domain of its own) and records one MCAP bag per trial under
 OUT/bags/<method>_N<N>/episode_NNN; the task reads the metrics back from its bags. Use it for
