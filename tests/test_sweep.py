@@ -1,4 +1,10 @@
-"""Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results."""
+"""Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results, for the sweep
+itself and for the trial function of every script that runs its trials through it."""
+import os
+import sys
+import time
+
+import numpy as np
 import pytest
 
 from kac_tools import sweep
@@ -14,18 +20,175 @@ def one_local_ray():
     sweep.shutdown()
 
 
-def test_four_trials_on_local_ray_equal_the_serial_run():
-    serial = sweep.run_all(sweep.episode_metrics, TRIALS, jobs=1)
-    on_ray = sweep.run_all(sweep.episode_metrics, TRIALS, jobs=2)
+def serial_and_ray(fn, arg_tuples, drop=()):
+    """The trials run serially (no Ray) and on the local Ray with 2 CPUs; wall-time fields
+    (``drop``) left out of dict results."""
+    serial = sweep.run_all(fn, arg_tuples, jobs=1)
+    on_ray = sweep.run_all(fn, arg_tuples, jobs=2)
     import ray
     assert ray.is_initialized(), "jobs=2 did not run on Ray"
+
+    def strip(r):
+        return {k: v for k, v in r.items() if k not in drop} if isinstance(r, dict) else r
+    return [strip(r) for r in serial], [strip(r) for r in on_ray]
+
+
+def test_four_trials_on_local_ray_equal_the_serial_run():
+    serial, on_ray = serial_and_ray(sweep.episode_metrics, TRIALS)
+    import ray
     # a local Ray stays on this machine's loopback address
     assert [n["NodeManagerAddress"] for n in ray.nodes()] == ["127.0.0.1"]
     assert on_ray == serial
     assert len({str(r) for r in serial}) == 4      # four different trials, not one repeated
 
 
+def test_the_local_ray_is_our_own(tmp_path):
+    """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
+    ``ray start`` runs on this machine) says."""
+    import subprocess
+    code = ("from kac_tools import sweep\n"
+            "print(sweep.run_all(sweep.episode_metrics, [('crawler', 'kernel_ac_main', 50, 1)], "
+            "jobs=2)[0] == sweep.episode_metrics('crawler', 'kernel_ac_main', 50, 1))\n"
+            "sweep.shutdown()\n")
+    env = dict(os.environ, RAY_ADDRESS="127.0.0.1:9", PYTHONPATH=os.pathsep.join(
+        [str(p) for p in sweep.PROJECT_PATHS] + [os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.strip() == "True", out.stderr[-2000:]
+
+
 def test_a_failing_trial_is_named():
     with pytest.raises(RuntimeError, match="trial 1 .*no_such_kind"):
         sweep.run_all(sweep.episode_metrics, [TRIALS[0], ("crawler", "no_such_kind", 10, 1)],
                       jobs=2)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_errors_return_keeps_the_sweep_going(jobs):
+    out = sweep.run_all(sweep.episode_metrics, [("crawler", "no_such_kind", 10, 1), TRIALS[0]],
+                        jobs=jobs, errors="return")
+    assert isinstance(out[0], sweep.TrialFailed) and out[0].index == 0
+    assert "no_such_kind" in str(out[0].cause)
+    assert out[1] == sweep.episode_metrics(*TRIALS[0])
+
+
+def _slow(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_tick_runs_while_no_trial_completes(jobs):
+    from ray import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # _slow: the workers have no tests/
+    ticks = []
+    out = sweep.run_all(_slow, [(1.5,), (0.0,)], jobs=jobs, tick=lambda: ticks.append(1),
+                        tick_s=0.2)
+    assert out == [1.5, 0.0]
+    assert len(ticks) >= 3
+
+
+# ------------------------------------------------------------- the scripts' trial functions
+
+def test_experiment_crawler_inprocess_trials():
+    import experiment_crawler as ec
+    base = ec.yaml_params()
+    opt = ec.references()["optimum_m_per_step"]
+    jobs = [((m, 15, s, 300, ec.agent_values(m, 15, {}, base), opt),)
+            for m in ("main", "alternative") for s in (3, 4)]
+    serial, on_ray = serial_and_ray(ec._inprocess_job, jobs, drop=("seconds",))
+    assert on_ray == serial
+    assert [(r["method"], r["seed"]) for r in serial] == [(m, s) for m in ("main", "alternative")
+                                                          for s in (3, 4)]
+
+
+def test_tune_learners_trials():
+    import tune_learners as tl
+    cases = [tl.case("pi (paper)", "pi"), tl.case("fixed (paper)", "fixed")]
+    todo = [(cases[0], 1), (cases[1], 2)]          # run_one: always 5,000 steps
+    serial, on_ray = serial_and_ray(tl.run_one, todo, drop=("wall_s",))
+    assert on_ray == serial
+    assert serial[0]["co_std"] != serial[1]["co_std"]
+
+
+def test_experiment_pareto_trials():
+    import experiment_pareto as ep
+    jobs = [((name, kv, mode, 1, 600),) for name, kv in (("pi", 24.5), ("residual", 24.75))
+            for mode in ("smooth", "realistic")]
+    serial, on_ray = serial_and_ray(ep._job, jobs)
+    assert on_ray == serial
+    assert [r[:4] for r in serial] == [j[0][:4] for j in jobs]
+
+
+def test_diagnose_crawler_trials():
+    import diagnose_crawler as dc
+    from crawler_sim.gait import optimal_gait
+    opt = float(optimal_gait().speed)
+    jobs = [((m, 15, s, 600, 200, opt),) for m in ("main", "alternative") for s in (101, 102)]
+    serial, on_ray = serial_and_ray(dc.run_trial, jobs)
+    assert on_ray == serial
+    assert len(serial[0]["blocks"]) == 3
+
+
+def test_experiment_tunnel_inprocess_and_settling_trials():
+    import experiment_tunnel as et
+    jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
+            for seed in (1, 2)]
+    serial, on_ray = serial_and_ray(et._inprocess_job, jobs)
+    for a, b in zip(serial, on_ray):
+        assert a.keys() == b.keys()
+        for key in set(a) - {"critic_solve_time"}:      # a wall time
+            x, y = np.asarray(a[key]), np.asarray(b[key])
+            same = np.array_equal(x, y, equal_nan=x.dtype.kind in "fc")   # step 0 has no reward
+            assert same, key
+    assert "co" in serial[0]                     # with the CO profiles
+    settling = [((unit, seed, 600),) for unit in (16.0, 1.0) for seed in (1, 2)]
+    serial, on_ray = serial_and_ray(et._settling_job, settling)
+    assert on_ray == serial and len(set(serial)) == 4
+
+
+def test_experiment_tunnel_ros_case_runner(tmp_path):
+    """The ROS cases' runner (a child process per case) returns the child's exit code, logs
+    its output, and stops its child with SIGINT when the sweep stops early."""
+    import experiment_tunnel as et
+    script = ("import os, sys, time\nprint('case', sys.argv[1], flush=True)\n"
+              "open(sys.argv[2], 'w').write(str(os.getpid()))\n"
+              "try:\n    time.sleep(float(sys.argv[3]))\n"
+              "except KeyboardInterrupt:\n    open(sys.argv[2] + '.sigint', 'w').write('')\n"
+              "    raise\n"
+              "sys.exit(int(sys.argv[1]))")
+
+    def case(code, seconds):
+        return ([sys.executable, "-c", script, str(code), str(tmp_path / f"pid_{code}"),
+                 str(seconds)], str(tmp_path / f"case_{code}.log"))
+    assert sweep.run_all(et._ros_case, [case(0, 0), case(3, 0)], jobs=2) == [0, 3]
+    assert (tmp_path / "case_3.log").read_text() == "case 3\n"
+    # stopped early: the long case's child is stopped, not left running
+    trials = sweep.run(et._ros_case, [case(0, 0), case(7, 600)], jobs=2, stop_s=30)
+    assert next(trials) == (0, 0)
+    pid_file = tmp_path / "pid_7"
+    deadline = time.monotonic() + 60
+    while not pid_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    pid = int(pid_file.read_text())
+    trials.close()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        os.kill(pid, 9)
+        pytest.fail("the long case's child still runs after the sweep stopped")
+    assert (tmp_path / "pid_7.sigint").exists(), "the child was killed, not stopped with SIGINT"
+
+
+def test_tunnel_limit_trials():
+    import tunnel_limit as tlim
+    trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),
+              ("cap", "realistic", 2, 0.5, 540, 3)]            # >= the scored 500 + lead-in
+    serial, on_ray = serial_and_ray(tlim.limit_trial, trials)
+    assert on_ray == serial
+    assert "cap_ppm" in serial[2] and serial[0] != serial[1]
