@@ -29,7 +29,7 @@ Metric: the average forward speed over the last 1,000 steps of a trial, in m/ste
 fraction of the model's exact optimum (crawler_sim.gait.optimal_gait, 0.0123631 m/step); the
 uniformly random policy's exact speed (crawler_sim.gait.random_policy_speed) is 0. A trial
 "found a gait" when it reaches > 50 % of the optimum; it is "trapped" when it visited fewer than
-3 distinct joint states in its last 1,000 steps (the corner trap of the project notes).
+3 distinct joint states in its last 1,000 steps (the corner trap: the arm held at a joint limit).
 
 Backends. ``--backend inprocess`` (default) runs kac_tools.inprocess.run_episode: the exact
 control loop of the ROS system (same factory, profile, message conversion and learner status),
@@ -117,21 +117,10 @@ LEARNING_CURVE_N = (15, 25, 60)  # settings shown in the learning-curve figure
 
 # ----------------------------------------------------------------------------- parameters
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
 def yaml_params(path: Path = PARAMS_FILE) -> dict:
     """The flat agent parameters of the crawler YAML (what the ROS agent node is started with)."""
-    import yaml
-    doc = yaml.safe_load(Path(path).read_text())
-    return _flatten(doc["kac_agent"]["ros__parameters"])
+    from kac_ros_common.schema import node_parameters
+    return node_parameters(path, "kac_agent")
 
 
 def config_params(name: str) -> dict:
@@ -662,7 +651,7 @@ def versions() -> dict:
     try:
         out["git_commit"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"],
                                            capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--", "src", "scripts/kac_tools"],
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--", "src"],
                                capture_output=True, text=True, timeout=10).stdout.strip()
         out["git_dirty_src"] = bool(dirty)
     except (OSError, subprocess.SubprocessError):

@@ -43,7 +43,6 @@ for p in (ROOT / "src" / "kac_controller", ROOT / "src" / "tunnel_sim", ROOT / "
         sys.path.insert(0, str(p))
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
 
 PAPER_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml"
 TUNED_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel_tuned.yaml"
@@ -57,22 +56,11 @@ METRICS = ("co_mean", "co_std", "co_max", "co_min", "energy_kwh", "starts_per_mi
 
 
 # ----------------------------------------------------------------------------- parameters
-def flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, name + "."))
-        else:
-            out[name] = v
-    return out
-
-
 def load_params(path: Path) -> tuple[dict, dict]:
     """(flat controller parameters, wrapper settings) of a kac_agent parameter file. The
     wrapper settings are the ``decision_period.*`` entries (empty in tunnel.yaml)."""
-    doc = yaml.safe_load(Path(path).read_text())
-    flat = flatten(doc["kac_agent"]["ros__parameters"])
+    from kac_ros_common.schema import node_parameters
+    flat = node_parameters(path, "kac_agent")
     for k in ("task", "controller", "seed"):
         flat.pop(k, None)
     wrap = {k.split(".", 1)[1]: v for k, v in flat.items() if k.startswith("decision_period.")}
@@ -104,12 +92,13 @@ def case(name: str, kind: str, base: str = "paper", over: dict | None = None,
 def _file_form(w: dict) -> dict:
     """Wrapper settings in parameter-file form (decision_period.* names without the prefix),
     defaults dropped, so a sweep case and the same settings read from a file share a key."""
-    from kac_controller.decision_period import WRAPPER_PARAMS
+    from kac_controller.decision_period import DecisionPeriodConfig
+    from kac_ros_common.schema import specs_of
     w = dict(w)
     if "sigma_schedule" in w:
         s0, s1, n = w.pop("sigma_schedule")
         w.update(sigma_start=float(s0), sigma_end=float(s1), sigma_steps=int(n))
-    defaults = {k.split(".", 1)[1]: d for k, (d, _) in WRAPPER_PARAMS.items()}
+    defaults = {s.name: s.default for s in specs_of(DecisionPeriodConfig)}
     unknown = set(w) - set(defaults)
     if unknown:
         raise ValueError(f"unknown wrapper settings {sorted(unknown)}")
@@ -146,11 +135,13 @@ def run_one(c: dict, seed: int) -> dict:
     from kac_controller import factory
     from kac_tools.analysis import tunnel_metrics
     from kac_tools.inprocess import run_episode
-    profile = factory.make_profile("tunnel", c["values"])
-    ctl = factory.make_controller(c["kind"], "tunnel", c["values"], seed=seed, profile=profile)
-    if c["wrap"]:
+    wrap = {"decision_period." + k: v for k, v in c["wrap"].items()}
+    if c["kind"] in factory.KERNEL_KINDS:   # the agent node's path: the factory wraps them
+        ctl = factory.make_controller(c["kind"], "tunnel", {**c["values"], **wrap}, seed=seed)
+    else:   # wrappers around the other learners: a tuning experiment only, not a ROS setting
         from kac_controller.decision_period import wrap_from_values
-        ctl = wrap_from_values(ctl, {"decision_period." + k: v for k, v in c["wrap"].items()})
+        ctl = wrap_from_values(factory.make_controller(c["kind"], "tunnel", c["values"],
+                                                       seed=seed), wrap)
     t0 = time.time()
     ep = run_episode("tunnel", c["kind"], STEPS, seed, c["values"], controller=ctl)
     m = tunnel_metrics(ep)
