@@ -23,15 +23,17 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from kac_ros_common.topics import CRAWLER_ACTIONS
+
 from .config import CrawlerConfig
 from .kinematics import Geometry, pose, segment
 
 __all__ = ["ACTIONS", "CrawlerPlant", "CrawlerStepResult", "TransitionTable",
            "normalize_angles", "action_index"]
 
-#: The four joint actions (arm direction, hand direction), indexed 0..3. The Gibbs policy's
-#: action index a refers to ACTIONS[a]: 0 = (+1, +1), 1 = (+1, -1), 2 = (-1, +1), 3 = (-1, -1).
-ACTIONS: Tuple[Tuple[int, int], ...] = ((+1, +1), (+1, -1), (-1, +1), (-1, -1))
+#: The four joint actions (arm direction, hand direction), indexed 0..3: the MotorCommand
+#: interface's table (kac_ros_common.topics.CRAWLER_ACTIONS).
+ACTIONS: Tuple[Tuple[int, int], ...] = CRAWLER_ACTIONS
 
 
 _ACTION_OF = {d: k for k, d in enumerate(ACTIONS)}

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional, Tuple
 
+from kac_ros_common import topics as _interface
 from kac_ros_common.schema import Validated, setting, validate  # noqa: F401  (validate: re-export)
 
 CRITIC_METHODS = ("main", "alternative", "lstd")
@@ -107,7 +108,8 @@ class GaussianActorConfig(Validated):
                              f"low = {self.low!r}")
 
 
-CRAWLER_ACTIONS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
+# the crawler's motor-direction pairs as the actors' applied vectors (the interface's table)
+CRAWLER_ACTIONS = tuple(tuple(float(d) for d in pair) for pair in _interface.CRAWLER_ACTIONS)
 
 
 @dataclass(frozen=True)

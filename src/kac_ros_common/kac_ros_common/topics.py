@@ -18,6 +18,11 @@ from dataclasses import asdict, dataclass
 CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
+#: The crawler's four joint actions (arm direction, hand direction) of a MotorCommand, indexed
+#: 0..3: 0 = (+1, +1), 1 = (+1, -1), 2 = (-1, +1), 3 = (-1, -1). The plant and the controllers'
+#: discrete action sets both index this table.
+CRAWLER_ACTIONS = ((+1, +1), (+1, -1), (-1, +1), (-1, -1))
+
 
 @dataclass(frozen=True)
 class PlantTopics:

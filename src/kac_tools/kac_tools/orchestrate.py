@@ -41,17 +41,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kac_ros_common import topics as _topics
 from kac_tools import shm
 from kac_tools.paths import ROOT
 
-PLANTS = {
-    "tunnel": dict(package="tunnel_sim", executable="tunnel_sim", node="tunnel_sim",
-                   state_topic="/tunnel/state", state_type="kac_msgs/msg/TunnelState",
-                   command_topic="/tunnel/jet_fan_command", command_type="kac_msgs/msg/JetFanCommand"),
-    "crawler": dict(package="crawler_sim", executable="crawler_sim", node="crawler_sim",
-                    state_topic="/crawler/state", state_type="kac_msgs/msg/CrawlerState",
-                    command_topic="/crawler/motor_command", command_type="kac_msgs/msg/MotorCommand"),
-}
+# the plants' nodes and interfaces (kac_ros_common.topics), as dicts
+PLANTS = {task: plant.as_dict() for task, plant in _topics.PLANTS.items()}
 STATUS_TOPIC = "/agent/status"
 AGENT_NODE = "kac_agent"
 
