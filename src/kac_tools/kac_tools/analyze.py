@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kac_tools import cli
+
 TUNNEL_WINDOW, CRAWLER_WINDOW = 500, 1000
 
 
@@ -441,24 +443,8 @@ def write_figures(cases: list[Case], out: Path, limit: float) -> list[Path]:
 
 # -------------------------------------------------------------------------------------- main
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
-    return value
 
 
 def parser() -> argparse.ArgumentParser:
@@ -469,10 +455,10 @@ def parser() -> argparse.ArgumentParser:
         epilog=__doc__.split("\n\n", 2)[2])
     p.add_argument("paths", nargs="+", metavar="BAG_OR_RUN_DIR",
                    help="a bag, a run folder (bags as subfolders) or a folder of runs")
-    p.add_argument("--window", type=_positive_int, default=None,
+    p.add_argument("--window", type=cli.positive_int, default=None,
                    help=f"steps at the end of each episode the numbers cover (default "
                         f"{TUNNEL_WINDOW} tunnel, {CRAWLER_WINDOW} crawler)")
-    p.add_argument("--limit", type=_positive_float, default=25.0,
+    p.add_argument("--limit", type=cli.positive_float, default=25.0,
                    help="tunnel CO limit for the time above it and the excess [ppm] (default 25)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write the table and the figures here")
     p.add_argument("--format", choices=("md", "csv", "json"), default="md",

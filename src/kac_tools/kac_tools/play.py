@@ -52,9 +52,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from kac_ros_common.topics import CLOCK_TOPIC
+from kac_tools import cli
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-CLOCK_TOPIC = "/clock"
 SETTLE_S = 0.3          # after the publisher-side matches: the subscriber side catches up [s]
 ANSWER_GIVE_UP_S = 60.0  # lockstep: no answer at all for this long is a failure [s]
 
@@ -326,38 +328,22 @@ class Player:
         self.node.destroy_node()
 
 
-def _nonneg_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number >= 0")
-    return value
 
 
 def _rate(text: str) -> float:
-    value = _nonneg_float(text)
+    value = cli.nonneg_float(text)
     if not 1e-3 <= value <= 1e6:
         raise argparse.ArgumentTypeError(f"{value} must be in [0.001, 1000000]")
     return value
 
 
 def _hz(text: str) -> float:
-    value = _nonneg_float(text)
+    value = cli.nonneg_float(text)
     if not 0 < value <= 10000:
         raise argparse.ArgumentTypeError(f"{value} must be in (0, 10000] Hz")
     return value
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
 
 
 def parser() -> argparse.ArgumentParser:
@@ -368,7 +354,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("bag", type=Path, metavar="BAG", help="the bag folder (metadata.yaml and .mcap)")
     p.add_argument("--rate", type=_rate, default=1.0, help="playback speed (default 1)")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
-    p.add_argument("--start", type=_nonneg_float, default=0.0, metavar="S",
+    p.add_argument("--start", type=cli.nonneg_float, default=0.0, metavar="S",
                    help="start S seconds of recorded time into the bag")
     p.add_argument("--loop", action="store_true", help="start again after the end, until Ctrl-C")
     p.add_argument("--clock", type=_hz, nargs="?", const=40.0, default=None, metavar="HZ",
@@ -376,16 +362,16 @@ def parser() -> argparse.ArgumentParser:
                         "is then not played")
     p.add_argument("--paused", action="store_true",
                    help="start paused; resume by setting the parameter paused:=false")
-    p.add_argument("--wait-for-subscribers", type=_count, metavar="N",
+    p.add_argument("--wait-for-subscribers", type=cli.positive_int, metavar="N",
                    help="first wait until every played topic has N subscriptions")
-    p.add_argument("--wait-timeout", type=_nonneg_float, default=60.0, metavar="S",
+    p.add_argument("--wait-timeout", type=cli.nonneg_float, default=60.0, metavar="S",
                    help="longest wait for subscribers [s] (default 60)")
     p.add_argument("--answered-by", metavar="TOPIC[=TYPE]",
                    help="lockstep: after each message wait for one on TOPIC (an agent's "
                         "command), sending it again every --answer-timeout s while none comes")
-    p.add_argument("--answer-timeout", type=_nonneg_float, default=1.0, metavar="S",
+    p.add_argument("--answer-timeout", type=cli.nonneg_float, default=1.0, metavar="S",
                    help="lockstep: send a message again after S s without an answer (default 1)")
-    p.add_argument("--ack-timeout", type=_nonneg_float, default=30.0, metavar="S",
+    p.add_argument("--ack-timeout", type=cli.nonneg_float, default=30.0, metavar="S",
                    help="longest wait at the end for reliable subscribers' acknowledgements "
                         "[s] (default 30)")
     return p
