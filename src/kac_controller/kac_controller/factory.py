@@ -183,19 +183,6 @@ class RunConfig:
                 return part
         raise KeyError(f"{self.kind} has no parameter group '{prefix}'")
 
-    def get(self, prefix: str, default=None):
-        try:
-            return self[prefix]
-        except KeyError:
-            return default
-
-    def values(self) -> dict[str, Any]:
-        """The flat parameter values (what a bag's provenance records)."""
-        out: dict[str, Any] = {}
-        for prefix, part in self.parts:
-            out.update({s.name: s.default for s in schema.specs_of(part, prefix)})
-        return out
-
 
 def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
                seed: Optional[int] = None) -> RunConfig:
