@@ -16,25 +16,19 @@ def positive_int(text: str) -> int:
     return value
 
 
-def _finite(text: str) -> float:
+def _number(text: str, ok, rule: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number")
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"{value} must be a finite number {rule}")
     return value
 
 
 def positive_float(text: str) -> float:
-    value = _finite(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
-    return value
+    return _number(text, lambda v: v > 0, "> 0")
 
 
 def nonneg_float(text: str) -> float:
-    value = _finite(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number >= 0")
-    return value
+    return _number(text, lambda v: v >= 0, ">= 0")
