@@ -62,10 +62,13 @@ def test_played_back_bag_recorded_again_has_the_same_messages_in_the_same_order(
     try:
         rec.line("ready", "start-up")
         rec.ask(f"open {tmp_path / 'again'}", "opened")
-        player = play(bag, "--topics", *TOPICS, "--rate", rate, "--paused", domain=domain)
+        # both sides of every topic matched before the first message: the player's publishers
+        # (--wait-for-subscribers) and the recorder's subscriptions (wait_matched)
+        player = play(bag, "--topics", *TOPICS, "--rate", rate, "--paused",
+                      "--wait-for-subscribers", 1, domain=domain)
         assert "ready:" in read_until(player, "ready:", 60)
-        rec.wait_matched(list(TOPICS))       # the recorder's side of every topic matched
-        unpause(node, spin)                  # the player waits for its side before each message
+        rec.wait_matched(list(TOPICS))
+        unpause(node, spin)
         started = time.monotonic()
         text = read_until(player, "played", 120)
         elapsed = time.monotonic() - started
