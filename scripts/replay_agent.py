@@ -191,7 +191,9 @@ def replay(bag: Path, args, out: Path) -> dict:
                     c.proc.wait(15)
                 except Exception:  # noqa: BLE001 - stopped below in any case
                     pass
-            c.stop()
+            problem = c.stop()
+            if problem:
+                print(f"replay_agent: {problem}", file=sys.stderr)
         shm.wait_released(pids, 5.0)
         shm.remove_unused(files)
         lease.release()

@@ -109,3 +109,56 @@ def test_a_shutdown_while_waiting_is_a_normal_stop(monkeypatch):
     with pytest.raises(ExternalShutdownException):
         _publish(pub, clock, Log())
     assert pub.attempts == 1 and pub.published == []
+
+
+# ---------------------------------------------------------------- run_node's stop signals
+NODE_SCRIPT = """
+import os, signal, sys
+from rclpy.node import Node as RosNode
+from kac_ros_common.runtime import run_node
+
+class Node(RosNode):
+    executor_kind = "single_threaded"
+    def __init__(self):
+        super().__init__("stop_signal_probe")
+        self.create_timer(0.05, self.announce)
+    def announce(self):
+        print("spinning", flush=True)
+
+def finish(node):
+    # the second copy of the stop signal arrives while the node saves what it keeps
+    os.kill(os.getpid(), signal.SIG{second})
+    for _ in range(1000):        # give a pending handler every chance to run
+        sum(range(100))
+    with open(sys.argv[1], "w") as f:
+        f.write("saved")
+    return 0
+
+sys.exit(run_node("probe", Node, finish=finish))
+"""
+
+
+@pytest.mark.parametrize("first,second", [("INT", "INT"), ("TERM", "INT"), ("INT", "TERM")])
+def test_a_second_stop_signal_during_finish_does_not_stop_the_save(tmp_path, first, second):
+    import signal
+    import subprocess
+    import sys
+
+    from ros_helpers import new_domain_id, read_until, ros_env
+    script = tmp_path / "probe.py"
+    script.write_text(NODE_SCRIPT.replace("{second}", second))
+    saved = tmp_path / "saved.txt"
+    proc = subprocess.Popen([sys.executable, str(script), str(saved)], text=True,
+                            env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        assert "spinning" in read_until(proc, "spinning", 60)
+        proc.send_signal(getattr(signal, f"SIG{first}"))
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out
+    assert saved.read_text() == "saved"
+    assert "Traceback" not in out and "KeyboardInterrupt" not in out, out

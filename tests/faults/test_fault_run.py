@@ -77,3 +77,46 @@ def test_killed_recorder_run_reports_steps_saved_and_leaves_a_readable_bag(tmp_p
         ep = analysis.load_episode(bag)
     with pytest.raises(analysis.PartialEpisode):
         analysis.tunnel_metrics(ep)
+
+
+# ------------------------------------------------ a node that does not stop cleanly is reported
+STUBBORN = """
+import signal, sys, time
+signal.signal(signal.SIGINT, {handler})
+print("ready", flush=True)
+while True:
+    time.sleep(0.05)
+"""
+
+
+@pytest.mark.parametrize("handler,timeout,expected", [
+    ("lambda *_: sys.exit(3)", 60.0, "exited with code 3 while stopping"),
+    ("signal.SIG_IGN", 1.0, "did not stop within 1 s of Ctrl-C and was killed"),
+])
+def test_a_child_that_fails_or_hangs_at_stop_is_reported(tmp_path, handler, timeout, expected):
+    """Child.stop is what the orchestrator checks after the last episode: a node that must be
+    killed, or exits non-zero, may have lost what it saves at shutdown (the learner state)."""
+    import sys
+
+    from kac_tools.orchestrate import Child
+    script = tmp_path / "node.py"
+    script.write_text(STUBBORN.replace("{handler}", handler))
+    child = Child("agent", [sys.executable, str(script)], dict(os.environ), tmp_path / "agent.log",
+                  control=True)
+    child.expect("ready", 60)
+    problem = child.stop(timeout=timeout)
+    assert problem.startswith(f"agent {expected}"), problem
+    assert str(tmp_path / "agent.log") in problem
+    assert not child.alive()
+
+
+def test_a_child_that_stops_cleanly_reports_nothing(tmp_path):
+    import sys
+
+    from kac_tools.orchestrate import Child
+    script = tmp_path / "node.py"
+    script.write_text(STUBBORN.replace("{handler}", "lambda *_: sys.exit(0)"))
+    child = Child("plant", [sys.executable, str(script)], dict(os.environ), tmp_path / "plant.log",
+                  control=True)
+    child.expect("ready", 60)
+    assert child.stop(timeout=60.0) == ""

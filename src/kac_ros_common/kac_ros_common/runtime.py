@@ -9,6 +9,7 @@ alike.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from typing import Callable, Optional
@@ -34,9 +35,19 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
       (``NAME failed: Type: message``) and gives 1; one raised once shutdown has begun (Ctrl-C
       while a callback was publishing) is a normal stop.
     * ``finish(node)``, if given, runs before the node is destroyed, also after a failure
-      (the agent saves its learner there); a non-zero return is the exit code.
+      (the agent saves its learner there); a non-zero return is the exit code, an exception
+      is logged (``NAME: finishing failed: ...``) and gives 1.
+    * The first SIGINT/SIGTERM stops the node; later ones are ignored until the process
+      exits. A stop signal often arrives twice (a terminal's Ctrl-C or a ``killpg`` reaches
+      both ``ros2 run`` and the node, and ``ros2 run`` forwards its copy), and on a busy
+      machine the second may come while ``finish`` runs. rclpy's handler, installed by
+      ``rclpy.init``, puts the handler it found back when it shuts down; with Python's
+      default there, that copy would raise KeyboardInterrupt inside ``finish`` and the
+      learner would not be saved. So the handler it finds is SIG_IGN (set again before
+      ``finish``, for an rclpy that restores something else).
     """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    _ignore_stop_signals()
     rclpy.init(args=args)
     try:
         node = make_node()
@@ -56,11 +67,22 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
             node.get_logger().error(f"{name} failed: {type(exc).__name__}: {exc}")
             code = 1
     finally:
+        _ignore_stop_signals()
         if finish is not None:
-            code = finish(node) or code
+            try:
+                code = finish(node) or code
+            except Exception as exc:  # noqa: BLE001 - say what was not finished, exit 1
+                print(f"{name}: finishing failed: {type(exc).__name__}: {exc}", file=sys.stderr,
+                      flush=True)
+                code = 1
         node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _ignore_stop_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def spin_until_shutdown(node, executor_kind: str) -> None:

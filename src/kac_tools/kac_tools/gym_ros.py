@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -301,7 +302,9 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
                         c.proc.wait(15)
                     except Exception:  # noqa: BLE001 - stop() below ends it anyway
                         pass
-                c.stop()
+                problem = c.stop()
+                if problem:
+                    warnings.warn(problem, RuntimeWarning, stacklevel=2)
             shm.wait_released(self._dds_pids, 5.0)
             shm.remove_unused(self._dds_files)
         finally:

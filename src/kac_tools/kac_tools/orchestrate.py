@@ -52,6 +52,7 @@ AGENT_NODE = "kac_agent"
 
 
 RESET_RESEND_S = 10.0   # a reset request unanswered this long is sent again [s]
+STOP_TIMEOUT_S = 60.0   # a node still running this long after Ctrl-C is killed [s]
 
 
 class RunFailed(RuntimeError):
@@ -340,7 +341,12 @@ class Child:
             return ""
         return "\n".join("    " + line for line in lines)
 
-    def stop(self, timeout: float = 10.0) -> None:
+    def stop(self, timeout: float = STOP_TIMEOUT_S) -> str:
+        """Ctrl-C the process group and wait; SIGKILL after ``timeout`` seconds. Returns ''
+        when it had exited cleanly or now exits 0, else what went wrong (a node that must be
+        killed, or fails while it shuts down, may have lost what it saves then: the agent's
+        learner state)."""
+        problem = ""
         if self.proc.poll() is None:
             try:
                 os.killpg(self.proc.pid, signal.SIGINT)
@@ -351,7 +357,12 @@ class Child:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
+                problem = f"{self.name} did not stop within {timeout:.0f} s of Ctrl-C and was killed"
+            else:
+                if self.proc.returncode != 0:
+                    problem = f"{self.name} exited with code {self.proc.returncode} while stopping"
         self._log.flush()
+        return problem + (f" (log: {self.log_path}):\n{self.tail()}" if problem else "")
 
 
 class Progress:
@@ -645,7 +656,6 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             bags.append(bag_dir)
         if bar:
             bar.finish()
-        return bags
     except RunFailed as exc:
         raise RunFailed(_with_fail_safe_note(str(exc), recorder, out, spec.steps)) from None
     finally:
@@ -655,8 +665,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 recorder.proc.wait(15)
             except (OSError, subprocess.TimeoutExpired, ValueError):
                 pass
-        for c in reversed(children):
-            c.stop()
+        stop_problems = [problem for c in reversed(children) if (problem := c.stop())]
         shm.wait_released(dds_pids, 5.0)
         shm.remove_unused(dds_files)
         executor.shutdown()
@@ -665,6 +674,9 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
         lease.release()
         signal.signal(signal.SIGINT, previous_sigint)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if stop_problems:   # the episodes were recorded, but not what the nodes save at the end
+        raise RunFailed("; ".join(stop_problems))
+    return bags
 
 
 FAIL_SAFE_LOGGED = re.compile(r"no valid command for .* s at step (\d+):")
