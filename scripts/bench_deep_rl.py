@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Benchmark the numpy DQN (and discrete SAC) agents: wall time per online step (act + observe incl. updates).
+"""Benchmark the numpy DQN agent: wall time per online step (act + observe incl. updates).
 
-    .venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64] [--agent dqn|sac|both]
+    .venv/bin/python scripts/bench_deep_rl.py [--steps 3000] [--hidden 64 64]
 
 Prints us/step for the tunnel-sized (33 actions) and crawler-sized (4 actions) agents, split
 into act and observe, with learning on (after warm-up; one minibatch update per step), timed in
@@ -22,8 +22,7 @@ for pkg in ("kac_controller", "kac_ros_common"):   # the pure packages, no ROS b
 
 import numpy as np  # noqa: E402
 
-from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig,  # noqa: E402
-                                    SACDiscreteAgent, SACDiscreteConfig, tunnel_actions)
+from kac_controller.deep_rl import CRAWLER_ACTIONS, DQNAgent, DQNConfig, tunnel_actions  # noqa: E402
 from kac_controller.interface import Observation  # noqa: E402
 
 
@@ -74,22 +73,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
     ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--agent", choices=("dqn", "sac", "both"), default="both")
     args = ap.parse_args()
     cfg = DQNConfig(hidden=tuple(args.hidden), batch_size=args.batch)
-    sac = SACDiscreteConfig(hidden=tuple(args.hidden), batch_size=args.batch)
     print(f"numpy {np.__version__}, OMP/OPENBLAS threads: "
           f"{os.environ.get('OMP_NUM_THREADS', '-')}/{os.environ.get('OPENBLAS_NUM_THREADS', '-')}, "
           f"hidden {cfg.hidden}, batch {cfg.batch_size}, updates/step {cfg.updates_per_step}, "
           f"{args.steps} learning steps")
-    if args.agent in ("dqn", "both"):
-        bench("DQN tunnel  (state 3, 33 actions)", DQNAgent, 3, tunnel_actions(32), cfg, args.steps)
-        bench("DQN crawler (state 2, 4 actions)", DQNAgent, 2, CRAWLER_ACTIONS, cfg, args.steps)
-    if args.agent in ("sac", "both"):
-        bench("SAC tunnel  (state 3, 33 actions)", SACDiscreteAgent, 3, tunnel_actions(32), sac,
-              args.steps)
-        bench("SAC crawler (state 2, 4 actions)", SACDiscreteAgent, 2, CRAWLER_ACTIONS, sac,
-              args.steps)
+    bench("DQN tunnel  (state 3, 33 actions)", DQNAgent, 3, tunnel_actions(32), cfg, args.steps)
+    bench("DQN crawler (state 2, 4 actions)", DQNAgent, 2, CRAWLER_ACTIONS, cfg, args.steps)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@ plant (``kac/Tunnel-v0``, the agent node's observation and Eq. 47 reward), learn
 controlling from the first minute, scored over the last 500 steps (Table 1's statistics,
 ``kac_tools.analysis.tunnel_metrics``). Each SB3 algorithm (PPO, A2C, DQN) runs with its
 library defaults and with one tuned setting; the project's controllers (the paper-settings
-kernel actor-critic, controller 3; the tuned PI; the numpy Double DQN) run in-process on the
-same seeds and traffic.
+kernel actor-critic, controller 3; the tuned PI; the numpy DQN with ``tunnel.yaml`` and with
+``tunnel_tuned.yaml``, which carries SB3's tuned DQN setting over) run in-process on the same
+seeds and traffic.
 
     python scripts/compare_sb3.py --tune      # pick each algorithm's tuned setting (seeds 101-103)
     python scripts/compare_sb3.py             # evaluate (seeds 1-5, smooth and realistic traffic)
@@ -68,7 +69,8 @@ TUNE_CANDIDATES = {
 # The project's controllers, in-process, with their shipped parameter files.
 PROJECT = {"kernel AC main (paper settings)": ("kernel_ac_main", "tunnel.yaml"),
            "PI (tuned, feed-forward)": ("pi", "tunnel.yaml"),
-           "numpy Double DQN": ("dqn", "tunnel.yaml")}
+           "numpy Double DQN (defaults)": ("dqn", "tunnel.yaml"),
+           "numpy DQN (tuned)": ("dqn", "tunnel_tuned.yaml")}
 
 
 def sb3_trial(algo: str, hp: dict, seed: int, mode: str, steps: int) -> dict:

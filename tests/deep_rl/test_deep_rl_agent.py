@@ -8,8 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from kac_controller.deep_rl import (CRAWLER_ACTIONS, DQNAgent, DQNConfig, SACDiscreteConfig,
-                                    huber, tunnel_actions)
+from kac_controller.deep_rl import CRAWLER_ACTIONS, DQNAgent, DQNConfig, huber, tunnel_actions
 from kac_controller.interface import Action, Controller, Observation, StepInfo
 from kac_ros_common.schema import specs_of
 
@@ -242,8 +241,7 @@ def test_config_cross_field_checks():
     DQNConfig(eps_start=0.2, eps_end=0.2, batch_size=10, replay_capacity=10)   # bounds valid
 
 
-@pytest.mark.parametrize("cls,runtime", [(DQNConfig, {"dqn.lr", "dqn.eps_end"}),
-                                         (SACDiscreteConfig, set())])
+@pytest.mark.parametrize("cls,runtime", [(DQNConfig, {"dqn.lr", "dqn.eps_end"})])
 def test_every_field_is_declared_with_range_and_defaults_validate(cls, runtime):
     specs = specs_of(cls, "dqn")
     assert [s.name for s in specs] == [f"dqn.{f.name}" for f in dataclasses.fields(cls)]
@@ -395,17 +393,11 @@ def test_n_step_state_dict_roundtrip_keeps_queue():
     np.testing.assert_array_equal(a.replay.r, b.replay.r)
 
 
-@pytest.mark.parametrize("agent_cls", ["dqn", "sac"])
 @pytest.mark.parametrize("n_step", [1, 3])
-def test_npz_persistence_without_pickle(agent_cls, n_step, tmp_path):
+def test_npz_persistence_without_pickle(n_step, tmp_path):
     """The project's .npz persistence (no pickle) restores the agent exactly, n-step queue too."""
-    persistence = pytest.importorskip("kac_controller.persistence")
-    from kac_controller.deep_rl import SACDiscreteAgent, SACDiscreteConfig
-    if agent_cls == "dqn":
-        make = lambda: DQNAgent(2, CRAWLER_ACTIONS, small_cfg(seed=4, n_step=n_step))  # noqa: E731
-    else:
-        make = lambda: SACDiscreteAgent(2, CRAWLER_ACTIONS, SACDiscreteConfig(  # noqa: E731
-            hidden=(16, 16), batch_size=8, learning_starts=20, seed=4, n_step=n_step))
+    from kac_controller import persistence
+    make = lambda: DQNAgent(2, CRAWLER_ACTIONS, small_cfg(seed=4, n_step=n_step))  # noqa: E731
     ref, a = make(), make()
     random_run(ref, 50)
     random_run(a, 50)

@@ -35,34 +35,6 @@ def test_mlp_backprop_matches_central_differences(activation, sizes):
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("activation", ["relu", "tanh"])
-def test_ensemble_mlp_backprop_and_members(activation):
-    rng = np.random.default_rng(3)
-    net = MLP((3, 5, 4, 2), activation, rng, ensemble=3)
-    net.params += 0.1 * rng.standard_normal(net.n_params)
-    x = rng.standard_normal((6, 3))
-    out = net.forward(x)
-    assert out.shape == (3, 6, 2)
-    for k in range(3):     # each member is an ordinary network with its own weights
-        single = MLP((3, 5, 4, 2), activation)
-        single.params[...] = np.concatenate([np.concatenate((W[k].ravel(), b[k, 0]))
-                                             for W, b in zip(net.W, net.b)])
-        np.testing.assert_allclose(out[k], single.forward(x), rtol=1e-12)
-    c = rng.standard_normal(out.shape)
-    _, cache = net.forward(x, keep=True)
-    g = net.backward(cache, c).copy()
-    h, fd = 1e-6, np.empty(net.n_params)
-    for i in range(net.n_params):
-        old = net.params[i]
-        net.params[i] = old + h
-        lp = _loss(net, x, c)
-        net.params[i] = old - h
-        lm = _loss(net, x, c)
-        net.params[i] = old
-        fd[i] = (lp - lm) / (2 * h)
-    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7)
-
-
 def test_mlp_forward_matches_explicit_formula_and_views_share_storage():
     rng = np.random.default_rng(1)
     net = MLP((3, 4, 2), "tanh", rng)

@@ -51,9 +51,12 @@ kac_agent:
     nac:                       # controller 1: unchanged (alpha 0.02, period 2 were worse on J)
       gamma: 0.5
       alpha: 0.05
-    dqn:                       # DQN: eps_end 0.05 -> 0.01, 3-step returns, Adam lr 1e-3 -> 3e-4
-      gamma: 0.9               # (reward -0.81 -> -0.68); period 3, reward_scale 3, gamma 0.5
-      reward_scale: 1.0        # and 17 actions (action_step 2) did not help
-      eps_end: 0.01
-      n_step: 3
-      lr: 0.0003
+    dqn:                       # DQN on Stable-Baselines3's footing (scripts/compare_sb3.py):
+      gamma: 0.9               # SB3's tuned DQN setting carried over, chosen like it by CO std
+      reward_scale: 1.0        # on seeds 101-103, smooth: 1.26 against 1.37 (tunnel.yaml),
+      double: false            # 1.36 (eps_end 0.01, 3-step, lr 3e-4), 1.37 (this, double)
+      learning_starts: 200     # steps before the first update
+      eps_decay_steps: 1000    # SB3 exploration_fraction 0.2 of 5,000 steps; eps_end 0.05
+      target_tau: 1.0          # hard target copy every 250 updates (SB3: every 250 steps)
+      target_period: 250
+      lr: 0.001

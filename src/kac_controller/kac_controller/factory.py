@@ -12,7 +12,7 @@ a plain dict, so both paths build identical controllers. No rclpy import.
 
 Parameter groups (prefix -> config class) by controller kind, see :data:`GROUPS`:
 ``profile.*`` always; ``critic.* actor.* features.* decision_period.*`` (kernel actor-critic);
-``nac.* critic_features.* actor.* features.*`` (controller 1); ``dqn.*`` / ``sac.*`` (deep RL);
+``nac.* critic_features.* actor.* features.*`` (controller 1); ``dqn.*`` (deep RL);
 ``baseline.*`` (classical); ``critic.* actor.* features.* residual.* base.*`` (residual).
 ``features.state_dim`` is not a parameter: the profile decides it.
 
@@ -39,8 +39,7 @@ KERNEL_KINDS = {"kernel_ac_main": "main", "kernel_ac_alternative": "alternative"
 BASELINES = {"fixed": (baselines.FixedFans, baselines.FixedConfig),
              "threshold": (baselines.ThresholdController, baselines.ThresholdConfig),
              "pi": (baselines.PIController, baselines.PIConfig)}
-DEEP_KINDS = {"dqn": ("dqn", "DQNConfig", "DQNAgent"),
-              "sac_discrete": ("sac", "SACDiscreteConfig", "SACDiscreteAgent")}
+DEEP_KINDS = {"dqn": ("dqn", "DQNConfig", "DQNAgent")}
 # Beyond the paper: the residual kernel actor-critic on top of the PI (residual.py, tunnel only).
 RESIDUAL_KINDS = ("kernel_ac_residual",)
 CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES) + \
@@ -85,7 +84,7 @@ def node_specs(task: str) -> list[Spec]:
         Spec("learning", True, "learn online (false: act only, e.g. to evaluate a policy)",
              runtime=True),
         Spec("explore", True, "sample actions from the policy (false: its mean or most "
-             "probable action, to evaluate it; DQN and SAC act greedily when learning is off)",
+             "probable action, to evaluate it; DQN acts greedily when learning is off)",
              runtime=True),
     ]
     if task == "tunnel":

@@ -16,7 +16,7 @@ def _holder(controller, name: str):
     group, field_name = name.split(".", 1)
     if group == "actor" and hasattr(controller, "actor"):
         return controller.actor, field_name
-    if group in ("nac", "dqn", "sac") and hasattr(controller, "config"):
+    if group in ("nac", "dqn") and hasattr(controller, "config"):
         return controller, field_name
     raise ValueError(f"parameter '{name}' cannot change on a "
                      f"'{getattr(controller, 'name', '?')}' controller")

@@ -1,7 +1,7 @@
-"""General-purpose deep RL baselines in pure numpy: Double DQN and discrete SAC.
+"""A general-purpose deep RL baseline in pure numpy: (Double) DQN.
 
-The agents implement the project's :class:`~kac_controller.interface.Controller` protocol and
-are meant to be given the same online budget (e.g. 5,000 steps) as the kernel actor-critic.
+The agent implements the project's :class:`~kac_controller.interface.Controller` protocol and
+is meant to be given the same online budget (e.g. 5,000 steps) as the kernel actor-critic.
 
 Modules (each piece usable and tested on its own):
 
@@ -9,15 +9,15 @@ Modules (each piece usable and tested on its own):
                  output, He / Glorot init, manual backprop. All weights live in one flat
                  vector (the layer matrices are views), so the optimiser, gradient clipping
                  and target updates are single vector operations. :func:`huber` Huber loss
-                 and its derivative; the log-softmax of the SAC policy.
+                 and its derivative.
 * ``optim``      :class:`Adam` (Kingma & Ba 2015) on a flat parameter vector; global-norm
                  gradient clipping; Polyak averaging of a target network.
 * ``replay``     :class:`ReplayBuffer` preallocated ring buffer of transitions, uniform sampling.
-* ``configs``    :class:`DQNConfig`, :class:`SACDiscreteConfig`: frozen hyper-parameters
+* ``configs``    :class:`DQNConfig`: frozen hyper-parameters
                  declared with :func:`kac_ros_common.schema.setting` (description, unit,
                  range, runtime flag), validated on construction; ``specs_of(DQNConfig,
                  "dqn")`` of :mod:`kac_ros_common.schema` lists them.
-* ``agent_base`` the agents' shared plumbing: action set, act/observe, n-step queue,
+* ``agent_base`` the agent's plumbing: action set, act/observe, n-step queue,
                  warm-up and update loop, train/eval mode, ``state_dict`` /
                  ``load_state_dict`` (a restarted agent continues bit-for-bit; plain arrays
                  only, so the project's .npz persistence works).
@@ -25,23 +25,19 @@ Modules (each piece usable and tested on its own):
                  (soft Polyak or periodic hard update), Huber loss, global-norm gradient
                  clipping, epsilon-greedy with a linear decay over the online steps, learning
                  after a warm-up, optional n-step returns.
-* ``sac``        :class:`SACDiscreteAgent` discrete soft actor-critic (Christodoulou 2019):
-                 softmax actor, twin critics (a 2-member MLP ensemble) with Polyak target,
-                 automatic temperature; same plumbing and persistence.
 * ``actions``    :func:`tunnel_actions` (fan counts 0..32) and :data:`CRAWLER_ACTIONS`.
 
-Both agents are built as ``Agent(state_dim, actions, config)`` where ``actions[i]`` is the
+The agent is built as ``DQNAgent(state_dim, actions, config)`` where ``actions[i]`` is the
 ``applied`` vector of action index ``i``.
 
 No rclpy, no torch: numpy only.
 """
 from .actions import CRAWLER_ACTIONS, tunnel_actions
-from .configs import DQNConfig, SACDiscreteConfig
+from .configs import DQNConfig
 from .dqn import DQNAgent
 from .networks import MLP, huber
 from .optim import Adam
 from .replay import ReplayBuffer
-from .sac import SACDiscreteAgent
 
 __all__ = [
     "MLP",
@@ -50,8 +46,6 @@ __all__ = [
     "ReplayBuffer",
     "DQNConfig",
     "DQNAgent",
-    "SACDiscreteConfig",
-    "SACDiscreteAgent",
     "tunnel_actions",
     "CRAWLER_ACTIONS",
 ]

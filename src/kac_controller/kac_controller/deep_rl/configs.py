@@ -21,7 +21,7 @@ HIDDEN_LAYERS = (1, 8)
 
 
 class _AgentConfig(Validated):
-    """Construction and the rules shared by both agents' configs."""
+    """Construction and the rules the schema does not cover."""
 
     def __post_init__(self) -> None:
         # a list for ``hidden`` is stored as a tuple so the config stays hashable / comparable
@@ -109,52 +109,3 @@ class DQNConfig(_AgentConfig):
             raise self._fail("eps_end", "is out of range: valid range [0, eps_start = "
                                         f"{self.eps_start!r}]")
 
-
-@dataclass(frozen=True)
-class SACDiscreteConfig(_AgentConfig):
-    """Hyper-parameters of :class:`~kac_controller.deep_rl.sac.SACDiscreteAgent` (validated on
-    construction); same conventions as :class:`DQNConfig`."""
-
-    hidden: tuple[int, ...] = setting((64, 64), "hidden layer widths of the actor and of each "
-                                      "critic", unit="neurons", min=1, max=1024)
-    activation: str = setting("relu", "hidden-layer activation", choices=("relu", "tanh"))
-    gamma: float = setting(0.95, "discount factor", min=0.0, max=0.9999)
-    actor_lr: float = setting(3e-4, "Adam learning rate of the policy network", min=1e-7,
-                              max=1.0)
-    critic_lr: float = setting(1e-3, "Adam learning rate of the two critics", min=1e-7, max=1.0)
-    alpha_lr: float = setting(3e-4, "Adam learning rate of log(alpha) (temperature)",
-                              min=1e-7, max=1.0)
-    adam_beta1: float = setting(0.9, "Adam first-moment decay", min=0.0, max=0.9999)
-    adam_beta2: float = setting(0.999, "Adam second-moment decay", min=0.0, max=0.999999)
-    adam_eps: float = setting(1e-8, "Adam denominator epsilon", min=1e-12, max=1.0)
-    batch_size: int = setting(32, "minibatch size per update",
-                              unit="transitions", min=1, max=4096)
-    replay_capacity: int = setting(5000, "replay ring-buffer capacity", unit="transitions",
-                                   min=1, max=10_000_000)
-    learning_starts: int = setting(250, "warm-up: online steps observed before the first "
-                                   "update (also >= batch_size transitions are needed)",
-                                   unit="steps", min=0, max=10_000_000)
-    updates_per_step: int = setting(1, "gradient updates per online step once learning",
-                                    unit="updates", min=0, max=64)
-    target_tau: float = setting(0.01, "critic target update weight (1 = hard copy)", min=1e-6,
-                                max=1.0)
-    target_period: int = setting(1, "apply the target update every this many gradient updates",
-                                 unit="updates", min=1, max=1_000_000)
-    n_step: int = setting(1, "n-step return length of the stored transitions", unit="steps",
-                          min=1, max=50)
-    huber_delta: float = setting(10.0, "Huber threshold of the critic loss (large = MSE)",
-                                 unit="scaled reward", min=1e-6, max=1e6)
-    grad_clip_norm: float = setting(10.0, "global L2 gradient-norm clip per network; 0 disables",
-                                    min=0.0, max=1e9)
-    init_alpha: float = setting(0.1, "initial entropy temperature alpha", min=1e-6, max=100.0)
-    autotune_alpha: bool = setting(True, "learn alpha so the policy entropy tracks the target "
-                                   "entropy")
-    target_entropy_ratio: float = setting(0.5, "target entropy as a fraction of the maximum "
-                                          "log(n_actions)", min=0.0, max=1.0)
-    eval_greedy: bool = setting(True, "in eval mode take argmax pi (True) or keep sampling "
-                                "from pi (False)")
-    reward_scale: float = setting(1.0, "rewards are multiplied by this before learning",
-                                  min=1e-9, max=1e9)
-    out_init_scale: float = setting(0.1, "scale of the output-layer inits (near-uniform "
-                                    "initial policy, small initial Q)", min=1e-6, max=10.0)
-    seed: int = setting(0, "seed of the agent's random generator", min=0, max=2**63 - 1)

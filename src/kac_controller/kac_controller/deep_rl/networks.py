@@ -1,4 +1,4 @@
-"""Fully connected networks in numpy with manual backprop, the Huber loss and the log-softmax."""
+"""Fully connected networks in numpy with manual backprop, and the Huber loss."""
 from __future__ import annotations
 
 import math
@@ -14,12 +14,7 @@ class MLP:
     ``W[i]`` of shape ``(sizes[i], sizes[i+1])`` and ``b[i]`` of shape ``(sizes[i+1],)``, both
     views into ``params``); :meth:`backward` writes into the matching flat ``grad`` vector.
 
-    ``ensemble=K > 1`` holds K independent networks of the same shape evaluated together
-    (e.g. SAC's twin critics): ``W[i]`` is ``(K, sizes[i], sizes[i+1])``, ``b[i]`` is
-    ``(K, 1, sizes[i+1])``, and ``forward(x)`` of a ``(B, sizes[0])`` batch returns
-    ``(K, B, sizes[-1])``. Member ``k`` alone is ``W[i][k], b[i][k, 0]``.
-
-    Init (per member): biases zero; weights He-normal (std ``sqrt(2/fan_in)``) for ReLU,
+    Init: biases zero; weights He-normal (std ``sqrt(2/fan_in)``) for ReLU,
     Glorot-uniform (limit ``sqrt(6/(fan_in+fan_out))``) for tanh. The output layer uses
     Glorot-uniform scaled by ``out_scale`` so initial outputs are small.
     """
@@ -27,19 +22,15 @@ class MLP:
     ACTIVATIONS = ("relu", "tanh")
 
     def __init__(self, sizes: Sequence[int], activation: str = "relu",
-                 rng: np.random.Generator | None = None, out_scale: float = 1.0,
-                 ensemble: int = 1):
+                 rng: np.random.Generator | None = None, out_scale: float = 1.0):
         sizes = tuple(int(s) for s in sizes)
         if len(sizes) < 2 or any(s < 1 for s in sizes):
             raise ValueError(f"sizes={sizes!r} is invalid; need >= 2 layer sizes, each >= 1")
         if activation not in self.ACTIVATIONS:
             raise ValueError(f"activation={activation!r} is invalid; valid: {self.ACTIVATIONS}")
-        if int(ensemble) != ensemble or ensemble < 1:
-            raise ValueError(f"ensemble={ensemble!r} is invalid; valid range: integer >= 1")
         self.sizes = sizes
         self.activation = activation
-        self.ensemble = K = int(ensemble)
-        n = K * sum(sizes[i] * sizes[i + 1] + sizes[i + 1] for i in range(len(sizes) - 1))
+        n = sum(sizes[i] * sizes[i + 1] + sizes[i + 1] for i in range(len(sizes) - 1))
         self.n_params = n
         self.params = np.zeros(n)
         self.grad = np.zeros(n)
@@ -49,26 +40,20 @@ class MLP:
             self.init(rng, out_scale)
 
     def _views(self, flat: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        Ws, bs, k, K = [], [], 0, self.ensemble
+        Ws, bs, k = [], [], 0
         for i in range(len(self.sizes) - 1):
             fi, fo = self.sizes[i], self.sizes[i + 1]
-            if K == 1:
-                Ws.append(flat[k:k + fi * fo].reshape(fi, fo))
-                k += fi * fo
-                bs.append(flat[k:k + fo])
-                k += fo
-            else:
-                Ws.append(flat[k:k + K * fi * fo].reshape(K, fi, fo))
-                k += K * fi * fo
-                bs.append(flat[k:k + K * fo].reshape(K, 1, fo))
-                k += K * fo
+            Ws.append(flat[k:k + fi * fo].reshape(fi, fo))
+            k += fi * fo
+            bs.append(flat[k:k + fo])
+            k += fo
         return Ws, bs
 
     def init(self, rng: np.random.Generator, out_scale: float = 1.0) -> None:
         """(Re)initialise the weights in place from ``rng``; biases are set to zero."""
         last = len(self.W) - 1
         for i, (W, b) in enumerate(zip(self.W, self.b)):
-            fi, fo = W.shape[-2:]
+            fi, fo = W.shape
             if i == last or self.activation == "tanh":
                 lim = math.sqrt(6.0 / (fi + fo)) * (out_scale if i == last else 1.0)
                 W[...] = rng.uniform(-lim, lim, size=W.shape)
@@ -78,13 +63,12 @@ class MLP:
 
     def clone(self) -> "MLP":
         """A copy with its own parameter storage (used for target networks)."""
-        other = MLP(self.sizes, self.activation, ensemble=self.ensemble)
+        other = MLP(self.sizes, self.activation)
         other.params[...] = self.params
         return other
 
     def forward(self, x: np.ndarray, keep: bool = False):
-        """Output for a batch ``x`` of shape ``(B, sizes[0])``: ``(B, sizes[-1])``, or
-        ``(K, B, sizes[-1])`` for an ensemble.
+        """Output for a batch ``x`` of shape ``(B, sizes[0])``: ``(B, sizes[-1])``.
 
         With ``keep=True`` returns ``(out, cache)`` for :meth:`backward`, else just ``out``.
         """
@@ -111,18 +95,13 @@ class MLP:
         ``cache`` is from ``forward(x, keep=True)``; returns ``self.grad`` (the flat vector).
         """
         relu = self.activation == "relu"
-        ens = self.ensemble > 1
         d = dout
         for i in range(len(self.W) - 1, -1, -1):
             h_in = cache[i]
-            hT = h_in.T if h_in.ndim == 2 else h_in.transpose(0, 2, 1)
-            np.matmul(hT, d, out=self.gW[i])
-            if ens:
-                np.sum(d, axis=1, keepdims=True, out=self.gb[i])
-            else:
-                np.sum(d, axis=0, out=self.gb[i])
+            np.matmul(h_in.T, d, out=self.gW[i])
+            np.sum(d, axis=0, out=self.gb[i])
             if i > 0:
-                d = np.matmul(d, self.W[i].transpose(0, 2, 1) if ens else self.W[i].T)
+                d = np.matmul(d, self.W[i].T)
                 if relu:
                     d *= h_in > 0.0
                 else:
@@ -141,7 +120,3 @@ def huber(x: np.ndarray, delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     loss = np.where(quad, 0.5 * x * x, delta * (ax - 0.5 * delta))
     return loss, np.clip(x, -delta, delta)
 
-
-def _log_softmax(z: np.ndarray) -> np.ndarray:
-    z = z - z.max(axis=-1, keepdims=True)
-    return z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
