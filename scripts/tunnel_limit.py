@@ -9,6 +9,8 @@ the future traffic and the plant: a bound for comparison, not a controller.
         --out results/pareto/limit.json
     python scripts/tunnel_limit.py --only-caps --max-deltas 0.25 0.5 1.0 --modes smooth   # adds
         # the least energy holding the CO max within 0.25 / 0.5 / 1 ppm of the all-fans floor
+    python scripts/tunnel_limit.py --only-causal --lams 4 6 10    # adds the same search without
+        # foresight (traffic held, limit.causal_clone): a causal MPC with an exact plant model
 
 Episodes run as Ray tasks (kac_tools.sweep): ``--jobs`` at a time on a local Ray (default 1: in
 this process, no Ray), or on a cluster with ``--ray-address``. Progress goes to stderr; the
@@ -35,14 +37,16 @@ LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
 
 
 def limit_trial(what: str, mode: str, seed: int, value, steps: int, horizon: int) -> dict:
-    """One episode's metrics: ``what`` is "all_fans", "foresight" (``value``: the price of a
-    minute above 25 ppm) or "cap" (``value``: the ppm allowed above the episode's all-fans CO
-    max)."""
+    """One episode's metrics: ``what`` is "all_fans", "foresight" or "causal" (``value``: the
+    price of a minute above 25 ppm; "causal" searches without foresight) or "cap" (``value``:
+    the ppm allowed above the episode's all-fans CO max)."""
     cfg = TunnelConfig(traffic_mode=mode)
     if what == "all_fans":
         return limit.all_fans_episode(cfg, seed, steps).metrics()
-    if what == "foresight":
-        traj, _ = limit.foresight_episode(cfg, seed, value, steps=steps, horizon=horizon)
+    if what in ("foresight", "causal"):
+        traj, _ = limit.foresight_episode(cfg, seed, value, steps=steps, horizon=horizon,
+                                          forecast="perfect" if what == "foresight" else
+                                          "persistence")
         return traj.metrics()
     floor = limit.all_fans_episode(cfg, seed, steps).metrics()["co_max"]
     traj, _ = limit.foresight_episode(cfg, seed, 30.0, steps=steps, horizon=horizon,
@@ -61,8 +65,8 @@ def run_trials(trials: list[tuple], args) -> list[dict]:
                               args.jobs, args.ray_address):
             out[i] = m
             what, mode, seed, value = trials[i]
-            if what == "foresight":
-                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} lam {value:g}: "
+            if what in ("foresight", "causal"):
+                print(f"[{time.time() - t0:6.0f} s] {mode} seed {seed} {what} lam {value:g}: "
                       f"{m['energy_kwh']:.0f} kWh, {m['over_limit']:.1%} > 25 ppm, "
                       f"max {m['co_max']:.2f}", file=sys.stderr, flush=True)
             elif what == "cap":
@@ -88,19 +92,25 @@ def main(argv=None) -> int:
                         "cap plus 300 kWh per ppm above it); written to --out as 'cap'")
     p.add_argument("--only-caps", action="store_true",
                    help="run only the --max-deltas searches and merge them into --out")
+    p.add_argument("--only-causal", action="store_true",
+                   help="run only the search without foresight (traffic held, natural pressure "
+                        "relaxing to its mean) for --lams and merge it into --out as 'causal'")
     p.add_argument("--out", default=str(ROOT / "results/pareto/limit.json"))
     sweep.add_arguments(p)
     p.set_defaults(jobs=1)
     args = p.parse_args(argv)
     out = {"steps": args.steps, "horizon": args.horizon, "modes": {}}
-    if args.only_caps:
-        out = json.loads(Path(args.out).read_text())
+    if args.only_caps or args.only_causal:   # merged into --out if it exists
+        what, values = ("cap", args.max_deltas) if args.only_caps else ("causal", args.lams)
+        if Path(args.out).exists():
+            out = json.loads(Path(args.out).read_text())
         for mode in args.modes:
-            out["modes"].setdefault(mode, {}).setdefault("cap", {})
-        trials = [("cap", mode, seed, delta) for mode in args.modes for seed in args.seeds
-                  for delta in args.max_deltas]
-        for (_, mode, seed, delta), m in zip(trials, run_trials(trials, args)):
-            out["modes"][mode]["cap"].setdefault(str(delta), {})[str(seed)] = m
+            out["modes"].setdefault(mode, {}).setdefault(what, {})
+        trials = [(what, mode, seed, v) for mode in args.modes for seed in args.seeds
+                  for v in values]
+        for (_, mode, seed, v), m in zip(trials, run_trials(trials, args)):
+            out["modes"][mode][what].setdefault(str(v), {})[str(seed)] = m
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(out, indent=1))
         print(f"wrote {args.out}", file=sys.stderr)
         return 0

@@ -192,3 +192,47 @@ def test_tunnel_limit_trials():
     serial, on_ray = serial_and_ray(tlim.limit_trial, trials)
     assert on_ray == serial
     assert "cap_ppm" in serial[2] and serial[0] != serial[1]
+
+
+class _FlakyRay:
+    """Stands in for the ray module: its first ``failures`` starts time out as Ray's do."""
+
+    def __init__(self, failures: int, message: str = "The current node timed out during "
+                 "startup. This could happen because some of the raylet failed to startup"):
+        self.failures, self.message = failures, message
+        self.inits = self.shutdowns = 0
+
+    def is_initialized(self):
+        return False
+
+    def init(self, **kwargs):
+        self.inits += 1
+        if self.inits <= self.failures:
+            raise Exception(self.message)
+
+    def shutdown(self):
+        self.shutdowns += 1
+
+
+@pytest.mark.parametrize("failures,started", [(0, True), (sweep.START_ATTEMPTS - 1, True),
+                                              (sweep.START_ATTEMPTS, False)])
+def test_a_local_ray_that_times_out_at_start_is_started_again(monkeypatch, capsys, failures,
+                                                               started):
+    fake = _FlakyRay(failures)
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    if started:
+        assert sweep._init_ray(2, None) is fake
+    else:
+        with pytest.raises(Exception, match="timed out during startup"):
+            sweep._init_ray(2, None)
+    assert fake.inits == min(failures + 1, sweep.START_ATTEMPTS)
+    assert fake.shutdowns == min(failures, sweep.START_ATTEMPTS - 1)
+    assert capsys.readouterr().err.count("starting it again") == fake.shutdowns
+
+
+def test_other_ray_start_errors_are_not_retried(monkeypatch):
+    fake = _FlakyRay(1, message="address 10.0.0.9:6379 refused the connection")
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    with pytest.raises(Exception, match="refused"):
+        sweep._init_ray(2, "10.0.0.9:6379")
+    assert fake.inits == 1 and fake.shutdowns == 0

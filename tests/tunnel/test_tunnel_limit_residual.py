@@ -29,6 +29,59 @@ def test_clone_has_the_same_future_as_deepcopy(mode):
         assert x.energy_kwh == y.energy_kwh == z.energy_kwh
 
 
+def test_causal_clone_is_exact_when_the_present_persists(tmp_path):
+    """Constant traffic (a one-row CSV, cycled) and no natural-pressure noise: holding the
+    present is the true future, so the causal copy's future equals the real plant's."""
+    csv = tmp_path / "constant.csv"
+    csv.write_text("step,car,bus,truck\n0,14,1,3\n")
+    cfg = TunnelConfig(traffic_mode="csv", traffic_csv=str(csv), nat_dp_std_pa=0.0)
+    p = TunnelPlant(cfg, seed=2)
+    p.reset(2)
+    for k in range(300):
+        p.step(12 + k % 7)
+    q = limit.causal_clone(p)
+    for k in range(600):
+        n = (7 * k) % 33
+        a, b = q.step(n), p.step(n)
+        assert a.co_peak_ppm == pytest.approx(b.co_peak_ppm, rel=1e-12, abs=1e-12)
+        assert a.energy_kwh == b.energy_kwh
+
+
+@pytest.mark.parametrize("mode", ["smooth", "realistic"])
+def test_causal_clone_holds_the_present_and_leaves_the_plant_alone(mode):
+    """The causal copy's source stays at the last step's, its natural pressure relaxes to the
+    mean without noise (OU conditional mean), and stepping it does not touch the plant."""
+    cfg = TunnelConfig(traffic_mode=mode)
+    p = TunnelPlant(cfg, seed=4)
+    p.reset(4)
+    for k in range(700):
+        r = p.step(15)
+    ref = copy.deepcopy(p)
+    q = limit.causal_clone(p)
+    pnat0, source0 = p._pnat, r.pollutant_source_total_ppm_s
+    for k in range(1, 200):
+        assert q.step(15).pollutant_source_total_ppm_s == pytest.approx(source0, rel=1e-12)
+        expected = cfg.nat_dp_mean_pa + (pnat0 - cfg.nat_dp_mean_pa) * p._nat_a ** k
+        assert q._pnat == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    for n in (3, 20, 32):      # the plant's own future is unchanged by the look-ahead
+        assert p.step(n).co_peak_ppm == ref.step(n).co_peak_ppm
+    with pytest.raises(ValueError, match="at least one step"):
+        fresh = TunnelPlant(cfg, seed=4)
+        fresh.reset(4)
+        limit.causal_clone(fresh)
+
+
+def test_causal_search_runs_the_real_plant_and_unknown_forecasts_are_refused():
+    cfg = TunnelConfig()
+    kw = dict(steps=700, window=150, lead_in=20)
+    lam = 10.0
+    causal, cmds = limit.foresight_episode(cfg, 7, lam, forecast="persistence", **kw)
+    # the causal search's trajectory is the real plant's under its commands
+    assert np.array_equal(limit.replay(cfg, 7, cmds).co_peak, causal.co_peak)
+    with pytest.raises(ValueError, match="forecast='psychic' is not one of perfect, persistence"):
+        limit.foresight_episode(cfg, 7, lam, forecast="psychic", **kw)
+
+
 def test_all_fans_is_pointwise_lowest_co():
     cfg = TunnelConfig(traffic_mode="realistic")
     floor = limit.all_fans_episode(cfg, 5, steps=1500).co_peak

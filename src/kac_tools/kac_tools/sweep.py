@@ -31,6 +31,7 @@ from kac_tools.paths import ROOT
 
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
                                             "kac_ros_common", "kac_tools")] + [ROOT / "scripts"]
+START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see _init_ray)
 
 
 def seeds_arg(text: str) -> list[int]:
@@ -74,8 +75,19 @@ def _init_ray(jobs: int, address: str | None):
         kwargs.update(address="local", num_cpus=jobs)
     else:
         kwargs.update(address=address)
-    ray.init(**kwargs)
-    return ray
+    for attempt in range(1, START_ATTEMPTS + 1):
+        try:
+            ray.init(**kwargs)
+            return ray
+        except Exception as exc:  # noqa: BLE001 - Ray raises a bare Exception for this
+            # Ray gives its raylet a fixed 30 s to register; on a machine loaded far beyond
+            # its cores that is not always enough, and a second start usually is
+            if "timed out during startup" not in str(exc) or attempt == START_ATTEMPTS:
+                raise
+            ray.shutdown()
+            print(f"sweep: Ray did not start ({exc}); starting it again "
+                  f"({attempt + 1}/{START_ATTEMPTS})", file=sys.stderr, flush=True)
+    raise AssertionError("unreachable")
 
 
 class TrialFailed(RuntimeError):

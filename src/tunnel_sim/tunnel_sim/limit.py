@@ -46,6 +46,46 @@ def clone_plant(p: TunnelPlant) -> TunnelPlant:
     return p.clone()
 
 
+class _HeldTraffic:
+    """The traffic of the plant's last step, held for every later step: a persistence forecast.
+    Implements what TunnelPlant.step reads of a TrafficSource (one-row chunk)."""
+
+    CHUNK = 1
+
+    def __init__(self, counts: np.ndarray, speeds: np.ndarray):
+        self._counts = np.array(counts, dtype=float)[None, :]
+        self._speeds = np.array(speeds, dtype=float)[None, :]
+        self._chunk_start = 0
+        self.step_index = 0
+        self.chunk_id = object()   # never the plant's cached chunk: its terms are recomputed
+
+    def next(self) -> tuple[np.ndarray, np.ndarray]:
+        self.step_index = 1        # TunnelPlant reads row step_index - 1 - _chunk_start = 0
+        return self._counts[0], self._speeds[0]
+
+    def clone(self) -> "_HeldTraffic":
+        return self
+
+
+def causal_clone(p: TunnelPlant) -> TunnelPlant:
+    """A copy of the plant that knows only the present: the traffic of the last step held
+    constant (persistence) and the natural ventilation pressure relaxing to its mean without
+    noise (the conditional mean of its Ornstein-Uhlenbeck process). The plant model itself is
+    exact; only the future inputs are forecast, as a model-predictive controller would."""
+    q = p.clone()
+    tr = p.traffic
+    row = tr.step_index - 1 - tr._chunk_start
+    if row < 0:
+        raise ValueError("causal_clone needs a plant that has taken at least one step")
+    q.traffic = _HeldTraffic(tr._counts[row], tr._speeds[row])
+    q._nat_b = 0.0
+    return q
+
+
+#: look-ahead copies of the plant: the real future (a bound) or the present held (causal)
+FORECASTS = {"perfect": clone_plant, "persistence": causal_clone}
+
+
 @dataclass
 class Trajectory:
     """Per step t = 1..steps: peak CO of the state after the step [ppm], energy of the step
@@ -108,13 +148,21 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
                       co_ref: float = 25.0, excess_weight: float = 0.5,
                       prefix_commands: Sequence[int] | None = None,
                       candidates: Callable[[int, int], list[int]] = default_candidates,
-                      ) -> tuple[Trajectory, list[int]]:
+                      forecast: str = "perfect") -> tuple[Trajectory, list[int]]:
     """The receding-horizon foresight search of the module docstring for one episode.
 
     ``lam`` [kWh per minute above co_ref] prices exceedance against energy. The first
     ``steps - window - lead_in`` steps replay ``prefix_commands`` (default: the nominal fan
     count); the rest are searched. Returns the trajectory (all ``steps``) and the commands.
+
+    ``forecast="persistence"`` searches on :func:`causal_clone` copies instead: the same
+    search as a causal model-predictive controller with an exact plant model but no knowledge
+    of the future traffic or natural pressure. Its points are not a bound; they show how much
+    of the gap to the limit a causal controller with a perfect model closes.
     """
+    if forecast not in FORECASTS:
+        raise ValueError(f"forecast={forecast!r} is not one of {', '.join(FORECASTS)}")
+    look_ahead = FORECASTS[forecast]
     n_max = config.fans_installed
     n_pre = steps - window - lead_in
     if n_pre < 0:
@@ -132,7 +180,7 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
         h = min(horizon, steps - k)
         best, best_cost = n_prev, None
         for n in candidates(n_prev, n_max):
-            q = clone_plant(plant)
+            q = look_ahead(plant)
             cost = 0.0
             for _ in range(h):
                 r = q.step(n)
