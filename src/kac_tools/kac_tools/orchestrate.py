@@ -11,7 +11,9 @@ Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every 
 is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
 and whether the plant had fallen back to its fail-safe; a bag the recorder could not close is
 recovered and the report says how many steps it saved. Ctrl-C stops everything the same way
-(the open bag is closed and stays readable).
+(the open bag is closed and stays readable). At the end every node gets Ctrl-C and
+``STOP_TIMEOUT_S`` to exit; one that must be killed, or exits non-zero while stopping (the agent
+saves its learner then), fails the run after its bags are complete.
 
 Provenance: every bag's metadata.yaml (``custom_data``) says what made it: ``task``,
 ``controller``, ``episode``, ``seed`` (the episode's), ``steps``, ``run``, ``agent_params`` and
