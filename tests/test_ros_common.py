@@ -162,3 +162,57 @@ def test_a_second_stop_signal_during_finish_does_not_stop_the_save(tmp_path, fir
     assert proc.returncode == 0, out
     assert saved.read_text() == "saved"
     assert "Traceback" not in out and "KeyboardInterrupt" not in out, out
+
+
+HANGING_FINISH = """
+import sys, time
+from rclpy.node import Node as RosNode
+from kac_ros_common import runtime
+
+runtime.STOP_REPORT_S = 0.5
+err = open(sys.argv[1], "w")
+sys.stderr = err
+import os
+os.dup2(err.fileno(), 2)     # faulthandler writes to file descriptor 2
+
+class Node(RosNode):
+    executor_kind = "events"
+    def __init__(self):
+        super().__init__("stop_report_probe")
+        self.create_timer(0.05, lambda: print("spinning", flush=True))
+
+def finish(node):
+    # a shutdown step that hangs: wait (bounded) until the stack dump is in the log
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if "most recent call first" in open(sys.argv[1]).read():
+            return 0
+        time.sleep(0.05)
+    return 7
+
+sys.exit(runtime.run_node("probe", Node, finish=finish))
+"""
+
+
+def test_a_node_slow_to_stop_writes_where_it_is_to_its_log(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from ros_helpers import new_domain_id, read_until, ros_env
+    script, log = tmp_path / "probe.py", tmp_path / "stderr.txt"
+    script.write_text(HANGING_FINISH)
+    proc = subprocess.Popen([sys.executable, str(script), str(log)], text=True,
+                            env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        assert "spinning" in read_until(proc, "spinning", 60)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = log.read_text()
+    assert proc.returncode == 0, text
+    assert "most recent call first" in text and "in finish" in text, text

@@ -3,11 +3,12 @@ alike.
 
 * ``run_node``: a node's ``main()``: start it, exit 1 with one line on a bad parameter, spin
   until shutdown, exit 1 naming what killed it.
-* ``spin_until_shutdown``: the executor loop every node runs.
+* ``make_executor`` / ``spin_until_shutdown``: the executor and loop every node runs.
 * ``publish_waiting``: publishing to a reliable keep-all topic whose history is full.
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -21,6 +22,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 GIVE_UP_S = 120.0      # publish_waiting: longest wait for a reader before the node fails [s]
 WARN_EVERY_S = 5.0     # publish_waiting: seconds between two "still waiting" warnings [s]
 RETRY_PAUSE_S = 0.01   # publish_waiting: pause after an attempt that failed at once [s]
+STOP_REPORT_S = 20.0   # run_node: a node still stopping this long dumps its threads' stacks [s]
+EXECUTOR_STOP_S = 5.0  # run_node: longest wait for the executor to shut down [s]
 
 
 def run_node(name: str, make_node: Callable[[], object], args=None, *,
@@ -34,9 +37,11 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
       are a normal stop (0). Any other exception while rclpy is still up is logged
       (``NAME failed: Type: message``) and gives 1; one raised once shutdown has begun (Ctrl-C
       while a callback was publishing) is a normal stop.
-    * ``finish(node)``, if given, runs before the node is destroyed, also after a failure
-      (the agent saves its learner there); a non-zero return is the exit code, an exception
-      is logged (``NAME: finishing failed: ...``) and gives 1.
+    * ``finish(node)``, if given, runs first once spinning has ended, also after a failure
+      (the agent saves its learner there), before the executor and the node are shut down; a
+      non-zero return is the exit code, an exception is logged (``NAME: finishing failed:
+      ...``) and gives 1. A node still stopping after STOP_REPORT_S writes the stacks of all
+      its threads to stderr (its log), so a hang at shutdown shows where it is.
     * The first SIGINT/SIGTERM stops the node; later ones are ignored until the process
       exits. A stop signal often arrives twice (a terminal's Ctrl-C or a ``killpg`` reaches
       both ``ros2 run`` and the node, and ``ros2 run`` forwards its copy), and on a busy
@@ -58,8 +63,10 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
         rclpy.try_shutdown()
         return 1
     code = 0
+    executor = None
     try:
-        spin_until_shutdown(node, node.executor_kind)
+        executor = make_executor(node.executor_kind)
+        spin_until_shutdown(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - log what killed the node, exit 1
@@ -68,6 +75,7 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
             code = 1
     finally:
         _ignore_stop_signals()
+        faulthandler.dump_traceback_later(STOP_REPORT_S)
         if finish is not None:
             try:
                 code = finish(node) or code
@@ -75,8 +83,12 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
                 print(f"{name}: finishing failed: {type(exc).__name__}: {exc}", file=sys.stderr,
                       flush=True)
                 code = 1
-        node.destroy_node()
+        if executor is not None and not executor.shutdown(timeout_sec=EXECUTOR_STOP_S):
+            print(f"{name}: the executor did not shut down within {EXECUTOR_STOP_S:.0f} s",
+                  file=sys.stderr, flush=True)
+        node.destroy_node()       # after the executor's shutdown (rclpy #1644)
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
 
 
@@ -85,29 +97,29 @@ def _ignore_stop_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def spin_until_shutdown(node, executor_kind: str) -> None:
-    """Run ``node``'s callbacks until rclpy shuts down (Ctrl-C, SIGTERM).
-
-    "events" is rclpy's EventsExecutor (about +25 % lockstep rate over the default executor),
-    driven by ``spin_once`` in a loop: in rclpy 9.1.2 its ``spin()`` neither answers services
-    nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). "single_threaded", or an
-    rclpy without the EventsExecutor, uses the SingleThreadedExecutor.
-    """
-    executor = None
+def make_executor(executor_kind: str):
+    """"events" is rclpy's EventsExecutor (about +25 % lockstep rate over the default
+    executor); "single_threaded", or an rclpy without the EventsExecutor, gives the
+    SingleThreadedExecutor."""
     if executor_kind == "events":
         try:
             from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
+            return EventsExecutor()
         except ImportError:
-            executor = None
-    if executor is None:
-        executor = SingleThreadedExecutor()
+            pass
+    return SingleThreadedExecutor()
+
+
+def spin_until_shutdown(node, executor) -> None:
+    """Run ``node``'s callbacks on ``executor`` until rclpy shuts down (Ctrl-C, SIGTERM).
+
+    Driven by ``spin_once`` in a loop: in rclpy 9.1.2 the EventsExecutor's ``spin()`` neither
+    answers services nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). The
+    caller shuts the executor down, before it destroys the node (rclpy #1644).
+    """
     executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-    finally:
-        executor.shutdown()  # before the node is destroyed (rclpy #1644)
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.5)
 
 
 def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
