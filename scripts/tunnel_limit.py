@@ -36,15 +36,18 @@ from tunnel_sim.config import TunnelConfig  # noqa: E402
 LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
 
 
-def limit_trial(what: str, mode: str, seed: int, value, steps: int, horizon: int) -> dict:
+def limit_trial(what: str, mode: str, seed: int, value, steps: int, horizon: int,
+                excess_weight: float = 0.5) -> dict:
     """One episode's metrics: ``what`` is "all_fans", "foresight" or "causal" (``value``: the
-    price of a minute above 25 ppm; "causal" searches without foresight) or "cap" (``value``:
-    the ppm allowed above the episode's all-fans CO max)."""
+    price of a minute above 25 ppm, ``excess_weight`` that of each ppm above it as a share of
+    it; "causal" searches without foresight) or "cap" (``value``: the ppm allowed above the
+    episode's all-fans CO max)."""
     cfg = TunnelConfig(traffic_mode=mode)
     if what == "all_fans":
         return limit.all_fans_episode(cfg, seed, steps).metrics()
     if what in ("foresight", "causal"):
         traj, _ = limit.foresight_episode(cfg, seed, value, steps=steps, horizon=horizon,
+                                          excess_weight=excess_weight,
                                           forecast="perfect" if what == "foresight" else
                                           "persistence")
         return traj.metrics()
@@ -61,7 +64,8 @@ def run_trials(trials: list[tuple], args) -> list[dict]:
     t0 = time.time()
     out: list = [None] * len(trials)
     try:
-        for i, m in sweep.run(limit_trial, [t + (args.steps, args.horizon) for t in trials],
+        for i, m in sweep.run(limit_trial, [t + (args.steps, args.horizon, args.excess_weight)
+                                            for t in trials],
                               args.jobs, args.ray_address):
             out[i] = m
             what, mode, seed, value = trials[i]
@@ -78,6 +82,11 @@ def run_trials(trials: list[tuple], args) -> list[dict]:
     return out
 
 
+def _price_key(lam: float, args) -> str:
+    """The JSON key of a price: "LAM", or "LAM, excess W" with a non-default excess weight."""
+    return str(lam) if args.excess_weight == 0.5 else f"{lam}, excess {args.excess_weight:g}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--modes", nargs="+", default=["smooth", "realistic"])
@@ -86,6 +95,10 @@ def main(argv=None) -> int:
                    help="price of a minute above 25 ppm [kWh]")
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--horizon", type=int, default=10, help="search horizon [min]")
+    p.add_argument("--excess-weight", type=float, default=0.5,
+                   help="price of each ppm above 25 ppm as a share of --lams' price of a minute "
+                        "above (foresight and causal searches); a value other than 0.5 is kept "
+                        "in --out as 'LAM, excess W'")
     p.add_argument("--max-deltas", type=float, nargs="*", default=[],
                    help="also search for the least energy holding the CO max within this many "
                         "ppm of the episode's all-fans floor (price 30 kWh per minute above the "
@@ -109,7 +122,8 @@ def main(argv=None) -> int:
         trials = [(what, mode, seed, v) for mode in args.modes for seed in args.seeds
                   for v in values]
         for (_, mode, seed, v), m in zip(trials, run_trials(trials, args)):
-            out["modes"][mode][what].setdefault(str(v), {})[str(seed)] = m
+            key = str(v) if what == "cap" else _price_key(v, args)
+            out["modes"][mode][what].setdefault(key, {})[str(seed)] = m
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(out, indent=1))
         print(f"wrote {args.out}", file=sys.stderr)
@@ -121,13 +135,14 @@ def main(argv=None) -> int:
             trials += [("foresight", mode, seed, lam) for lam in args.lams]
     results = run_trials(trials, args)
     for mode in args.modes:
-        out["modes"][mode] = {"all_fans": {}, "foresight": {str(lam): {} for lam in args.lams}}
+        out["modes"][mode] = {"all_fans": {}, "foresight": {_price_key(lam, args): {}
+                                                            for lam in args.lams}}
     for (what, mode, seed, value), m in zip(trials, results):
         res = out["modes"][mode]
         if what == "all_fans":
             res["all_fans"][str(seed)] = m
         else:
-            res["foresight"][str(value)][str(seed)] = m
+            res["foresight"][_price_key(value, args)][str(seed)] = m
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}", file=sys.stderr)
