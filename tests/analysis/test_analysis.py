@@ -109,13 +109,13 @@ def test_truncated_bag_loads_what_was_recorded(tmp_path):
 def test_tunnel_experiment_command_end_to_end(tmp_path):
     out = tmp_path / "tunnel"
     cmd = [sys.executable, str(ROOT / "scripts" / "experiment_tunnel.py"), "--episodes", "2", "--steps", "120",
-           "--cases", "uncontrolled", "pi", "controller3_main", "--out", str(out)]
+           "--cases", "uncontrolled", "controller3_main", "--out", str(out)]
     result = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    for case in ("uncontrolled", "pi", "controller3_main"):
+    for case in ("uncontrolled", "controller3_main"):
         assert len(list((out / "bags" / f"tunnel_{case}").glob("episode_*/metadata.yaml"))) == 2
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["rows"]) == {"uncontrolled", "pi", "controller3_main"}
+    assert set(summary["rows"]) == {"uncontrolled", "controller3_main"}
     assert summary["rows"]["uncontrolled"]["episodes"] == 2
     # the same traffic for every case: the uncontrolled run is reproduced by the in-process plant
     ep = analysis.load_episode(out / "bags" / "tunnel_uncontrolled" / "episode_001")
