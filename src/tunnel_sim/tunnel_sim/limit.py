@@ -24,6 +24,11 @@ Two results per episode:
   as each point; the search is not proven optimal (the held-count candidates and the finite
   horizon can miss better schedules), so the front is an upper bound on the limit's energy.
 
+The same search without foresight (``forecast="persistence"``, :func:`causal_clone`: the
+traffic held at the last step's, the natural pressure relaxing to its mean) is a causal
+model-predictive controller with an exact plant model: not a bound, but a measure of how much
+of the gap to the limit a causal controller could close.
+
 The scored window is the last ``window`` states of an episode of ``steps`` steps (the Table 1
 convention of kac_tools.analysis.tunnel_metrics). The search starts ``lead_in`` steps before
 the window from the state that ``prefix_controller`` (a function step -> fan count) left; the
