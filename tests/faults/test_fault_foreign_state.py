@@ -93,6 +93,10 @@ def test_foreign_states_are_rejected_before_bookkeeping(agent):
     wait_for(lambda: len(peer.statuses) == 3, 20, spin=peer.spin, what="status of real step 2")
     s2 = peer.statuses[2]
     assert s2.step == 2 and s2.states_rejected == 2 and s2.learning
-    # the agent answered the real step 2 with a fresh command computed from it
-    wait_for(lambda: any(c.step == 2 for c in peer.commands), 20, spin=peer.spin, what="command 2")
-    assert s2.action_applied[0] == [c for c in peer.commands if c.step == 2][-1].fan_count
+    # the agent answered the real step 2 with a fresh command computed from it. The rejected
+    # foreign state was answered first with the last command repeated (step 2 too), and the
+    # commands arrive on their own topic, after the status or before it: wait for the fresh one
+    wait_for(lambda: any(c.step == 2 and c.fan_count == s2.action_applied[0]
+                         for c in peer.commands), 20, spin=peer.spin,
+             what=f"a step-2 command of the status's action {s2.action_applied[0]}")
+    assert [c for c in peer.commands if c.step == 2][-1].fan_count == s2.action_applied[0]
