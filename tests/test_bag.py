@@ -129,7 +129,10 @@ def test_recorder_process_records_dds_traffic(tmp_path):
             rclpy.spin_once(node, timeout_sec=0.001)
         # the publishers live on until the recorder has everything: a reliable writer destroyed
         # with samples not yet acknowledged takes them with it (a loaded recorder lags)
-        rec.wait_progress({"/t/state": 50, "/clock": 50}, "50 recorded states and clocks")
+        try:
+            rec.wait_progress({"/t/state": 50, "/clock": 50}, "50 recorded states and clocks")
+        except pytest.fail.Exception as exc:
+            pytest.fail(f"{exc}; {_missing_steps(rec, tmp_path / 'rec')}")
         node.destroy_node()
         rclpy.shutdown()
         assert rec.ask("close", "closed").split()[1] == "100"
@@ -141,6 +144,17 @@ def test_recorder_process_records_dds_traffic(tmp_path):
     assert [m.message.step for m in states] == list(range(50))
     assert all(m.log_time_ns == (1000 + m.message.step) * 10**9 + 250_000_000 for m in states)
     assert bag.custom_data == {"seed": "11"}
+
+
+def _missing_steps(rec, bag_dir) -> str:
+    """Which steps a short recording lacks, per topic (the first, the last or one between tells
+    a late match from a lost notification): the bag is closed and read back."""
+    rec.ask("close", "closed")
+    bag = read_bag(bag_dir)
+    seen = {"/t/state": {m.message.step for m in bag.topic("/t/state")},
+            "/clock": {m.message.clock.sec - 1000 for m in bag.topic("/clock")}}
+    return "missing steps: " + ", ".join(
+        f"{topic} {sorted(set(range(50)) - steps)}" for topic, steps in seen.items())
 
 
 def test_recorder_span_covers_only_its_named_topics(tmp_path):
