@@ -5,18 +5,19 @@
     python scripts/experiment_crawler.py --methods main alternative main_skip alternative_skip dqn
     python scripts/experiment_crawler.py --trials 2 --windows 5 25 --steps 300 --out /tmp/c   # a quick look
     python scripts/experiment_crawler.py --analyze-only        # tables and figures from finished trials
-    python scripts/experiment_crawler.py --methods main_tuned alternative_tuned dqn --windows 15 25 40 60 \
-        --reference docs/figures/crawler/summary.json          # the tuned Fig. 1 beside the paper rows
+    python scripts/experiment_crawler.py --seed 21 --methods main_tuned_skip alternative_tuned_skip dqn \
+        --windows 15 25 40 60 --reference docs/figures/crawler/summary.json   # the final Fig. 1
     python scripts/experiment_crawler.py --backend ros --trials 2 --windows 25 --steps 500 --out /tmp/cr
 
 Settings: method x window size N (default N in 5 10 15 25 40 60). Methods: ``main``
 (kernel_ac_main, Eq. 27) and ``alternative`` (kernel_ac_alternative, Eq. 29) as in the paper;
 beyond the paper ``main_skip`` / ``alternative_skip`` (the same with critic.skip_repeats=true, the
 corner-trap remedy of docs/learning_core.md), ``dqn`` (the project's numpy DQN; it has no
-window, so it is one setting), and ``main_tuned`` / ``alternative_tuned``: the tuned crawler
-configurations, whose base parameters are src/kac_controller/config/crawler_tuned_main.yaml and
-crawler_tuned_alternative.yaml instead of crawler.yaml (docs/results_crawler.md), and
-``main_tuned_skip`` / ``alternative_tuned_skip`` (the same with critic.skip_repeats=true). ``--reference
+window, so it is one setting), and the tuned crawler configurations, whose base parameters are
+src/kac_controller/config/crawler_tuned_main.yaml and crawler_tuned_alternative.yaml instead of
+crawler.yaml (docs/results_crawler.md): ``main_tuned_skip`` / ``alternative_tuned_skip`` are those
+files as shipped (the final configuration, critic.skip_repeats=true), ``main_tuned`` /
+``alternative_tuned`` the same with critic.skip_repeats=false (as chosen on the tuning seeds). ``--reference
 SUMMARY`` adds the rows of a stored summary.json (same steps) for selected settings that have no
 trials in this run, marked "(stored)" in the tables, e.g. the published 20-trial paper rows. Each setting runs ``--trials`` independent trials; trial i uses
 seed ``--seed`` + i for plant and agent, the same seeds for every setting; every trial starts with
@@ -98,8 +99,11 @@ METHODS = {
     "alternative_skip": ("alternative + skip_repeats", "kernel_ac_alternative",
                          {"critic.skip_repeats": True}, True),
     "dqn": ("DQN (numpy, peer)", "dqn", {}, False),
-    "main_tuned": ("main, tuned", "kernel_ac_main", {}, True),
-    "alternative_tuned": ("alternative, tuned", "kernel_ac_alternative", {}, True),
+    # the tuned YAMLs as chosen on the tuning seeds, before skip_repeats was added to them
+    "main_tuned": ("main, tuned", "kernel_ac_main", {"critic.skip_repeats": False}, True),
+    "alternative_tuned": ("alternative, tuned", "kernel_ac_alternative",
+                          {"critic.skip_repeats": False}, True),
+    # the final configuration: the tuned YAMLs as shipped (skip_repeats on)
     "main_tuned_skip": ("main, tuned + skip_repeats", "kernel_ac_main",
                         {"critic.skip_repeats": True}, True),
     "alternative_tuned_skip": ("alternative, tuned + skip_repeats", "kernel_ac_alternative",
@@ -150,10 +154,12 @@ def check_overrides(overrides: dict, methods) -> None:
     known = set()
     for m in methods:
         known |= {s.name for s in factory.parameter_specs(METHODS[m][1], TASK)}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise SystemExit(f"experiment_crawler: --set {', '.join(unknown)}: not a parameter of "
-                         f"any selected method ({', '.join(methods)})")
+    from kac_ros_common.schema import refuse_unknown
+    try:
+        refuse_unknown(overrides, known, f"experiment_crawler: --set for the selected methods "
+                                         f"({', '.join(methods)})")
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def params_hash(values: dict) -> str:
@@ -323,13 +329,8 @@ def _ros_job(job):
     # method's, --set and N), not as RunSpec.agent_params: orchestrate.run writes agent_params
     # as JSON into the recorder's space-separated, shlex-parsed "open" line, which breaks on
     # the spaces of any non-empty dict (see docs/results_crawler.md).
-    nested: dict = {}
-    for name, value in values.items():
-        node = nested
-        *groups, leaf = name.split(".")
-        for g in groups:
-            node = node.setdefault(g, {})
-        node[leaf] = value
+    from kac_ros_common.schema import nest
+    nested = nest(values)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / "agent_params.yaml"
@@ -352,7 +353,7 @@ def _ros_job(job):
 
 def run_ros(args, jobs, optimum: float) -> None:
     from kac_tools import sweep
-    from kac_tools.orchestrate import recorded_steps
+    from kac_tools.orchestrate import PLANTS, recorded_steps
     groups: dict = {}
     for m, n, s, v, p in jobs:
         groups.setdefault((m, n), (v, []))[1].append((s, p))
@@ -371,7 +372,7 @@ def run_ros(args, jobs, optimum: float) -> None:
     def show():
         # the bags of running settings (on this machine), whole settings once they are done
         done = sum(args.trials * args.steps if i in finished else
-                   recorded_steps(d, args.steps, "/crawler/state") for i, d in enumerate(run_dirs))
+                   recorded_steps(d, args.steps, PLANTS[TASK]["state_topic"]) for i, d in enumerate(run_dirs))
         bar.show(done, "steps")
 
     settings_jobs = []

@@ -90,24 +90,29 @@ def test_tuned_methods_take_their_own_yaml_and_sit_beside_the_paper_rows(tmp_pat
     import yaml
     out = tmp_path / "crawler"
     _run(["--trials", "1", "--windows", "15", "--steps", "300", "--out", str(out), "--jobs", "2",
-          "--methods", "main", "alternative", "main_tuned", "alternative_tuned"])
+          "--methods", "main", "alternative", "main_tuned_skip", "alternative_tuned"])
     summary = json.loads((out / "summary.json").read_text())
     config = ROOT / "src" / "kac_controller" / "config"
-    for method, yml in (("main", "crawler"), ("alternative", "crawler"),
-                        ("main_tuned", "crawler_tuned_main"),
-                        ("alternative_tuned", "crawler_tuned_alternative")):
+    # the final configuration is the tuned YAML as shipped; "alternative_tuned" is the same
+    # file with skip_repeats off (the rows as chosen on the tuning seeds)
+    for method, yml, own in (("main", "crawler", {}), ("alternative", "crawler", {}),
+                             ("main_tuned_skip", "crawler_tuned_main", {}),
+                             ("alternative_tuned", "crawler_tuned_alternative",
+                              {"critic.skip_repeats": False})):
         doc = yaml.safe_load((config / f"{yml}.yaml").read_text())["kac_agent"]["ros__parameters"]
         params = summary["agent_params"][f"{method}_N15"]
         for group in ("critic", "actor"):
             for key, value in doc[group].items():
                 if key != "window":
-                    assert params[f"{group}.{key}"] == value, (method, group, key)
+                    name = f"{group}.{key}"
+                    assert params[name] == own.get(name, value), (method, group, key)
         assert params["critic.window"] == 15
+    assert summary["agent_params"]["main_tuned_skip_N15"]["critic.skip_repeats"] is True
     assert summary["agent_params"]["main_N15"]["critic.sigma"] == 0.3
     assert "critic.td_error" not in summary["agent_params"]["alternative_N15"]   # paper default
     assert _png_size(out / "fig1_tuned_vs_paper.png")[0] > 500
     table = (out / "table.md").read_text()
-    assert "| main, tuned | 15 | 1 |" in table and "| alternative | 15 | 1 |" in table
+    assert "| main, tuned + skip_repeats | 15 | 1 |" in table and "| alternative | 15 | 1 |" in table
 
 
 def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):

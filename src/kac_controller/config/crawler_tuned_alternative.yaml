@@ -1,7 +1,8 @@
 # Tuned agent parameters for the crawling robot, alternative critic (Eq. 29); beyond the paper.
 # Same format as crawler.yaml (the paper setting, kept unchanged). Chosen on tuning seeds
-# 101-106 (20,000 steps, last 1,000 scored, N in 15 25 40 60), reported on seeds 1-20:
-# docs/results_crawler.md ("A learner that makes the claim true"). Changes vs crawler.yaml:
+# 101-106 (20,000 steps, last 1,000 scored, N in 15 25 40 60); skip_repeats added after seeds
+# 1-20; reported on held-out seeds 21-40: docs/results_crawler.md ("The final configuration on
+# held-out seeds 21-40"). Changes vs crawler.yaml:
 #   critic.td_error     in_window -> pre_update: the TD error of Eq. 44 from the critic fitted
 #                       before it saw the transition. With the in-window TD error Eq. 29 fits
 #                       H V = R on the window almost exactly, so the TD error is ~0 and carries
@@ -11,6 +12,9 @@
 #                       (1.0 over-smooths: N = 15 failed on the tuning seeds)
 #   critic.sigma        0.3 -> 0.5 (0.7 failed at N = 15 with c = 0.1 on the tuning seeds)
 #   actor.alpha         0.005 -> 0.02 (0.05 left more trials on a slower gait)
+#   critic.skip_repeats false -> true: a transition that repeats the last admitted one (a joint-limit
+#                       self-loop) is not admitted, so the window keeps the rewarded transitions longer
+#                       (the reward-free-window failure of seeds 1-20)
 kac_agent:
   ros__parameters:
     task: crawler
@@ -25,6 +29,7 @@ kac_agent:
       sigma: 0.5
       inverse_reg: 0.1
       td_error: pre_update
+      skip_repeats: true
     actor:
       alpha: 0.02
       temperature: 1.0
