@@ -237,3 +237,20 @@ def test_values_the_schedule_owns_refuse_a_runtime_change_and_others_do_not():
                     runtime_params.check_runtime_value(ctl, param, 0.5)
             else:
                 runtime_params.check_runtime_value(ctl, param, 0.5)
+
+
+def test_run_config_refuses_what_the_wrappers_cannot_do():
+    # the declared range is the wrapper's: g = 0 would zero every step after the first
+    with pytest.raises(ValueError, match=r"'decision_period.reward_gamma' = 0.0 is out of range: valid range \(0, 1\]"):
+        factory.run_config("kernel_ac_main", "tunnel",
+                           {"decision_period.period": 2, "decision_period.reward_gamma": 0.0})
+    # on the crawler's discrete actions an annealed sigma_a or a hysteresis would do nothing
+    for name, value in (("decision_period.sigma_start", 2.0), ("decision_period.hysteresis", 0.5)):
+        values = {name: value, "decision_period.sigma_end": 1.0}
+        with pytest.raises(ValueError, match=f"{name}: task 'crawler' has discrete actions"):
+            factory.run_config("kernel_ac_main", "crawler", values)
+        factory.build_controller(factory.run_config("kernel_ac_main", "tunnel", values))
+    # what does work on discrete actions stays accepted
+    factory.build_controller(factory.run_config(
+        "kernel_ac_main", "crawler", {"decision_period.period": 2,
+                                      "decision_period.explore_off_after": 100}))

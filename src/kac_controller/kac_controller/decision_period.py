@@ -141,15 +141,8 @@ class DecisionPeriod(_Wrapper):
 
     def __init__(self, inner, period: int = 1, aggregate: str = "sum",
                  reward_gamma: float = 1.0):
-        if isinstance(period, bool) or int(period) != period or period < 1:
-            raise ValueError(f"DecisionPeriod.period = {period!r} is out of range: valid "
-                             "range integer >= 1 [plant steps]")
-        if aggregate not in AGGREGATES:
-            raise ValueError(f"DecisionPeriod.aggregate = {aggregate!r} is invalid: must be "
-                             f"one of {AGGREGATES}")
-        if not (0.0 < float(reward_gamma) <= 1.0):
-            raise ValueError(f"DecisionPeriod.reward_gamma = {reward_gamma!r} is out of "
-                             "range: valid range (0, 1]")
+        # checked against the one declaration of these values (DecisionPeriodConfig)
+        DecisionPeriodConfig(period=period, aggregate=aggregate, reward_gamma=reward_gamma)
         self.inner = inner
         self.period = int(period)
         self.aggregate = aggregate
@@ -258,10 +251,14 @@ class ExplorationSchedule(_Wrapper):
         self.inner = inner
         if sigma_schedule is not None:
             s0, s1, n = sigma_schedule
-            if not (s0 > 0 and s1 > 0 and n >= 1):
+            if not s0 > 0:
                 raise ValueError(f"ExplorationSchedule.sigma_schedule = {sigma_schedule!r}: "
-                                 "need start > 0, end > 0, steps >= 1")
+                                 "the start must be > 0 (None = no schedule)")
+            # checked against the one declaration of these values (DecisionPeriodConfig)
+            DecisionPeriodConfig(sigma_start=s0, sigma_end=s1, sigma_steps=n)
             sigma_schedule = (float(s0), float(s1), int(n))
+        DecisionPeriodConfig(alpha_power=alpha_power, explore_off_after=(
+            -1 if explore_off_after is None else explore_off_after))
         self.sigma_schedule = sigma_schedule
         self.alpha_power = float(alpha_power)
         self.explore_off_after = None if explore_off_after is None else int(explore_off_after)
@@ -313,9 +310,12 @@ class ExplorationSchedule(_Wrapper):
         elif "eps_end" in self._base:
             eps_end = 0.0 if off else self._base["eps_end"]
             eps_start = 0.0 if off else self._base["eps_start"]
-            if ctl.config.eps_end != eps_end or ctl.config.eps_start != eps_start:
-                ctl.config = dataclasses.replace(ctl.config, eps_end=eps_end,
-                                                 eps_start=eps_start)
+            # the owner's path, in the order that keeps eps_end <= eps_start at every change
+            order = (("eps_end", eps_end), ("eps_start", eps_start)) if off else \
+                (("eps_start", eps_start), ("eps_end", eps_end))
+            for name, value in order:
+                if getattr(ctl.config, name) != value:
+                    apply_runtime_value(ctl, f"dqn.{name}", value)
 
     def act(self, observation: Observation) -> Action:
         t = self.t_
@@ -432,7 +432,8 @@ class DecisionPeriodConfig(Validated):
                           "transition", unit="steps", min=1, max=1000)
     aggregate: str = setting("sum", "reward of a decision: 'sum' or 'mean' of the step rewards",
                              choices=AGGREGATES)
-    reward_gamma: float = setting(1.0, "per-step discount inside a decision", min=0.0, max=1.0)
+    reward_gamma: float = setting(1.0, "per-step discount inside a decision", min=0.0,
+                                  min_exclusive=True, max=1.0)
     sigma_start: float = setting(0.0, "annealed sigma_a: start value, 0 = no schedule",
                                  unit="fans", min=0.0, max=1000.0)
     sigma_end: float = setting(0.0, "annealed sigma_a: end value", unit="fans", min=0.0,

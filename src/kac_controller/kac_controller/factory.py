@@ -27,7 +27,7 @@ from typing import Any, Mapping, Optional
 
 from kac_ros_common import schema
 from kac_ros_common.schema import Spec
-from kac_ros_common.topics import PLANTS
+from kac_ros_common.topics import PLANTS, STATUS_TOPIC
 
 from kac_controller import baselines, config as cfg
 from kac_controller.decision_period import DecisionPeriodConfig, wrap_from_config
@@ -74,7 +74,7 @@ def node_specs(task: str) -> list[Spec]:
         Spec("seed", 0, "seed of the controller's random generator", min=0, max=2**63 - 1),
         Spec("state_topic", state_topic, "plant state topic"),
         Spec("command_topic", command_topic, "plant command topic"),
-        Spec("status_topic", "/agent/status", "learner status topic"),
+        Spec("status_topic", STATUS_TOPIC, "learner status topic"),
         Spec("state_file", "", "learner state file (.npz); '' = none"),
         Spec("restore_state", False, "load state_file at start; a missing or unreadable file "
              "is an error"),
@@ -222,7 +222,22 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
     if kind in DEEP_KINDS:
         prefix = DEEP_KINDS[kind][0]
         parts.append(("action_step", int(flat[f"{prefix}.action_step"])))
+    if "decision_period" in dict(parts):
+        _check_wrappers_fit_actions(dict(parts)["decision_period"], task)
     return RunConfig(kind, task, seed, tuple(parts))
+
+
+def _check_wrappers_fit_actions(dp: DecisionPeriodConfig, task: str) -> None:
+    """The Gibbs actor (discrete actions) has no sigma_a to anneal and no count to hold: a
+    schedule or hysteresis asked for there would be accepted and do nothing."""
+    if _actor_cls(task) is cfg.GaussianActorConfig:
+        return
+    asked = [name for name, on in (("decision_period.sigma_start", dp.sigma_start > 0),
+                                   ("decision_period.hysteresis", dp.hysteresis >= 0)) if on]
+    if asked:
+        raise ValueError(f"{', '.join(asked)}: task {task!r} has discrete actions (a Gibbs "
+                         "actor with no sigma_a and no fan count), so this setting would do "
+                         "nothing; leave it at its default")
 
 
 def make_profile(task: str, values: Mapping[str, Any] | None = None):
