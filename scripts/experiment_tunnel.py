@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"
 import numpy as np  # noqa: E402
 
 from kac_tools import analysis, figures  # noqa: E402
-from kac_tools.orchestrate import ROOT, recorded_steps  # noqa: E402
+from kac_tools.orchestrate import PLANTS, ROOT, recorded_steps  # noqa: E402
 
 CASES = {  # case name -> controller kind
     "uncontrolled": "fixed",
@@ -117,7 +117,7 @@ def run_ros(cases, args) -> None:
     failures = []
 
     def show():
-        steps = {name: recorded_steps(run_dir(args, name), args.steps, "/tunnel/state") for name in cases}
+        steps = {name: recorded_steps(run_dir(args, name), args.steps, PLANTS["tunnel"]["state_topic"]) for name in cases}
         done = sum(steps.values())
         rate = done / max(1e-9, time.monotonic() - t0)   # wall-clock, start-ups included
         eta = f"{(total - done) / rate / 60:,.1f} min" if rate > 0 else "?"
@@ -242,6 +242,20 @@ def analyze(runs: dict, args) -> dict:
     return summary
 
 
+def check_cases(cases, items) -> None:
+    """Every case's parameters (its file and --set) as its agent would take them, refused
+    before any case starts (a typo would otherwise surface per case, after start-up)."""
+    from kac_controller import factory
+    from kac_tools.inprocess import params_file_values
+    from run_experiment import _pairs
+    overrides = _pairs(items, "--set")
+    for name, kind in cases.items():
+        try:
+            factory.run_config(kind, "tunnel", {**params_file_values(params_file(name)), **overrides})
+        except ValueError as exc:
+            raise SystemExit(f"experiment_tunnel: case {name}: {exc}") from None
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
@@ -264,6 +278,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     cases = {name: CASES[name] for name in args.cases}
+    if not args.analyze_only:
+        check_cases(cases, args.set)
     t0 = time.monotonic()
     if args.ejf_study:
         settling_study(args)

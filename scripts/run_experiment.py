@@ -50,6 +50,21 @@ def _pairs(items, flag):
     return out
 
 
+def check_plant_params(task: str, values: dict) -> None:
+    """ValueError for a --plant-set name the plant node does not declare (with the nearest
+    one) or a value outside its declared range, before any node is started."""
+    from kac_ros_common import lockstep, schema
+    if task == "tunnel":
+        from tunnel_sim.node import TunnelAdapter as adapter
+    else:
+        from crawler_sim.node import CrawlerAdapter as adapter
+    node_specs, plant_specs = lockstep.parameter_specs(adapter)
+    specs = {s.name: s for s in node_specs + plant_specs}
+    schema.refuse_unknown(values, specs, f"--plant-set ({task} plant node)")
+    for name, value in values.items():
+        specs[name].coerce(value)   # type and range, as the node would check them
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
@@ -91,6 +106,10 @@ def main(argv=None) -> int:
             factory.run_config(controller, args.task, {**file_values, **agent_params})
         except ValueError as exc:
             p.error(f"{exc}")
+    try:
+        check_plant_params(args.task, plant_params)
+    except ValueError as exc:
+        p.error(f"{exc}")
     results = {}
     t0 = time.monotonic()
     for i, controller in enumerate(args.controller):

@@ -69,8 +69,11 @@ def load_params(path: Path) -> tuple[dict, dict]:
 
 
 def values_for(kind: str, flat: dict) -> dict:
-    """Only the parameters ``kind`` declares (the node ignores the rest in the same way)."""
+    """Only the parameters ``kind`` declares (the node ignores other controllers' names in the
+    same way); a name that no controller declares is refused, with the nearest one."""
     from kac_controller import factory
+    from kac_ros_common.schema import refuse_unknown
+    refuse_unknown(flat, factory.all_parameter_names(), "the tuning case's parameters")
     names = {s.name for s in factory.parameter_specs(kind, "tunnel")}
     return {k: v for k, v in flat.items() if k in names}
 
@@ -80,7 +83,11 @@ def case(name: str, kind: str, base: str = "paper", over: dict | None = None,
     """A case: ``base`` parameter file ('paper' or 'tuned') + overrides + wrapper settings.
     The wrapper settings of a 'tuned' base are used unless ``inherit_wrap`` is False."""
     from kac_controller import factory
+    from kac_ros_common.schema import refuse_unknown
     flat, fwrap = load_params(PAPER_YAML if base == "paper" else TUNED_YAML)
+    # an override must reach the case's controller (the file may hold other controllers' names)
+    refuse_unknown(over or {}, {s.name for s in factory.parameter_specs(kind, "tunnel")},
+                   f"case {name!r} (controller {kind!r})")
     flat.update(over or {})
     # the file's wrappers apply where the factory applies them: the kernel actor-critics
     w = dict(fwrap) if (inherit_wrap and kind in factory.KERNEL_KINDS) else {}
@@ -143,7 +150,8 @@ def run_one(c: dict, seed: int) -> dict:
         ctl = wrap_from_values(factory.make_controller(c["kind"], "tunnel", c["values"],
                                                        seed=seed), wrap)
     t0 = time.time()
-    ep = run_episode("tunnel", c["kind"], STEPS, seed, c["values"], controller=ctl)
+    profile = {k: v for k, v in c["values"].items() if k.startswith("profile.")}
+    ep = run_episode("tunnel", c["kind"], STEPS, seed, profile, controller=ctl)
     m = tunnel_metrics(ep)
     r = np.asarray(ep["reward"])[-500:]
     m["reward_mean"] = float(np.nanmean(r))

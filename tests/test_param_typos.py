@@ -85,3 +85,53 @@ def test_a_controller_that_cannot_run_on_the_task_is_refused_at_start():
                             timeout=120)
     assert result.returncode == 1, result.stdout + result.stderr
     assert "controller = 'pi' runs on task 'tunnel' only" in result.stderr
+
+
+def test_in_process_paths_refuse_names_they_would_drop():
+    """The tuning cases and an episode run with a controller built elsewhere refuse a name
+    they would otherwise drop, as the node refuses it from its file."""
+    from kac_controller import factory
+    from kac_tools.inprocess import run_episode
+    import tune_learners
+    with pytest.raises(ValueError, match=r"'critic.widow' \(did you mean 'critic.window'\?\)"):
+        tune_learners.case("typo", "kernel_ac_main", over={"critic.widow": 40})
+    # a real name of another controller would not reach this one: refused too
+    with pytest.raises(ValueError, match=r"case 'dqn window' \(controller 'dqn'\): unknown "
+                                         r"parameter 'critic.window'"):
+        tune_learners.case("dqn window", "dqn", over={"critic.window": 40})
+    assert tune_learners.case("ok", "kernel_ac_main", over={"critic.window": 40})[
+        "values"]["critic.window"] == 40
+    ctl = factory.make_controller("pi", "tunnel", {}, seed=1)
+    with pytest.raises(ValueError, match="only profile.* values apply, not critic.window"):
+        run_episode("tunnel", "pi", 2, seed=1, values={"critic.window": 40}, controller=ctl)
+    assert len(run_episode("tunnel", "pi", 2, seed=1, values={"profile.co_ref": 25.0},
+                           controller=ctl)["step"]) == 3
+
+
+@pytest.mark.parametrize("script, argv, message", [
+    ("run_experiment", ["--steps", "3", "--set", "critic.widow=3"],
+     "'critic.widow' (did you mean 'critic.window'?)"),
+    ("run_experiment", ["--steps", "3", "--plant-set", "traffic_mod=x"],
+     "--plant-set (tunnel plant node): unknown parameter 'traffic_mod' (did you mean 'traffic_mode'?)"),
+    ("run_experiment", ["--task", "crawler", "--steps", "3", "--plant-set", "republish_period=-1"],
+     "parameter 'republish_period' = -1.0 is out of range"),
+    ("experiment_tunnel", ["--cases", "controller3_main", "--set", "critic.widow=3"],
+     "case controller3_main: controller 'kernel_ac_main' on 'tunnel': unknown parameter "
+     "'critic.widow' (did you mean 'critic.window'?)"),
+    ("experiment_crawler", ["--methods", "main", "--set", "critic.widow=3"],
+     "unknown parameter 'critic.widow' (did you mean 'critic.window'?)"),
+])
+def test_scripts_refuse_a_typo_before_starting_anything(script, argv, message, tmp_path, capsys,
+                                                        monkeypatch):
+    """Every script's --set / --plant-set is checked against the declarations before a node
+    or a trial starts (nothing is written to --out)."""
+    import importlib
+    import subprocess as sp
+    module = importlib.import_module(script)
+    started = []
+    monkeypatch.setattr(sp, "Popen", lambda *a, **k: started.append(a) or pytest.fail("started"))
+    with pytest.raises(SystemExit) as exc:
+        module.main(argv + ["--out", str(tmp_path / "out")])
+    text = str(exc.value.code) + capsys.readouterr().err
+    assert exc.value.code not in (0, None) and message in text, text
+    assert not started and not any((tmp_path / "out").rglob("*.mcap"))

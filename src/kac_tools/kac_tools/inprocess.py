@@ -53,6 +53,10 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
         run = factory.run_config(kind, task, values, seed=seed)
         profile, controller = factory.build_profile(run), factory.build_controller(run)
     else:   # a controller built elsewhere; ``kind`` only labels its statuses
+        ignored = sorted(k for k in (values or {}) if not k.startswith("profile."))
+        if ignored:
+            raise ValueError(f"run_episode: with a controller built elsewhere only profile.* "
+                             f"values apply, not {', '.join(ignored)}")
         profile = factory.make_profile(task, values)
     controller.reset(seed)
     plant, fill_state, frame = make_plant(task, seed, plant_config)
