@@ -77,14 +77,11 @@ def causal_clone(p: TunnelPlant) -> TunnelPlant:
     constant (persistence) and the natural ventilation pressure relaxing to its mean without
     noise (the conditional mean of its Ornstein-Uhlenbeck process). The plant model itself is
     exact; only the future inputs are forecast, as a model-predictive controller would."""
-    q = p.clone()
-    tr = p.traffic
-    row = tr.step_index - 1 - tr._chunk_start
-    if row < 0:
-        raise ValueError("causal_clone needs a plant that has taken at least one step")
-    q.traffic = _HeldTraffic(tr._counts[row], tr._speeds[row])
-    q._nat_b = 0.0
-    return q
+    try:
+        counts, speeds = p.traffic.last()
+    except ValueError:
+        raise ValueError("causal_clone needs a plant that has taken at least one step") from None
+    return p.clone_with(_HeldTraffic(counts, speeds), natural_noise=False)
 
 
 #: look-ahead copies of the plant: the real future (a bound) or the present held (causal)

@@ -247,6 +247,17 @@ class TunnelPlant:
         q.traffic = self.traffic.clone()
         return q
 
+    def clone_with(self, traffic, natural_noise: bool = True) -> "TunnelPlant":
+        """:meth:`clone` driven by another traffic source (anything with ``next``, ``clone``,
+        ``step_index`` and ``chunk_id``); with ``natural_noise`` False the natural pressure
+        relaxes to its mean without noise, the conditional mean of its Ornstein-Uhlenbeck
+        process (a forecast's copy)."""
+        q = self.clone()
+        q.traffic = traffic
+        if not natural_noise:
+            q._nat_b = 0.0
+        return q
+
     def step(self, fan_count: int) -> TunnelStepResult:
         """Integrate one control step with ``fan_count`` fans commanded (clipped to range)."""
         cfg = self.cfg

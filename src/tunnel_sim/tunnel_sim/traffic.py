@@ -284,3 +284,10 @@ class TrafficSource:
             j = 0
         self.step_index += 1
         return self._counts[j], self._speeds[j]
+
+    def last(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the counts and speeds the last :meth:`next` returned."""
+        row = self.step_index - 1 - self._chunk_start
+        if row < 0:
+            raise ValueError("no traffic step taken yet")
+        return self._counts[row].copy(), self._speeds[row].copy()
