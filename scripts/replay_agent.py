@@ -38,22 +38,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
+from kac_ros_common import schema  # noqa: E402
 from kac_tools import orchestrate, shm  # noqa: E402
-from kac_tools.orchestrate import PLANTS, STATUS_TOPIC, Child, RunFailed  # noqa: E402
+from kac_ros_common.topics import STATUS_TOPIC, STATUS_TYPE  # noqa: E402
+from kac_tools.orchestrate import PLANTS, Child, RunFailed  # noqa: E402
 
 NO_PROGRESS_S = 30.0     # no new decision for this long after the player finished: stop waiting
 OURS = ("learning", "explore", "state_file", "restore_state", "save_on_shutdown")
-
-
-def _nested(values: dict) -> dict:
-    out: dict = {}
-    for name, value in values.items():
-        node = out
-        *groups, leaf = name.split(".")
-        for g in groups:
-            node = node.setdefault(g, {})
-        node[leaf] = value
-    return out
 
 
 def agent_command(meta: dict, args, out: Path) -> list[str]:
@@ -67,7 +58,7 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
     if meta.get("effective_params") and controller == meta.get("controller"):
         params_file = out / "agent_params.yaml"
         params_file.write_text(yaml.safe_dump(
-            {"kac_agent": {"ros__parameters": _nested(json.loads(meta["effective_params"]))}},
+            {"kac_agent": {"ros__parameters": schema.nest(json.loads(meta["effective_params"]))}},
             sort_keys=True))
     elif meta.get("agent_params_file") and Path(meta["agent_params_file"]).exists():
         params_file = Path(meta["agent_params_file"])
@@ -109,7 +100,7 @@ def replay(bag: Path, args, out: Path) -> dict:
     agent_cmd = agent_command(meta, args, out)
     recorder_cmd = [ros2, "run", "kac_tools", "recorder",
                     "--topic", f"{plant['command_topic']}={plant['command_type']}",
-                    "--topic", f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus"]
+                    "--topic", f"{STATUS_TOPIC}={STATUS_TYPE}"]
     player_cmd = [ros2, "run", "kac_tools", "play", str(bag), "--topics", plant["state_topic"],
                   "--clock", "--rate", str(args.rate), "--wait-for-subscribers", "1",
                   "--answered-by", f"{plant['command_topic']}={plant['command_type']}"]

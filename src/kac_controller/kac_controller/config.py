@@ -5,6 +5,12 @@ range or choices, and ``runtime`` if a running agent may change it): the one dec
 agent node's ROS parameters, the in-process runner, the tuning scripts and ``--set`` checks all
 derive from. Each config validates itself on construction (``schema.Validated``) and raises
 ``ValueError("<Class>.<field> = <value> is out of range: valid range <range> (<description>)")``.
+
+The class defaults are the settings every task shares; the few that differ per task (the
+tunnel actor's offset of 15 fans, the crawler's window, gamma and actor features) are
+``factory.TASK_DEFAULTS``, which ``factory.run_config`` applies, so a config built there (as
+the node, ``run_episode`` and the scripts do) holds the paper's settings of its task, and a
+class built directly (``KernelACConfig()``) does not.
 """
 from __future__ import annotations
 

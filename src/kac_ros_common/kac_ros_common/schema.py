@@ -253,6 +253,19 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``{'critic.window': 40}`` -> ``{'critic': {'window': 40}}``: the inverse of
+    :func:`flatten` (dotted names back into a parameter file's nesting)."""
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        node = out
+        *groups, leaf = name.split(".")
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = value
+    return out
+
+
 def node_parameters(path, node_name: str) -> dict[str, Any]:
     """The flat ``ros__parameters`` of ``node_name`` in a ROS 2 parameter file (with the
     ``/**`` wildcard section under them, as rclpy applies it)."""

@@ -17,6 +17,9 @@ from dataclasses import asdict, dataclass
 
 CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+#: the agent's kac_msgs/LearnerStatus (default of its ``status_topic`` parameter)
+STATUS_TOPIC = "/agent/status"
+STATUS_TYPE = "kac_msgs/msg/LearnerStatus"
 
 #: The crawler's four joint actions (arm direction, hand direction) of a MotorCommand, indexed
 #: 0..3: 0 = (+1, +1), 1 = (+1, -1), 2 = (-1, +1), 3 = (-1, -1). The plant and the controllers'

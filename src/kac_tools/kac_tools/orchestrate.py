@@ -44,12 +44,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kac_ros_common import topics as _topics
+from kac_ros_common.topics import STATUS_TOPIC, STATUS_TYPE
 from kac_tools import shm
 from kac_tools.paths import ROOT
 
 # the plants' nodes and interfaces (kac_ros_common.topics), as dicts
 PLANTS = {task: plant.as_dict() for task, plant in _topics.PLANTS.items()}
-STATUS_TOPIC = "/agent/status"
 AGENT_NODE = "kac_agent"
 
 
@@ -265,7 +265,7 @@ def recorder_command(plant: dict, with_status: bool) -> list[str]:
     topics = [f"{plant['state_topic']}={plant['state_type']}",
               f"{plant['command_topic']}={plant['command_type']}"]
     if with_status:
-        topics.append(f"{STATUS_TOPIC}=kac_msgs/msg/LearnerStatus")
+        topics.append(f"{STATUS_TOPIC}={STATUS_TYPE}")
     topics.append("/clock=rosgraph_msgs/msg/Clock")
     cmd = [ros2_executable(), "run", "kac_tools", "recorder", "--discover"]
     for topic in topics:
