@@ -4,6 +4,7 @@ provenance the bags record; partial, foreign and non-bag inputs reported, never 
 whole; bad arguments refused with one line; the crawler's speed against its exact optimum."""
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -132,6 +133,39 @@ def test_partial_foreign_and_non_bag_inputs_are_reported_not_analysed(recorded_r
     case = json.loads(partial.stdout)["cases"][0]
     assert case["status"] == "1 partial, analysed as read"
     assert case["episodes"][0]["status"] == "partial" and case["row"]["window"] < STEPS
+
+
+def test_a_bag_without_metadata_yaml_keeps_its_provenance_and_plan_from_the_mcap(recorded_runs,
+                                                                                tmp_path):
+    """metadata.yaml lost (only the .mcap kept): the writer's custom data inside the .mcap
+    still gives the provenance and the planned length, so a cut-short episode is partial, not
+    whole; a bag with neither cannot be shown whole and is partial too."""
+    import shutil
+    source = recorded_runs["main"] / "episode_000"
+    custom = read_metadata(source)["rosbag2_bagfile_information"]["custom_data"]
+    whole, short, bare = tmp_path / "whole", tmp_path / "short", tmp_path / "bare"
+    shutil.copytree(source, whole)
+    for bag_dir, keep, own in ((short, STEPS // 2, custom), (bare, STEPS + 1, None)):
+        with BagWriter(bag_dir, custom_data=own) as bag:
+            for schema, channel, message in iter_raw(next(source.glob("*.mcap"))):
+                if channel.topic == "/tunnel/state" and bag.topic_counts().get(channel.topic, 0) >= keep:
+                    continue
+                bag.add_topic(channel.topic, schema.name, channel.metadata["offered_qos_profiles"])
+                bag.write(channel.topic, message.data, message.log_time)
+    for bag_dir in (whole, short, bare):
+        (bag_dir / "metadata.yaml").unlink()
+    assert read_metadata(whole)["rosbag2_bagfile_information"]["custom_data"] == custom
+    r = analyze(whole, short, bare, "--format", "json")
+    assert r.returncode == 1, r.stdout + r.stderr
+    cases = {Path(c["path"]).name: c for c in json.loads(r.stdout)["cases"]}
+    assert cases["whole"]["episodes"][0]["status"] == "whole", cases
+    assert "metadata.yaml missing; provenance and planned length from the .mcap file" in \
+        cases["whole"]["episodes"][0]["note"]
+    assert cases["whole"]["provenance"]["controller"] == custom["controller"]
+    assert cases["short"]["episodes"][0]["status"] == "partial"
+    assert f"of the planned {STEPS + 1} missing" in cases["short"]["episodes"][0]["note"]
+    assert cases["bare"]["episodes"][0]["status"] == "partial"
+    assert "planned length unknown" in cases["bare"]["episodes"][0]["note"]
 
 
 @pytest.mark.parametrize("args, message", [

@@ -127,10 +127,11 @@ def find_cases(args: list[str]) -> tuple[list[Case], list[str]]:
 def load(episode: Episode) -> None:
     """Fill ``episode`` from its bag: the arrays, or why it is partial or refused."""
     from kac_tools.analysis import BagRefused, PartialBagWarning, load_episode
-    from kac_tools.bag import read_metadata
+    from kac_tools.bag import METADATA_MISSING, read_metadata
 
     try:
-        info = read_metadata(episode.bag).get("rosbag2_bagfile_information") or {}
+        full = read_metadata(episode.bag)
+        info = full.get("rosbag2_bagfile_information") or {}
         episode.meta = dict(info.get("custom_data") or {})
     except Exception as exc:  # noqa: BLE001 - an unreadable metadata.yaml is the bag's fault
         episode.status, episode.note = "refused", f"{episode.bag}: metadata.yaml unreadable ({exc})"
@@ -149,9 +150,21 @@ def load(episode: Episode) -> None:
             return
     notes = [str(w.message) for w in caught if issubclass(w.category, PartialBagWarning)]
     episode.ep = ep
+    if (not full or full.get(METADATA_MISSING)) and not str(episode.meta.get("steps", "")).isdigit():
+        # no metadata.yaml and no planned length in the .mcap either: nothing to show the bag
+        # is whole against
+        episode.status = "partial"
+        episode.note = "; ".join(notes + [f"{episode.bag}: no metadata.yaml and no planned "
+                                          "length in the .mcap: planned length unknown"])
+        return
+    if full.get(METADATA_MISSING):
+        notes.append(f"{episode.bag}: metadata.yaml missing; provenance and planned length "
+                     "from the .mcap file")
     if ep.get("partial"):
         episode.status = "partial"
         episode.note = "; ".join(notes) or f"{episode.bag}: partial episode"
+    elif notes:
+        episode.note = "; ".join(notes)
 
 
 def _step_minutes(ep: dict) -> float:

@@ -207,12 +207,15 @@ class BagWriter:
                               compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                                            "none": CompressionType.NONE}[compression])
         self._writer.start(profile="ros2", library="kac_tools.bag")
+        self._custom = dict(custom_data or {})
+        # the custom data (provenance, planned steps) also inside the .mcap, right after its
+        # header: a bag whose metadata.yaml was lost still says what it was meant to hold
+        self._writer.add_metadata(CUSTOM_DATA_RECORD, {k: str(v) for k, v in self._custom.items()})
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
         self._start: int | None = None
         self._end: int | None = None
         self._count = 0
-        self._custom = dict(custom_data or {})
         self._closed = False
         self._write_metadata()
 
@@ -343,6 +346,12 @@ class Bag:
     @property
     def custom_data(self) -> dict:
         return (self.metadata.get("rosbag2_bagfile_information", {}) or {}).get("custom_data") or {}
+
+
+#: name of the MCAP Metadata record that holds the bag's custom data (also in metadata.yaml)
+CUSTOM_DATA_RECORD = "kac_custom_data"
+#: key :func:`read_metadata` sets when a bag has no metadata.yaml
+METADATA_MISSING = "kac_metadata_missing"
 
 
 def mcap_files(bag_dir: str | Path) -> list[Path]:
@@ -523,11 +532,37 @@ def iter_bag(bag_dir: str | Path, topics: Iterable[str] | None = None,
 
 
 def read_metadata(bag_dir: str | Path) -> dict:
-    """metadata.yaml of a bag as a dict ({} if missing: e.g. a bag copied without it)."""
+    """metadata.yaml of a bag as a dict. Without it (e.g. a bag copied without it): the custom
+    data the writer also stored in the .mcap (:data:`CUSTOM_DATA_RECORD`) as
+    ``rosbag2_bagfile_information.custom_data``, with ``METADATA_MISSING`` set; {} if neither
+    is there."""
     import yaml
 
     path = Path(bag_dir) / "metadata.yaml"
-    return (yaml.safe_load(path.read_text()) or {}) if path.exists() else {}
+    if path.exists():
+        return yaml.safe_load(path.read_text()) or {}
+    custom = mcap_custom_data(bag_dir)
+    if custom is None:
+        return {}
+    return {"rosbag2_bagfile_information": {"custom_data": custom}, METADATA_MISSING: True}
+
+
+def mcap_custom_data(bag_dir: str | Path) -> dict | None:
+    """The custom data a :class:`BagWriter` stored at the start of the bag's .mcap file (None
+    if there is none, or the file is unreadable before it)."""
+    from mcap.records import Chunk, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with open(mcap_files(bag_dir)[0], "rb") as stream:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Metadata) and record.name == CUSTOM_DATA_RECORD:
+                    return dict(record.metadata)
+                if isinstance(record, (Chunk, Message)):
+                    return None      # written before any message: not in this file
+    except Exception:  # noqa: BLE001 - a damaged or foreign file: no custom data
+        return None
+    return None
 
 
 def read_bag(bag_dir: str | Path, topics: Iterable[str] | None = None) -> Bag:
