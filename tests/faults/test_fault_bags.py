@@ -226,6 +226,39 @@ def test_killed_recorder_leaves_current_metadata_and_recover_makes_it_readable_b
     assert recover_bag(bag_dir)["intact"]
 
 
+def test_a_recorder_started_with_open_and_no_stdin_records_until_stopped(tmp_path):
+    """``recorder --open BAG`` run from a script with stdin closed: the end of stdin does not
+    stop it (it did: "ready", "stopped 0" and an empty bag); SIGINT does, with the bag closed."""
+    domain = new_domain_id()
+    bag_dir = tmp_path / "rec"
+    rec = subprocess.Popen([sys.executable, "-m", "kac_tools.recorder", "--open", str(bag_dir),
+                            "--topic", "/tunnel/state=kac_msgs/msg/TunnelState"],
+                           env=_env(domain), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("open_publisher", context=ctx)
+    try:
+        assert "ready" in read_until(rec, "ready", 60)
+        pub = node.create_publisher(TunnelState, "/tunnel/state",
+                                    QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                               reliability=ReliabilityPolicy.RELIABLE))
+        wait_for(lambda: pub.get_subscription_count() > 0, 60, what="recorder subscription")
+        for t in range(20):
+            pub.publish(_tstate(t, cells=66))
+        wait_for(lambda: _meta_count(bag_dir) == 20, 60, what="metadata.yaml counting 20 states")
+        assert rec.poll() is None, "the recorder stopped at the end of stdin"
+        rec.send_signal(signal.SIGINT)
+        assert "stopped 20" in read_until(rec, "stopped", 60)
+        assert rec.wait(30) == 0
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        if rec.poll() is None:
+            rec.kill()
+    assert [m.message.step for m in read_bag(bag_dir).messages] == list(range(20))
+
+
 def _meta_count(bag_dir):
     try:
         return yaml.safe_load((bag_dir / "metadata.yaml").read_text())[

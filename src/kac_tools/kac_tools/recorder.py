@@ -187,7 +187,10 @@ def _say(line: str) -> None:
         sys.stdout.flush()
 
 
-def _control_loop(rec: Recorder, stop: threading.Event) -> None:
+def _control_loop(rec: Recorder, stop: threading.Event, stop_at_eof: bool = True) -> None:
+    """Commands from stdin. Its end stops the recorder (the orchestrator is gone), unless the
+    bag was opened with --open: then only a signal stops it (a recorder started from a script
+    or a terminal with stdin closed)."""
     for raw in sys.stdin:
         words = shlex.split(raw)
         if not words:
@@ -207,12 +210,14 @@ def _control_loop(rec: Recorder, stop: threading.Event) -> None:
             elif words[0] == "progress":
                 _say(f"progress {rec.progress()}")
             elif words[0] == "quit":
-                break
+                stop.set()
+                return
             else:
                 _say(f"error unknown command {raw.strip()!r}")
         except Exception as exc:  # noqa: BLE001 - report, keep recording
             _say(f"error {type(exc).__name__}: {exc}")
-    stop.set()
+    if stop_at_eof:
+        stop.set()
 
 
 def main(argv=None) -> int:
@@ -220,7 +225,9 @@ def main(argv=None) -> int:
     parser.add_argument("--topic", action="append", default=[], metavar="TOPIC=TYPE",
                         help="topic to record and its type, e.g. /tunnel/state=kac_msgs/msg/TunnelState")
     parser.add_argument("--discover", action="store_true", help="also record topics that appear later")
-    parser.add_argument("--open", metavar="BAG_DIR", help="open this bag at start (no stdin control needed)")
+    parser.add_argument("--open", metavar="BAG_DIR",
+                        help="open this bag at start and record until SIGINT/SIGTERM (no stdin "
+                             "control needed; the end of stdin does not stop it)")
     args = parser.parse_args(argv)
     topics = {}
     for item in args.topic:
@@ -236,7 +243,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    threading.Thread(target=_control_loop, args=(rec, stop), daemon=True).start()
+    threading.Thread(target=_control_loop, args=(rec, stop, not args.open), daemon=True).start()
     _say("ready")
     try:  # the recorder serves no services, so EventsExecutor's service issue (NOTES.md) is moot
         from rclpy.experimental import EventsExecutor as Executor
