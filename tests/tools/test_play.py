@@ -133,7 +133,8 @@ def listener():
     sub = node.create_subscription(TunnelState, "/t/state", lambda m: got["states"].append(m.step),
                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(
-        m.clock.sec + m.clock.nanosec * 1e-9), QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+        m.clock.sec + m.clock.nanosec * 1e-9),   # reliable, as a recorder asks
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     yield domain, node, sub, got, lambda: executor.spin_once(timeout_sec=0.05)
     executor.shutdown()
     node.destroy_node()

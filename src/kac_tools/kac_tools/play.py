@@ -17,8 +17,10 @@ player keeps all, as the project's nodes do, so a reliable reader is never overr
 - ``--loop``: start again after the last message, until Ctrl-C.
 - ``--clock [HZ]``: publish /clock with the bag's time at the playback position, HZ times per
   wall second (default 40) and before every message whose time is later than the last clock,
-  on rclcpp's clock QoS (best effort, keep last 1); the bag's own /clock messages are then not
-  played (the player owns /clock). Nodes with ``use_sim_time`` follow the bag's time.
+  reliable, keep last 1 (rclcpp's clock QoS is best effort: a reliable reader such as a
+  recorder would not match it; the sim-time subscribers, best effort, match either); the bag's
+  own /clock messages are then not played (the player owns /clock). Nodes with
+  ``use_sim_time`` follow the bag's time.
 - ``--paused``: create the publishers and wait for the parameter ``paused`` to be set false
   (``/kac_player/set_parameters``), like ``ros2 bag play --start-paused`` and its resume service.
   ``rate`` can be changed at runtime the same way.
@@ -179,7 +181,7 @@ class Player:
         self.clock_pub = None
         if clock_hz is not None:
             self.clock_pub = self.node.create_publisher(
-                Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+                Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self._last_clock_ns = None
