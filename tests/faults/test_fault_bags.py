@@ -176,23 +176,35 @@ def test_states_beyond_the_planned_steps_are_refused(tmp_path):
 
 # ------------------------------------------------------------------ a killed recorder process
 
-def test_killed_recorder_leaves_current_metadata_and_recover_makes_it_readable_by_stock_readers(tmp_path):
+def _open_recorder(bag_dir, stdin):
+    """A recorder process recording /tunnel/state into ``bag_dir`` from its start (--open),
+    and a publishing node on its domain: (process, context, node)."""
     domain = new_domain_id()
-    bag_dir = tmp_path / "rec"
     rec = subprocess.Popen([sys.executable, "-m", "kac_tools.recorder", "--open", str(bag_dir),
                             "--topic", "/tunnel/state=kac_msgs/msg/TunnelState"],
-                           env=_env(domain), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                           env=_env(domain), stdin=stdin, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("fault_publisher", context=ctx)
+    return rec, ctx, rclpy.create_node("fault_publisher", context=ctx)
+
+
+def _matched_publisher(rec, node):
+    """A reliable keep-all /tunnel/state publisher, once the recorder is ready and matched."""
+    assert "ready" in read_until(rec, "ready", 60)
+    pub = node.create_publisher(TunnelState, "/tunnel/state",
+                                QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                           reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: pub.get_subscription_count() > 0, 60, what="recorder subscription")
+    return pub
+
+
+def test_killed_recorder_leaves_current_metadata_and_recover_makes_it_readable_by_stock_readers(tmp_path):
+    bag_dir = tmp_path / "rec"
+    rec, ctx, node = _open_recorder(bag_dir, subprocess.PIPE)
     n = 3000
     try:
-        assert "ready" in read_until(rec, "ready", 60)
-        pub = node.create_publisher(TunnelState, "/tunnel/state",
-                                    QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                                               reliability=ReliabilityPolicy.RELIABLE))
-        wait_for(lambda: pub.get_subscription_count() > 0, 60, what="recorder subscription")
+        pub = _matched_publisher(rec, node)
         for t in range(n):
             pub.publish(_tstate(t, cells=66))
         # the recorder rewrites metadata.yaml with every progress line (0.5 s): it must come to
@@ -229,21 +241,10 @@ def test_killed_recorder_leaves_current_metadata_and_recover_makes_it_readable_b
 def test_a_recorder_started_with_open_and_no_stdin_records_until_stopped(tmp_path):
     """``recorder --open BAG`` run from a script with stdin closed: the end of stdin does not
     stop it (it did: "ready", "stopped 0" and an empty bag); SIGINT does, with the bag closed."""
-    domain = new_domain_id()
     bag_dir = tmp_path / "rec"
-    rec = subprocess.Popen([sys.executable, "-m", "kac_tools.recorder", "--open", str(bag_dir),
-                            "--topic", "/tunnel/state=kac_msgs/msg/TunnelState"],
-                           env=_env(domain), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("open_publisher", context=ctx)
+    rec, ctx, node = _open_recorder(bag_dir, subprocess.DEVNULL)
     try:
-        assert "ready" in read_until(rec, "ready", 60)
-        pub = node.create_publisher(TunnelState, "/tunnel/state",
-                                    QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                                               reliability=ReliabilityPolicy.RELIABLE))
-        wait_for(lambda: pub.get_subscription_count() > 0, 60, what="recorder subscription")
+        pub = _matched_publisher(rec, node)
         for t in range(20):
             pub.publish(_tstate(t, cells=66))
         wait_for(lambda: _meta_count(bag_dir) == 20, 60, what="metadata.yaml counting 20 states")
