@@ -26,6 +26,25 @@ sha() { sha256sum "$@" | sha256sum | cut -c1-16; }
 # pip prints a warning per package for the machine's unused local indexes; keep real errors.
 pip_install() { "$VENV/bin/python" -m pip install --disable-pip-version-check -q "$@" 2>&1 \
   | { grep -v "^WARNING: Location 'file:" || true; } >&2; return "${PIPESTATUS[0]}"; }
+# In PyPI mode the requirement files go in through uv (pinned in requirements/installer.txt):
+# the same exact pins, about ten times faster than pip. It reads pip's index settings from the
+# environment (PIP_INDEX_URL, PIP_EXTRA_INDEX_URL, PIP_FIND_LINKS) and copies files out of its
+# cache (fix_ros_wheels.py edits installed files in place; hard links would edit the cache).
+# pip is the fallback where uv cannot be installed, and installs in system mode.
+uv_install() {
+  local opts=(--python "$VENV/bin/python" --link-mode copy --quiet) d
+  [ -n "${PIP_INDEX_URL:-}" ] && opts+=(--index-url "$PIP_INDEX_URL")
+  for d in ${PIP_EXTRA_INDEX_URL:-}; do opts+=(--extra-index-url "$d"); done
+  for d in ${PIP_FIND_LINKS:-}; do opts+=(--find-links "$d"); done
+  "$VENV/bin/uv" pip install "${opts[@]}" "$@"
+}
+install_requirements() {
+  if [ "$MODE" = pypi ] && pip_install -r "$ROOT/requirements/installer.txt"; then
+    uv_install "$@"
+  else
+    pip_install "$@"
+  fi
+}
 
 if [ -n "${ROS_DISTRO:-}" ] && [ "${AMENT_PREFIX_PATH:-}" != "" ] \
    && [ "${AMENT_PREFIX_PATH%%:*}" != "$VENV" ] && "$PY" -c 'import rclpy' 2>/dev/null; then
@@ -48,11 +67,11 @@ for extra in $EXTRAS; do
   [ -f "$ROOT/requirements/$extra.txt" ] || die "KAC_EXTRAS: no requirements/$extra.txt"
   REQS+=("$ROOT/requirements/$extra.txt")
 done
-want_env="$MODE-$(sha "${REQS[@]}" "$ROOT/scripts/fix_ros_wheels.py")"
+want_env="$MODE-$(sha "${REQS[@]}" "$ROOT/requirements/installer.txt" "$ROOT/scripts/fix_ros_wheels.py")"
 if [ "$(cat "$VENV/.kac_env_stamp" 2>/dev/null)" != "$want_env" ]; then
   t0=$SECONDS
   [ -x "$VENV/bin/python" ] || "$PY" -m venv "${VENV_FLAGS[@]}" "$VENV" || die "cannot create $VENV"
-  pip_install "${REQS[@]/#/-r}" || die "pip install failed (see above)"
+  install_requirements "${REQS[@]/#/-r}" || die "installing the requirements failed (see above)"
   if [ "$MODE" = pypi ]; then
     "$VENV/bin/python" "$ROOT/scripts/fix_ros_wheels.py" "$VENV" || die "include-path fix failed"
   fi
