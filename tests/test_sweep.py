@@ -151,9 +151,13 @@ def test_experiment_tunnel_ros_case_runner(tmp_path):
     """The ROS cases' runner (a child process per case) returns the child's exit code, logs
     its output, and stops its child with SIGINT when the sweep stops early."""
     import experiment_tunnel as et
+    # the pid file appears (whole: written, then renamed) only inside the try, so the test's
+    # SIGINT, sent once it exists, always meets the handler (under load a SIGINT between the
+    # pid file and the try was a KeyboardInterrupt with no .sigint mark)
     script = ("import os, sys, time\nprint('case', sys.argv[1], flush=True)\n"
-              "open(sys.argv[2], 'w').write(str(os.getpid()))\n"
-              "try:\n    time.sleep(float(sys.argv[3]))\n"
+              "try:\n    open(sys.argv[2] + '.tmp', 'w').write(str(os.getpid()))\n"
+              "    os.replace(sys.argv[2] + '.tmp', sys.argv[2])\n"
+              "    time.sleep(float(sys.argv[3]))\n"
               "except KeyboardInterrupt:\n    open(sys.argv[2] + '.sigint', 'w').write('')\n"
               "    raise\n"
               "sys.exit(int(sys.argv[1]))")
