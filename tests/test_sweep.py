@@ -88,6 +88,39 @@ def test_tick_runs_while_no_trial_completes(jobs):
     assert len(ticks) >= 3
 
 
+def _deaf_to_interrupts(started: str, marker: str, wait_s: float) -> str:
+    """A trial that Ray's KeyboardInterrupt never stops (it swallows it, as when the interrupt
+    does not arrive): only the sweep's stop file ends it before its worker is killed."""
+    open(started, "w").close()
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < wait_s:
+        try:
+            if sweep.stop_requested():
+                open(marker, "w").close()
+                return "stopped"
+            time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass
+    return "ran out"
+
+
+def test_a_trial_that_misses_the_interrupt_still_sees_the_stop(tmp_path):
+    from ray import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    assert not sweep.stop_requested()                      # outside a sweep
+    assert sweep.run_all(lambda: sweep.stop_requested(), [()], jobs=1) == [False]   # serial
+    started, marker = tmp_path / "started", tmp_path / "stopped"
+    trials = sweep.run(_deaf_to_interrupts, [(str(tmp_path / "quick"), str(tmp_path / "q"), 0.0),
+                                             (str(started), str(marker), 300.0)], jobs=2, stop_s=60)
+    assert next(trials) == (0, "ran out")
+    deadline = time.monotonic() + 60
+    while not started.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert started.exists(), "the long trial did not start within 60 s"
+    trials.close()     # returns once the trial ended (or after stop_s, with its worker killed)
+    assert marker.exists(), "the stop file was not seen: the trial's worker was killed"
+
+
 # ------------------------------------------------------------- the scripts' trial functions
 
 def test_experiment_crawler_inprocess_trials():
