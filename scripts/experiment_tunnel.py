@@ -74,42 +74,26 @@ PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
 }
 
 
-CHILD_STOP_S = 45.0   # a stopped case's run_experiment.py gets this long to stop its nodes
-
-
 def _ros_case(cmd: list[str], log_path: str) -> int:
     """One case: scripts/run_experiment.py in a child process, its output in ``log_path``;
-    returns its exit code. Stopped (the sweep's KeyboardInterrupt or its stop file,
-    ``sweep.stop_requested``), it stops the child with SIGINT (run_experiment.py then stops its
-    nodes) and waits for it."""
-    from kac_tools import sweep
+    returns its exit code. Interrupted (the sweep stopped), it stops the child with SIGINT
+    (run_experiment.py then stops its nodes) and waits for it."""
     with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
         try:
-            while True:          # a bounded wait, so that a stop is seen within a second
+            while True:          # a bounded wait, so that an interrupt is seen at once
                 try:
                     return proc.wait(timeout=1.0)
                 except subprocess.TimeoutExpired:
-                    if sweep.stop_requested():
-                        raise KeyboardInterrupt("the sweep was stopped") from None
+                    pass
         finally:
             if proc.poll() is None:
-                _stop_child(proc)
-
-
-def _stop_child(proc: subprocess.Popen) -> None:
-    """SIGINT, then up to CHILD_STOP_S for the child to exit, then SIGKILL. A second stop
-    request meanwhile does not cut the wait short: the child is being stopped already."""
-    proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + CHILD_STOP_S
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            proc.wait(timeout=min(1.0, max(0.01, deadline - time.monotonic())))
-        except (subprocess.TimeoutExpired, KeyboardInterrupt):
-            pass
-    if proc.poll() is None:
-        proc.kill()
-        proc.wait()
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=45)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
 
 
 def run_ros(cases, args) -> None:

@@ -1,8 +1,10 @@
 """Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results, for the sweep
 itself and for the trial function of every script that runs its trials through it."""
 import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -45,7 +47,6 @@ def test_four_trials_on_local_ray_equal_the_serial_run():
 def test_the_local_ray_is_our_own(tmp_path):
     """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
     ``ray start`` runs on this machine) says."""
-    import subprocess
     code = ("from kac_tools import sweep\n"
             "print(sweep.run_all(sweep.episode_metrics, [('crawler', 'kernel_ac_main', 50, 1)], "
             "jobs=2)[0] == sweep.episode_metrics('crawler', 'kernel_ac_main', 50, 1))\n"
@@ -86,39 +87,6 @@ def test_tick_runs_while_no_trial_completes(jobs):
                         tick_s=0.2)
     assert out == [1.5, 0.0]
     assert len(ticks) >= 3
-
-
-def _deaf_to_interrupts(started: str, marker: str, wait_s: float) -> str:
-    """A trial that Ray's KeyboardInterrupt never stops (it swallows it, as when the interrupt
-    does not arrive): only the sweep's stop file ends it before its worker is killed."""
-    open(started, "w").close()
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < wait_s:
-        try:
-            if sweep.stop_requested():
-                open(marker, "w").close()
-                return "stopped"
-            time.sleep(0.05)
-        except KeyboardInterrupt:
-            pass
-    return "ran out"
-
-
-def test_a_trial_that_misses_the_interrupt_still_sees_the_stop(tmp_path):
-    from ray import cloudpickle
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    assert not sweep.stop_requested()                      # outside a sweep
-    assert sweep.run_all(lambda: sweep.stop_requested(), [()], jobs=1) == [False]   # serial
-    started, marker = tmp_path / "started", tmp_path / "stopped"
-    trials = sweep.run(_deaf_to_interrupts, [(str(tmp_path / "quick"), str(tmp_path / "q"), 0.0),
-                                             (str(started), str(marker), 300.0)], jobs=2, stop_s=60)
-    assert next(trials) == (0, "ran out")
-    deadline = time.monotonic() + 60
-    while not started.exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert started.exists(), "the long trial did not start within 60 s"
-    trials.close()     # returns once the trial ended (or after stop_s, with its worker killed)
-    assert marker.exists(), "the stop file was not seen: the trial's worker was killed"
 
 
 # ------------------------------------------------------------- the scripts' trial functions
@@ -184,42 +152,24 @@ def test_experiment_tunnel_ros_case_runner(tmp_path):
     """The ROS cases' runner (a child process per case) returns the child's exit code, logs
     its output, and stops its child with SIGINT when the sweep stops early."""
     import experiment_tunnel as et
-    # the pid file appears (whole: written, then renamed) only inside the try, so the test's
-    # SIGINT, sent once it exists, always meets the handler (under load a SIGINT between the
-    # pid file and the try was a KeyboardInterrupt with no .sigint mark)
-    script = ("import os, sys, time\nprint('case', sys.argv[1], flush=True)\n"
-              "try:\n    open(sys.argv[2] + '.tmp', 'w').write(str(os.getpid()))\n"
-              "    os.replace(sys.argv[2] + '.tmp', sys.argv[2])\n"
-              "    time.sleep(float(sys.argv[3]))\n"
-              "except KeyboardInterrupt:\n    open(sys.argv[2] + '.sigint', 'w').write('')\n"
-              "    raise\n"
-              "sys.exit(int(sys.argv[1]))")
-
-    def case(code, seconds):
-        return ([sys.executable, "-c", script, str(code), str(tmp_path / f"pid_{code}"),
-                 str(seconds)], str(tmp_path / f"case_{code}.log"))
-    assert sweep.run_all(et._ros_case, [case(0, 0), case(3, 0)], jobs=2) == [0, 3]
+    from ros_case_stop import case, stop_a_running_case
+    assert sweep.run_all(et._ros_case, [case(tmp_path, 0, 0), case(tmp_path, 3, 0)],
+                         jobs=2) == [0, 3]
     assert (tmp_path / "case_3.log").read_text() == "case 3\n"
-    # stopped early: the long case's child is stopped, not left running
-    trials = sweep.run(et._ros_case, [case(0, 0), case(7, 600)], jobs=2, stop_s=30)
-    assert next(trials) == (0, 0)
-    pid_file = tmp_path / "pid_7"
-    deadline = time.monotonic() + 60
-    while not pid_file.exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    pid = int(pid_file.read_text())
-    trials.close()
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.2)
-    else:
-        os.kill(pid, 9)
-        pytest.fail("the long case's child still runs after the sweep stopped")
-    assert (tmp_path / "pid_7.sigint").exists(), "the child was killed, not stopped with SIGINT"
+    assert stop_a_running_case(tmp_path) == "sigint", \
+        "the child was killed, not stopped with SIGINT"
+
+
+def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_path):
+    """A driver started in the background by a shell (a CI runner) has SIGINT ignored, and its
+    Ray inherits that; the stop must still reach the case's child as SIGINT."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(p) for p in sweep.PROJECT_PATHS] + [os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, str(Path(__file__).with_name("ros_case_stop.py")),
+                          str(tmp_path), "--ignore-sigint"], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split()[-1] == "sigint", "the child was killed, not stopped with SIGINT"
 
 
 def test_tunnel_limit_trials():

@@ -45,7 +45,7 @@ from pathlib import Path
 
 from kac_ros_common import topics as _topics
 from kac_ros_common.topics import STATUS_TOPIC, STATUS_TYPE
-from kac_tools import shm, sweep
+from kac_tools import shm
 from kac_tools.paths import ROOT
 
 # the plants' nodes and interfaces (kac_ros_common.topics), as dicts
@@ -495,7 +495,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
         agent_reset = node.create_client(ResetEpisode, f"/{AGENT_NODE}/reset")
 
         def check_children():
-            if interrupted.is_set() or sweep.stop_requested():   # stop_requested: on Ray
+            if interrupted.is_set():
                 raise KeyboardInterrupt
             for c in children:
                 if not c.alive():

@@ -24,10 +24,7 @@ statistics (which Ray would send out) are off.
 from __future__ import annotations
 
 import os
-import shutil
 import sys
-import tempfile
-import time
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from kac_tools.paths import ROOT
@@ -35,20 +32,6 @@ from kac_tools.paths import ROOT
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
                                             "kac_ros_common", "kac_tools")] + [ROOT / "scripts"]
 START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see _init_ray)
-INTERRUPT_WAIT_S = 2.0   # how long a stop waits for Ray's KeyboardInterrupt before the stop file
-
-_stop_file: str | None = None   # on a worker, while a trial of a local sweep runs (see _trial)
-
-
-def stop_requested() -> bool:
-    """True once the local sweep running this trial has been stopped. Trials that start child
-    processes (a ROS run) poll it in their waits, as well as handling the KeyboardInterrupt
-    that stopping sends: Ray's interrupt of a running task (``ray.cancel(force=False)``) does
-    not always arrive (ray-project/ray#32954; seen here too), and without either the child
-    would be killed with its worker instead of stopped. False outside a sweep, in a serial
-    sweep (there the stop is this process's own KeyboardInterrupt) and on a cluster (the stop
-    file is on the driver's machine)."""
-    return _stop_file is not None and os.path.exists(_stop_file)
 
 
 def seeds_arg(text: str) -> list[int]:
@@ -144,9 +127,7 @@ def run(fn: Callable, arg_tuples: Sequence[tuple], jobs: int = 2, address: str |
         return
     ray = _init_ray(jobs, address)
     remote = ray.remote(num_cpus=1, max_retries=0)(_trial)
-    stop_dir = tempfile.mkdtemp(prefix="kac_sweep_") if address is None else None
-    stop_file = os.path.join(stop_dir, "stop") if stop_dir else None
-    pending = {remote.remote(fn, stop_file, *args): i for i, args in enumerate(arg_tuples)}
+    pending = {remote.remote(fn, *args): i for i, args in enumerate(arg_tuples)}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1,
@@ -164,27 +145,33 @@ def run(fn: Callable, arg_tuples: Sequence[tuple], jobs: int = 2, address: str |
                 result = failed
             yield i, result
     finally:
-        try:
-            _cancel(ray, list(pending), stop_s, stop_file)
-        finally:
-            if stop_dir is not None:
-                shutil.rmtree(stop_dir, ignore_errors=True)
+        _cancel(ray, list(pending), stop_s)
 
 
-def _trial(fn: Callable, stop_file: str | None, *args):
-    """``fn(*args)`` on a Ray worker, with SIGINT deliverable and :func:`stop_requested`
-    reading ``stop_file``. Ray starts its processes with SIGINT blocked, and a blocked signal
-    stays blocked in every process a trial starts: a ROS run's nodes would then ignore the
-    SIGINT that stops them cleanly."""
+def _trial(fn: Callable, *args):
+    """``fn(*args)`` on a Ray worker, with SIGINT deliverable. Two things can keep SIGINT from
+    the trial and the processes it starts, and both are undone for the trial's duration:
+
+    - Ray starts its processes with SIGINT blocked, and a blocked signal stays blocked in every
+      process a trial starts: a ROS run's nodes would then ignore the SIGINT that stops them.
+    - A driver started in the background by a shell (``cmd &`` in a script, a CI runner) has
+      SIGINT ignored, and Ray's processes inherit that. Ray's interrupt of a running task (the
+      KeyboardInterrupt of a stop) is then a no-op (``_thread.interrupt_main`` does nothing
+      for an ignored signal), and the trial's children inherit the ignored SIGINT across exec,
+      so a stop ends in killing the worker and them. A handler instead (Python's own) is reset
+      to the default in every child.
+    """
     import signal
-    global _stop_file
-    old = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    _stop_file = stop_file
+    old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return fn(*args)
     finally:
-        _stop_file = None
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
 def _run_serial(fn, arg_tuples, errors, tick, tick_s):
@@ -211,22 +198,14 @@ def _run_serial(fn, arg_tuples, errors, tick, tick_s):
         yield i, result
 
 
-def _cancel(ray, refs: list, stop_s: float, stop_file: str | None = None) -> None:
-    """Cancel ``refs``: a KeyboardInterrupt in the running ones; after ``INTERRUPT_WAIT_S``
-    the stop file for those still running (:func:`stop_requested`; created only then, so that a
-    trial that got the interrupt and is cleaning up is not asked twice); after ``stop_s`` in
-    all, kill the workers of those still running."""
+def _cancel(ray, refs: list, stop_s: float) -> None:
+    """Cancel ``refs``: a KeyboardInterrupt in the running ones, then, after ``stop_s``
+    seconds, kill the workers of those still running."""
     if not refs or not ray.is_initialized():
         return
-    t0 = time.monotonic()
     for ref in refs:
         ray.cancel(ref, force=False)
-    _, running = ray.wait(refs, num_returns=len(refs), timeout=min(INTERRUPT_WAIT_S, stop_s))
-    if running and stop_file is not None:
-        open(stop_file, "w").close()
-    left = max(0.0, stop_s - (time.monotonic() - t0))
-    if running:
-        _, running = ray.wait(running, num_returns=len(running), timeout=left)
+    _, running = ray.wait(refs, num_returns=len(refs), timeout=stop_s)
     for ref in running:
         ray.cancel(ref, force=True)
 
