@@ -23,9 +23,17 @@ from kac_tools.orchestrate import RunFailed, RunSpec, recorded_steps, run  # noq
 STEPS = 150
 
 
+def _agent_alone(spec_kw: dict) -> dict:
+    """``spec_kw`` with the plant's fail-safe timeout at the run's step timeout (unless given):
+    the tests that assert every step was the agent's do not depend on how long the agent may
+    pause on a busy host, since a silence long enough for a fail-safe step fails the run anyway
+    (the fail-safe itself is test_killed_agent_triggers_fail_safe_and_is_reported's)."""
+    return {"command_timeout_s": spec_kw.get("step_timeout_s", RunSpec.step_timeout_s), **spec_kw}
+
+
 def _run(tmp_path, task, controller="kernel_ac_main", steps=STEPS, episodes=1, seed=3, name="run", **kw):
     spec = RunSpec(task=task, controller=controller, episodes=episodes, steps=steps, seed=seed,
-                   out_dir=tmp_path / name, domain_id=new_domain_id(), **kw)
+                   out_dir=tmp_path / name, domain_id=new_domain_id(), **_agent_alone(kw))
     return run(spec, progress=False)
 
 
@@ -152,7 +160,8 @@ def _run_with_frozen_recorder(out, stall_s: float | None = None, until_logged: s
     agent's log holds that text (at most FREEZE_MAX_S; the test fails if it never appears). The
     recorder is always released (SIGCONT), also when the run fails."""
     spec = RunSpec(task="tunnel", controller="fixed", episodes=1, steps=steps, seed=2,
-                   out_dir=out, domain_id=new_domain_id(), step_timeout_s=90, **spec_kw)
+                   out_dir=out, domain_id=new_domain_id(), **_agent_alone(
+                       {"step_timeout_s": 90.0, **spec_kw}))
     frozen = threading.Event()
     released = []
     run_over = threading.Event()
@@ -215,7 +224,8 @@ def _assert_every_step_once(bag, steps: int = 4000):
 def test_stalled_recorder_loses_nothing(tmp_path):
     """The recorder is frozen for STALL_S mid-episode (about 1,000 steps of backlog):
     afterwards every topic still has every step exactly once (reliable keep-all publishers
-    hold what the recorder has not acknowledged)."""
+    hold what the recorder has not acknowledged). The plant's fail-safe timeout is the run's
+    step timeout (_agent_alone), so a busy host's pauses do not decide the last check."""
     _assert_every_step_once(_run_with_frozen_recorder(tmp_path / "stall", stall_s=STALL_S))
 
 
@@ -248,13 +258,12 @@ def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatc
 
     While the agent waits, the plant's wall-clock watchdog runs on: after republish_period it
     would republish the state, after command_timeout take a fail-safe step (NOTES.md). Both are
-    set above the FREEZE_MAX_S the freeze may last, so this test sees the waiting alone."""
+    above the FREEZE_MAX_S the freeze may last, so this test sees the waiting alone."""
     profile = tmp_path / "small_writer_history.xml"
     profile.write_text(SMALL_WRITER_HISTORY)
     monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", str(profile))
     _assert_every_step_once(_run_with_frozen_recorder(
-        tmp_path / "capped", until_logged=WAIT_LOGGED, command_timeout_s=90.0,
-        plant_params={"republish_period": 60.0}))
+        tmp_path / "capped", until_logged=WAIT_LOGGED, plant_params={"republish_period": 60.0}))
 
 
 def test_killed_agent_triggers_fail_safe_and_is_reported(tmp_path):

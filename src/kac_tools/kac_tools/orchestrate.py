@@ -74,7 +74,10 @@ class RunSpec:
     plant_params: dict = field(default_factory=dict)
     domain_id: int | None = None
     step_timeout_s: float = 30.0       # no recorded progress for this long = the run is stuck
-    command_timeout_s: float = 2.0     # plant fail-safe after this long without a command
+    # plant fail-safe after this long (wall s) without a command; None: the plant's own default
+    # (kac_ros_common.lockstep.LockstepSettings). On a busy host a lockstep agent can pause for
+    # seconds, and a fail-safe step changes the episode, so runs keep the plant's 10 s.
+    command_timeout_s: float | None = None
     name: str = ""
 
     def run_name(self) -> str:
@@ -450,8 +453,10 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     params_file = spec.agent_params_file or ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"
 
     recorder_cmd = recorder_command(plant, with_status=True)
-    plant_args = {"lockstep": True, "autostart": False, "max_steps": spec.steps,
-                  "command_timeout": spec.command_timeout_s, "seed": spec.seed, **spec.plant_params}
+    plant_args = {"lockstep": True, "autostart": False, "max_steps": spec.steps, "seed": spec.seed}
+    if spec.command_timeout_s is not None:
+        plant_args["command_timeout"] = spec.command_timeout_s
+    plant_args.update(spec.plant_params)
     plant_cmd = plant_command(plant, plant_args)
     ros2 = plant_cmd[0]
     agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
@@ -464,6 +469,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
 
     import rclpy
     from kac_msgs.srv import ResetEpisode
+    from kac_ros_common.lockstep import LockstepSettings
+    command_timeout_s = plant_args.get("command_timeout", LockstepSettings().command_timeout)
 
     children: list[Child] = []
     bags: list[Path] = []
@@ -503,7 +510,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                         # let the plant show what it does without commands (its fail-safe)
                         # and the recorder record it before everything is stopped
                         _await_fail_safe_recorded(children[1], recorder, plant["state_topic"],
-                                                  spec.command_timeout_s + 30.0)
+                                                  command_timeout_s + 30.0)
                     raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
                                     f"(log: {c.log_path}):\n{c.tail()}")
 
