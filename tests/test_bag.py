@@ -14,6 +14,7 @@ from ros_helpers import new_domain_id, require_ros, wait_for
 require_ros()
 
 import rclpy  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -146,6 +147,88 @@ def test_recorder_process_records_dds_traffic(tmp_path):
     assert bag.custom_data == {"seed": "11"}
 
 
+def _in_process_recorder(tmp_path, domain):
+    """A Recorder node in this process (state and /clock topics) with a bag open, and a
+    publisher node for each topic: (recorder, node, state publisher, clock publisher)."""
+    from kac_tools.recorder import Recorder
+    rclpy.init(domain_id=domain)   # the Recorder node takes the default context
+    rec = Recorder({"/t/state": "kac_msgs/msg/TunnelState", "/clock": "rosgraph_msgs/msg/Clock"},
+                   discover=False)
+    rec.open(str(tmp_path / "rec"), {})
+    node = rclpy.create_node("bag_test_pub")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(TunnelState, "/t/state", qos)
+    clock = node.create_publisher(Clock, "/clock", qos)
+    wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
+             timeout=60, what="the recorder's subscriptions")
+    return rec, node, pub, clock
+
+
+def test_sweep_records_what_waits_in_the_readers_once_quiet(tmp_path):
+    """Messages no executor was told of (here: no executor at all) wait in the readers; the
+    sweep takes them all, in order, and counts them, but only once the recorder has been
+    quiet for quiet_s."""
+    rec, node, pub, clock = _in_process_recorder(tmp_path, new_domain_id())
+    try:
+        for step in range(30):
+            msg = _state(step)
+            pub.publish(msg)
+            clock.publish(Clock(clock=msg.header.stamp))
+        wait_for(lambda: (rec.sweep_readers(quiet_s=0.0), rec.counts["/t/state"] == 30
+                          and rec.counts["/clock"] == 30)[1], timeout=60,
+                 what="the sweep to find 30 states and 30 clocks")
+        assert rec.swept == 60
+        pub.publish(_state(30))
+        assert pub.wait_for_all_acked(Duration(seconds=60)), "the 31st state not acknowledged"
+        assert rec.sweep_readers(quiet_s=3600.0) == 0      # a message came less than 1 h ago
+        assert rec.counts["/t/state"] == 30
+        assert rec.sweep_readers(quiet_s=0.0) == 1
+        assert rec.close() == 61
+    finally:
+        node.destroy_node()
+        rec.destroy_node()
+        rclpy.shutdown()
+    states = read_bag(tmp_path / "rec").topic("/t/state")
+    assert [m.message.step for m in states] == list(range(31))
+
+
+def test_sweep_between_spins_of_the_events_executor_neither_loses_nor_repeats(tmp_path):
+    """The recorder's loop: EventsExecutor spins, and the sweep runs between spins, here after
+    every spin with no quiet time, so it often takes a message whose notification is still
+    queued. That notification then finds the next message or none: every message is recorded
+    exactly once, in the order sent."""
+    from rclpy.experimental import EventsExecutor
+    rec, node, pub, clock = _in_process_recorder(tmp_path, new_domain_id())
+    executor = EventsExecutor()
+    executor.add_node(rec)
+    try:
+        for step in range(300):
+            msg = _state(step)
+            pub.publish(msg)
+            clock.publish(Clock(clock=msg.header.stamp))
+            if step % 3 == 0:
+                executor.spin_once(timeout_sec=0.0)
+                rec.sweep_readers(quiet_s=0.0)
+
+        def all_recorded():
+            executor.spin_once(timeout_sec=0.01)
+            rec.sweep_readers(quiet_s=0.0)
+            return rec.counts["/t/state"] >= 300 and rec.counts["/clock"] >= 300
+        wait_for(all_recorded, timeout=60, what="300 states and 300 clocks recorded")
+        for _ in range(20):          # notifications still queued find nothing more to take
+            executor.spin_once(timeout_sec=0.01)
+        assert rec.close() == 600
+        assert rec.swept > 0      # the scenario happened: the sweep took some of them
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rec.destroy_node()
+        rclpy.shutdown()
+    bag = read_bag(tmp_path / "rec")
+    assert [m.message.step for m in bag.topic("/t/state")] == list(range(300))
+    assert [m.message.clock.sec for m in bag.topic("/clock")] == [1000 + s for s in range(300)]
+
+
 def _missing_steps(rec, bag_dir) -> str:
     """Which steps a short recording lacks, per topic (the first, the last or one between tells
     a late match from a lost notification): the bag is closed and read back."""
@@ -211,7 +294,8 @@ def test_recorder_span_covers_only_its_named_topics(tmp_path):
     # a loaded machine may stretch the states' own span.
     assert 0.0 < span <= states_s
     assert span == pytest.approx(last - first, abs=2e-6)
-    assert again[1] == "0" and all(w.endswith("=nan") for w in again[3:])
+    again_fields = dict(w.split("=", 1) for w in again[2:])
+    assert again[1] == "0" and [again_fields[k] for k in ("span_s", "first_s", "last_s")] == ["nan"] * 3
     # first_s/last_s are on the machine-wide monotonic clock: inside this process's window
     assert t0 <= first < last <= t0 + states_s
     assert [m.message.data for m in read_bag(tmp_path / "rec").topic("/t/extra")] == ["before", "after"]

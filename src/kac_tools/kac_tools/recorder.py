@@ -6,10 +6,12 @@ It subscribes at start (so nothing published after its subscriptions match is mi
 into one bag at a time, under the orchestrator's control through stdin/stdout, one line each::
 
     open BAG_DIR [key=value ...]   -> "opened BAG_DIR"        (custom_data in metadata.yaml)
-    close                          -> "closed COUNT dropped=N span_s=S first_s=A last_s=B"
-                                      (messages written in that bag; A, B: time.monotonic()
-                                      of its first and last message on a --topic topic, so
-                                      discovered ones such as /rosout do not stretch it; S = B - A)
+    close                          -> "closed COUNT dropped=N swept=W span_s=S first_s=A last_s=B"
+                                      (messages written in that bag, W of them found by the
+                                      sweep of the readers (Recorder.sweep_readers); A, B:
+                                      time.monotonic() of its first and last message on a
+                                      --topic topic, so discovered ones such as /rosout do
+                                      not stretch it; S = B - A)
     matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
@@ -55,6 +57,9 @@ def _message_class(type_name: str):
         raise SystemExit(f"recorder: unknown message type {type_name!r}: {exc}")
 
 
+SWEEP_QUIET_S = 0.5   # no message for this long: the readers are swept for waiting ones
+
+
 class Recorder(Node):
     def __init__(self, topics: dict[str, str], discover: bool):
         super().__init__("kac_recorder")
@@ -63,7 +68,9 @@ class Recorder(Node):
         self._types: dict[str, str] = {}
         self._subs = {}
         self.dropped = 0
+        self.swept = 0                   # messages of the open bag found by sweep_readers()
         self._first_s = self._last_s = None
+        self._last_message_s = time.monotonic()
         self.counts: dict[str, int] = {}
         self._timed = frozenset(topics)   # topics whose messages span_s measures
         for topic, type_name in topics.items():
@@ -88,7 +95,32 @@ class Recorder(Node):
             transient = any(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
             self._subscribe(topic, types[0], reliable, transient)
 
+    def sweep_readers(self, quiet_s: float = SWEEP_QUIET_S) -> int:
+        """Take and record every message still waiting in a subscription's reader, once none
+        has been recorded for ``quiet_s``; returns how many. Call it on the executor's thread,
+        between spins. rclpy's EventsExecutor takes exactly as many messages as it was notified
+        of, so a sample whose notification was missed waits in the reader until a later one
+        arrives, and the last sample of a topic would wait forever (a run's recorder missed
+        the last state and /clock of an episode under load; NOTES.md). Taking is in arrival
+        order and on the executor's thread, so a notification still queued for a message taken
+        here only finds the next message, or none."""
+        if time.monotonic() - self._last_message_s < quiet_s:
+            return 0
+        found = 0
+        for topic, sub in list(self._subs.items()):
+            while True:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                self._on_message(topic, taken[0])
+                found += 1
+        with self._lock:
+            self.swept += found
+        return found
+
     def _on_message(self, topic: str, data: bytes):
+        self._last_message_s = time.monotonic()
         stamp = header_stamp_ns(data) if self._has_stamp(topic) else None
         if stamp is None:
             stamp = self.get_clock().now().nanoseconds
@@ -129,6 +161,7 @@ class Recorder(Node):
             self._bag = BagWriter(bag_dir, custom_data=custom)
             self.counts = {}
             self.dropped = 0
+            self.swept = 0
             self._first_s = self._last_s = None   # monotonic times of the first/last --topic message
             # declare every known topic up front so empty topics still appear in the metadata
             for topic, type_name in self._types.items():
@@ -202,8 +235,8 @@ def _control_loop(rec: Recorder, stop: threading.Event, stop_at_eof: bool = True
                 _say(f"opened {words[1]}")
             elif words[0] == "close":
                 # window and count from one close, so a message arriving in between is in both
-                dropped, (first, last), count = rec.dropped, *rec.close_with_window()
-                _say(f"closed {count} dropped={dropped} span_s={last - first:.6f} "
+                dropped, swept, (first, last), count = rec.dropped, rec.swept, *rec.close_with_window()
+                _say(f"closed {count} dropped={dropped} swept={swept} span_s={last - first:.6f} "
                      f"first_s={first:.6f} last_s={last:.6f}")
             elif words[0] == "matched":
                 _say(f"matched {rec.matched()}")
@@ -257,6 +290,7 @@ def main(argv=None) -> int:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last > 0.5 and rec._bag is not None:
                 last = time.monotonic()
+                rec.sweep_readers()
                 rec.update_metadata()
                 _say(f"progress {rec.progress()}")
     finally:
