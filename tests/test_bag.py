@@ -107,6 +107,18 @@ def test_killed_writer_leaves_bag_readable_up_to_last_chunk(tmp_path):
     assert 0.4 * 2000 < len(steps) < 2000
 
 
+def _state_and_clock_publishers():
+    """A node with reliable /t/state and /clock publishers, once a recorder subscribes to both:
+    (node, state publisher, clock publisher)."""
+    node = rclpy.create_node("bag_test_pub")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(TunnelState, "/t/state", qos)
+    clock = node.create_publisher(Clock, "/clock", qos)
+    wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
+             timeout=60, what="the recorder's subscriptions")
+    return node, pub, clock
+
+
 def test_recorder_process_records_dds_traffic(tmp_path):
     domain = new_domain_id()
     rec = _Recorder(domain, "--topic", "/t/state=kac_msgs/msg/TunnelState",
@@ -116,12 +128,7 @@ def test_recorder_process_records_dds_traffic(tmp_path):
         line = rec.ask(f"open {tmp_path / 'rec'} seed=11", "opened")
         assert line == f"opened {tmp_path / 'rec'}", line
         rclpy.init(domain_id=domain)
-        node = rclpy.create_node("bag_test_pub")
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(TunnelState, "/t/state", qos)
-        clock = node.create_publisher(Clock, "/clock", qos)
-        wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
-                 timeout=60, what="recorder subscription")
+        node, pub, clock = _state_and_clock_publishers()
         rec.wait_matched(["/t/state", "/clock"])
         for step in range(50):
             msg = _state(step)
@@ -155,13 +162,7 @@ def _in_process_recorder(tmp_path, domain):
     rec = Recorder({"/t/state": "kac_msgs/msg/TunnelState", "/clock": "rosgraph_msgs/msg/Clock"},
                    discover=False)
     rec.open(str(tmp_path / "rec"), {})
-    node = rclpy.create_node("bag_test_pub")
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(TunnelState, "/t/state", qos)
-    clock = node.create_publisher(Clock, "/clock", qos)
-    wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0,
-             timeout=60, what="the recorder's subscriptions")
-    return rec, node, pub, clock
+    return (rec, *_state_and_clock_publishers())
 
 
 def test_sweep_records_what_waits_in_the_readers_once_quiet(tmp_path):
