@@ -78,6 +78,7 @@ def sb3_trial(algo: str, hp: dict, seed: int, mode: str, steps: int) -> dict:
     import gymnasium as gym
     import torch
     from stable_baselines3 import A2C, DQN, PPO
+    from stable_baselines3.common.logger import Logger
 
     import kac_tools.gym_envs  # noqa: F401 - registers the ids
     torch.set_num_threads(1)   # one core per trial; the machine runs two at a time
@@ -109,6 +110,8 @@ def sb3_trial(algo: str, hp: dict, seed: int, mode: str, steps: int) -> dict:
     env = Log(gym.make("kac/Tunnel-v0", traffic_mode=mode, max_episode_steps=steps))
     t0, c0 = time.perf_counter(), time.process_time()
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **hp)
+    # A logger with no outputs: SB3's default makes an empty /tmp/SB3-<time> folder per learn().
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=steps)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     ep = {k: np.asarray(v[: steps + 1], dtype=float) for k, v in log.items()}
