@@ -102,8 +102,8 @@ class Recorder(Node):
         of, so a sample whose notification was missed waits in the reader until a later one
         arrives, and the last sample of a topic would wait forever (a run's recorder missed
         the last state and /clock of an episode under load; NOTES.md). Each topic is taken in
-        arrival order (topic after topic), on the executor's thread, so a notification still queued for a message taken
-        here only finds the next message, or none."""
+        arrival order (topic after topic), on the executor's thread, so a notification still
+        queued for a message taken here only finds the next message, or none."""
         if time.monotonic() - self._last_message_s < quiet_s:
             return 0
         found = 0
