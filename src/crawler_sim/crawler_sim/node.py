@@ -21,37 +21,9 @@ from __future__ import annotations
 
 import sys
 
-from kac_ros_common.lockstep import PlantAdapter, plant_main
-from kac_ros_common.topics import PLANTS
+from kac_ros_common.lockstep import plant_main
 
-from .config import CrawlerConfig
-from .plant import CrawlerPlant
-from .ros_conversions import fill_state, parse_command
-
-
-class CrawlerAdapter(PlantAdapter):
-    """The crawler for the lockstep node: motor directions in, CrawlerState out."""
-    topics = PLANTS["crawler"]
-    config_class, core_class = CrawlerConfig, CrawlerPlant
-    fill_state = staticmethod(fill_state)
-    parse_command = staticmethod(parse_command)
-
-    def safe_step(self):
-        return self.core.hold()
-
-    def safe_action(self) -> str:
-        return "motors held still"
-
-    def sim_seconds_per_step(self, settings) -> float:
-        return self.config.step_duration
-
-    def reconfigure(self, config: CrawlerConfig) -> None:
-        super().reconfigure(config)
-        self.core.set_noise(config.angle_noise_std)
-        self.core.set_step_duration(config.step_duration)
-
-    def describe(self) -> str:
-        return f"crawler plant ({self.config.arm_levels}x{self.config.hand_levels} joint lattice)"
+from .spec import CrawlerAdapter
 
 
 def main(args=None) -> int:

@@ -31,10 +31,22 @@ class Observation:
              controllers use; its layout is defined by the task profile.
     signals: raw physical signals by name, in SI or the plant's units (e.g. ``co_peak_ppm``),
              for classical controllers that act on measurements rather than on features.
+    terminated: the transition into this observation ended the plant's (environment's)
+             episode in a terminal state (Gymnasium's ``terminated``): nothing follows it, so a
+             learner does not bootstrap from it (its value is 0 by definition).
+    episode_start: this observation begins a new environment episode inside the run (the
+             previous one ended by termination or truncation): no transition leads into it, so
+             the loop does not call ``observe`` for it, and a windowed critic links its window
+             across the boundary instead of forgetting it.
+    The paper's continuing tasks never set either flag. A truncated episode (a time limit)
+    needs no flag: its last transition is learned with bootstrapping, as any other, and the
+    observation after it has ``episode_start``.
     """
 
     state: np.ndarray
     signals: Mapping[str, float] = field(default_factory=dict)
+    terminated: bool = False
+    episode_start: bool = False
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The plants' ROS interfaces, written once (no rclpy): which node, which topics, which types.
 
-``PLANTS[task]`` is a :class:`PlantTopics` for ``task`` in ("tunnel", "crawler"): the package
+``PLANTS[task]`` is a :class:`PlantTopics` for each plant ("tunnel", "crawler", "gym"): the package
 and executable that run the plant node, its node name, the state and command message types
 (``"kac_msgs/msg/TunnelState"``, as ROS names them) and their default topics, and the reset
 service. Every plant node publishes rosgraph_msgs/Clock on :data:`CLOCK_TOPIC`. The plant
@@ -30,7 +30,7 @@ CRAWLER_ACTIONS = ((+1, +1), (+1, -1), (-1, +1), (-1, -1))
 @dataclass(frozen=True)
 class PlantTopics:
     """One plant's node and interfaces."""
-    task: str            # "tunnel" | "crawler": the agent's ``task`` parameter
+    task: str            # the agent's ``task`` parameter ("tunnel", "crawler", "gym")
     package: str         # ROS package of the node (``ros2 run PACKAGE EXECUTABLE``)
     executable: str
     node: str            # node name
@@ -56,6 +56,9 @@ PLANTS: dict[str, PlantTopics] = {
     "crawler": PlantTopics("crawler", "crawler_sim", "crawler_sim", "crawler_sim",
                            "kac_msgs/msg/CrawlerState", "kac_msgs/msg/MotorCommand",
                            "/crawler/state", "/crawler/motor_command", "world"),
+    "gym": PlantTopics("gym", "gym_sim", "gym_sim", "gym_sim",
+                       "kac_msgs/msg/GymState", "kac_msgs/msg/GymCommand",
+                       "/gym/state", "/gym/command", "world"),
 }
 
 
