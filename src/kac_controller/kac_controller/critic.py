@@ -37,6 +37,29 @@ replaced slot. They are recomputed from the stored states every ``rebuild_every`
 Window filling (t < N): with ``fill = 'grow'`` the critic solves the same problems on the n < N
 transitions it has (D = diag(beta^(n-1)..beta^0), H n x (n+1)); empty slots get alpha = 0.
 With ``fill = 'wait'`` it does not solve until the window is full (V = 0, ``ready`` False).
+
+Episodic tasks (beyond the paper, whose tasks are continuing; docs/learning_core.md section 1,
+"Episodic tasks"): each transition row i carries a discount g_i and a mask m_i, H generalises to
+rows e_i - g_i e_{i+1} and every fit weights the rows by D M, M = diag(m):
+
+* ``push(s, r, s_next, terminated=True)``: a transition into a terminal state has g_i = 0 (no
+  bootstrap: its Bellman row is k(s_i, .) and its TD error r - V(s_i));
+* ``bridge(s_new)``: an episode boundary (after termination or truncation). The ring of N + 1
+  consecutive state slots continues with s_new; the row between the last state and s_new is a
+  zero-weight link (m_i = 0, reward 0) that contributes nothing to any fit. The window is not
+  emptied, so learning carries across environment episodes.
+
+    main         A = (eps I + K H^T D^2 M H K)^{-1} K H^T D^2 M R               (Eq. 27)
+    alternative  A = (K + c I)^{-1} (D M H)^+ D M R                        (Eqs. 29, 32)
+    lstd         A = (Phi^T D^2 M H K + eps I)^{-1} Phi^T D^2 M R
+
+For main and LSTD a masked row is stored as a zero row of U = H K (and of Phi), so the
+incremental G / L updates skip it for free, and a terminal row is u_i = k(s_i, .). For the
+alternative, (D M H)^+ D M R is the minimum-norm solution of the unmasked rows of H Y = R (D
+drops out again), an O(N) tridiagonal solve (:func:`masked_bellman_solution`) used while a
+masked or g_i = 0 row is in the window; otherwise the precomputed (DH)^+ D is used as before.
+With no terminal transition or bridge in the window every method runs exactly the arithmetic of
+the continuing case (bit for bit the same floats).
 """
 from __future__ import annotations
 
@@ -90,6 +113,39 @@ def min_norm_bellman_solution(R: np.ndarray, gamma: float) -> np.ndarray:
     return Y
 
 
+def masked_bellman_solution(R: np.ndarray, g: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Y = (D M H_g)^+ D M R for the episodic window (Eq. 32 with terminal rows and bridges), O(n).
+
+    H_g (n x (n+1)) has rows e_i - g_i e_{i+1} (g_i = gamma, or 0 for a transition into a
+    terminal state), M = diag(m) with m_i = 0 for a bridge row (an episode boundary) and 1
+    otherwise; R, g, m are in time order (oldest first). For any positive diagonal D the
+    result is the minimum-norm solution of the unmasked rows of H_g Y = R (those rows have full
+    row rank: each has its own leading 1), so D drops out: Y = H_m^T z with (H_m H_m^T) z = R_m.
+    H_g H_g^T is tridiagonal (1 + g_i^2 on, -g_i off the diagonal); a masked row is given the
+    decoupled equation z_i = 0, so one banded solve of size n covers every segment.
+    """
+    R = np.asarray(R, float)
+    g = np.asarray(g, float)
+    m = np.asarray(m, float)
+    n = len(R)
+    keep = m != 0.0
+    diag = np.where(keep, 1.0 + g * g, 1.0)
+    rhs = np.where(keep, R, 0.0)
+    if n == 1:
+        z = rhs / diag
+    else:
+        ab = np.empty((2, n))
+        ab[0, 0] = 0.0
+        ab[0, 1:] = np.where(keep[:-1] & keep[1:], -g[:-1], 0.0)
+        ab[1, :] = diag
+        z = solveh_banded(ab, rhs)
+        z[~keep] = 0.0
+    Y = np.zeros(n + 1)
+    Y[:n] = z
+    Y[1:] -= g * z
+    return Y
+
+
 #: Relative accuracy (to ||Y||_2) the alternative's values at the window states must keep (see
 #: SlidingWindowCritic._alpha_accurate); a step whose recursively updated (K + cI)^-1 misses it
 #: recomputes the inverse directly.
@@ -110,7 +166,9 @@ class SlidingWindowCritic:
         critic.value(s)                # V(s), Eq. 28
 
     ``push`` must be called with consecutive transitions (its ``s`` is the previous
-    ``s_next``); :meth:`start` begins a new chain and empties the window.
+    ``s_next``); :meth:`start` begins a new chain and empties the window. Episodic tasks:
+    ``push(s, r, s_next, terminated=True)`` for a transition into a terminal state (no
+    bootstrap) and :meth:`bridge` at an episode boundary (the window continues across it).
     """
 
     def __init__(self, config: CriticConfig, state_dim: int):
@@ -166,6 +224,11 @@ class SlidingWindowCritic:
         self._xw = np.zeros((S, d))
         self._from = np.full(N, S, dtype=np.intp)   # slot of s_i for each transition row
         self._to = np.full(N, S, dtype=np.intp)     # slot of s_{i+1}
+        # episodic rows: discount g_i (gamma, 0 after termination) and mask m_i (0 = bridge);
+        # _nspecial counts the window's rows with g_i != gamma or m_i = 0 (0: continuing path)
+        self._g = np.full(N, self.gamma)
+        self._m = np.ones(N)
+        self._nspecial = 0
         self._work = np.zeros((S, S))
         self._rhs = np.zeros(S)
         self._tmpS = np.zeros(S)
@@ -227,6 +290,23 @@ class SlidingWindowCritic:
         rows = np.arange(i_last - n + 1, i_last + 1) % self.N
         return self._R2[rows].copy()
 
+    def _time_rows(self) -> np.ndarray:
+        n = self.n_transitions
+        i_last = self._j - 2
+        return np.arange(i_last - n + 1, i_last + 1) % self.N
+
+    @property
+    def discounts_(self) -> np.ndarray:
+        """Per-transition discounts g_i of the window, oldest first (gamma; 0 for a transition
+        into a terminal state), copy."""
+        return self._g[self._time_rows()].copy()
+
+    @property
+    def mask_(self) -> np.ndarray:
+        """Per-transition weights m_i of the window, oldest first (1; 0 for a bridge across an
+        episode boundary), copy."""
+        return self._m[self._time_rows()].copy()
+
     @property
     def alpha_(self) -> np.ndarray:
         """A_t = [alpha_{t-N+1} .. alpha_{t+1}] (Eq. 20), oldest first (copy)."""
@@ -270,8 +350,12 @@ class SlidingWindowCritic:
         Kq = gaussian_kernel_matrix(states, self._X[sl], self.config.sigma)
         return Kq @ self._A[sl]
 
-    def td_error(self, s: np.ndarray, r: float, s_next: np.ndarray) -> float:
-        """TD = r + gamma V(s') - V(s) with the current fit (Eq. 44)."""
+    def td_error(self, s: np.ndarray, r: float, s_next: np.ndarray,
+                 terminated: bool = False) -> float:
+        """TD = r + gamma V(s') - V(s) with the current fit (Eq. 44); r - V(s) if the
+        transition ended in a terminal state."""
+        if terminated:
+            return float(r - self.value(s))
         return float(r + self.gamma * self.value(s_next) - self.value(s))
 
     # ------------------------------------------------------------------ updates
@@ -298,15 +382,24 @@ class SlidingWindowCritic:
         tol = self.config.repeat_tol
         prev = self._X[(self._j - 2) % self.S]
         r_last = self._R2[(self._j - 2) % self.N]
+        if self._nspecial:
+            row = (self._j - 2) % self.N
+            if self._m[row] == 0.0 or self._g[row] != self.gamma:
+                return False        # the last row is a bridge or a terminal transition
         return (abs(r - r_last) <= tol and np.max(np.abs(s_next - s)) <= tol
                 and np.max(np.abs(s - prev)) <= tol)
 
-    def push(self, s: np.ndarray, r: float, s_next: np.ndarray) -> float:
+    def push(self, s: np.ndarray, r: float, s_next: np.ndarray,
+             terminated: bool = False) -> float:
         """Admit the transition (s, r, s_next), refit (Eqs. 24, 27/29/LSTD), return TD_t.
 
         ``s`` must equal the last state of the window (the previous ``s_next``; only the
-        corner-trap check reads it). Sets ``last_td_``, ``last_value_`` (V(s_next)),
-        ``solve_failed_``, ``admitted_``.
+        corner-trap check reads it). ``terminated``: s_next is a terminal state (Gymnasium's
+        ``terminated``): the transition's Bellman row has discount g = 0 (no bootstrap) and its
+        TD error (Eq. 44) is r - V(s); ``last_value_`` is then 0, the terminal state's value by
+        definition. A time limit (truncation) is an ordinary transition: pass False and call
+        :meth:`bridge` with the next episode's first state. Sets ``last_td_``, ``last_value_``
+        (V(s_next)), ``solve_failed_``, ``admitted_``.
         """
         self.steps_ += 1
         if s_next.__class__ is not np.ndarray or s_next.dtype != np.float64:
@@ -318,7 +411,7 @@ class SlidingWindowCritic:
         j = self._j
         p = (j - 1) % S                # slot of s (= s_t)
         self.solve_failed_ = False
-        if self._skip_repeats and self._is_repeat(s, r, s_next):
+        if self._skip_repeats and not terminated and self._is_repeat(s, r, s_next):
             self.admitted_ = False
             v_next = float(self._K[p] @ self._A)   # s_next == s within repeat_tol
             td = r + (self.gamma - 1.0) * v_next
@@ -329,7 +422,80 @@ class SlidingWindowCritic:
         o = j % S                      # slot for s_next (holds the oldest state if full)
         q = (j - 1) % self.N           # row for the new transition (holds the oldest if full)
         full_states = self.n_states == S
-        # kernel column k(slot states, s_next) (Eq. 24); slot o still holds the oldest state
+        self._kernel_column(s_next, full_states)
+        bs = self._bS
+        pre = self._pre_update
+        if pre:
+            v_old_next = float(bs.dot(self._A))
+            v_old_cur = float(self._K[p].dot(self._A))
+        g_new = 0.0 if terminated else self.gamma
+        t0 = perf_counter()
+        A_prev = self._A
+        if self._alt:
+            self._push_alternative(s_next, r, o, q, full_states, g_new, 1.0)
+        else:
+            self._push_kernel_ls(s_next, r, o, q, p, full_states, g_new, False)
+        self._solve_time = perf_counter() - t0
+        # TD error, Eq. 44 (no bootstrap after termination)
+        A = self._A
+        K = self._K
+        if terminated:
+            v_next = 0.0
+            td = r - (v_old_cur if pre else float(K[p].dot(A)))
+        else:
+            v_next = float(K[o].dot(A))
+            if pre:
+                td = r + self.gamma * v_old_next - v_old_cur
+            else:
+                td = r + self.gamma * v_next - float(K[p].dot(A))
+        if not (td == td and abs(td) < 1e300):        # non-finite: keep the last good fit
+            self.solve_failed_ = True
+            self._A = A_prev if A_prev is not A else np.zeros(S)
+            v_next = 0.0 if terminated else float(K[o] @ self._A)
+            td = r + g_new * v_next - float(K[p] @ self._A)
+        self.last_td_, self.last_value_ = td, v_next
+        return td
+
+    def bridge(self, s_new: np.ndarray) -> None:
+        """Continue the window across an episode boundary to s_new (beyond the paper).
+
+        Called with the first state of a new environment episode (after termination or
+        truncation; no transition leads into s_new). s_new takes the next state slot as a push
+        would, and the row between the window's last state and s_new becomes a zero-weight
+        link: mask m = 0, reward 0, so it contributes nothing to the fits of Eqs. 27 / 29 /
+        LSTD (rows of D M H, M = diag(m)); the oldest transition slides out as usual. The
+        critic is refitted on the resulting window, so V is current for the next TD error.
+        With an empty window this is :meth:`start`. No TD error (``last_td_`` is unchanged);
+        ``last_value_`` = V(s_new).
+        """
+        s_new = np.asarray(s_new, dtype=float).reshape(self.state_dim)
+        if self.n_states == 0:
+            self.start(s_new)
+            return
+        S = self.S
+        j = self._j
+        p = (j - 1) % S
+        o = j % S
+        q = (j - 1) % self.N
+        full_states = self.n_states == S
+        self.solve_failed_ = False
+        self.admitted_ = True
+        self._kernel_column(s_new, full_states)
+        t0 = perf_counter()
+        A_prev = self._A
+        if self._alt:
+            self._push_alternative(s_new, 0.0, o, q, full_states, self.gamma, 0.0)
+        else:
+            self._push_kernel_ls(s_new, 0.0, o, q, p, full_states, self.gamma, True)
+        self._solve_time = perf_counter() - t0
+        if not np.all(np.isfinite(self._A)):
+            self.solve_failed_ = True
+            self._A = A_prev if A_prev is not self._A else np.zeros(S)
+        self.last_value_ = float(self._K[o].dot(self._A))
+
+    def _kernel_column(self, s_next: np.ndarray, full_states: bool) -> None:
+        """b = k(slot states, s_next) into ``_bS`` (Eq. 24); slot o still holds the oldest
+        state."""
         # -||x - s'||^2/(2 sigma^2) = x.s'/sigma^2 - |x|^2/(2 sigma^2) - |s'|^2/(2 sigma^2)
         # (rounding can give k = 1 + 1e-16 for a repeated state; K[o, o] is set to exactly 1)
         bs = self._bS
@@ -341,35 +507,19 @@ class SlidingWindowCritic:
         np.exp(bs, out=bs)
         if not full_states:
             bs[self.n_states:] = 0.0    # during filling the used slots are 0..n_states-1
-        pre = self._pre_update
-        if pre:
-            v_old_next = float(bs.dot(self._A))
-            v_old_cur = float(self._K[p].dot(self._A))
-        t0 = perf_counter()
-        A_prev = self._A
-        if self._alt:
-            self._push_alternative(s_next, r, o, q, full_states)
-        else:
-            self._push_kernel_ls(s_next, r, o, q, p, full_states)
-        self._solve_time = perf_counter() - t0
-        # TD error, Eq. 44
-        A = self._A
-        K = self._K
-        v_next = float(K[o].dot(A))
-        if pre:
-            td = r + self.gamma * v_old_next - v_old_cur
-        else:
-            td = r + self.gamma * v_next - float(K[p].dot(A))
-        if not (td == td and abs(td) < 1e300):        # non-finite: keep the last good fit
-            self.solve_failed_ = True
-            self._A = A_prev if A_prev is not A else np.zeros(S)
-            v_next = float(K[o] @ self._A)
-            td = r + self.gamma * v_next - float(K[p] @ self._A)
-        self.last_td_, self.last_value_ = td, v_next
-        return td
 
-    def _admit_common(self, s_next, r, o, q, full_states) -> None:
-        """Slot/row bookkeeping shared by all methods (Eq. 24 in slot order)."""
+    def _admit_common(self, s_next, r, o, q, full_states, g_new, m_new) -> None:
+        """Slot/row bookkeeping shared by all methods (Eq. 24 in slot order); row q gets the
+        discount g_new and mask m_new."""
+        special = m_new == 0.0 or g_new != self.gamma
+        if special or self._nspecial:
+            # (with _nspecial = 0 every row, row q included, already holds gamma and 1)
+            if self.n_transitions == self.N and (self._m[q] == 0.0
+                                                 or self._g[q] != self.gamma):
+                self._nspecial -= 1     # the oldest (replaced) row was special
+            self._g[q] = g_new
+            self._m[q] = m_new
+            self._nspecial += int(special)
         b = self._bS
         self._X[o] = s_next
         np.multiply(s_next, self._two_inv2s2, out=self._Xs[o])
@@ -398,7 +548,9 @@ class SlidingWindowCritic:
         s0 = (self._j - 1 - self.N) % self.N
         return self._R2[s0: s0 + self.N]
 
-    def _push_kernel_ls(self, s_next, r, o, q, p, full_states) -> None:
+    def _push_kernel_ls(self, s_next, r, o, q, p, full_states, g_new, bridge) -> None:
+        # bridge rows are zero rows of U (and Phi): fr = to = the empty index S; a terminal
+        # row (g_new = 0) is u = k(s_t, .)
         gamma = self.gamma
         Ut = self._Ut                    # U^T: column i = u_i = k(s_i, .) - gamma k(s_{i+1}, .)
         lstd = self._lstd
@@ -421,7 +573,7 @@ class SlidingWindowCritic:
                 sc = 1.0
             self._gscale = sc
         inv = 1.0 / sc
-        self._admit_common(s_next, r, o, q, full_states)
+        self._admit_common(s_next, r, o, q, full_states, g_new, 0.0 if bridge else 1.0)
         b = self._b
         K = self._K
         # new row o of U^T for the existing transitions: k(s_i, s') - gamma k(s_{i+1}, s')
@@ -430,26 +582,40 @@ class SlidingWindowCritic:
         to[q] = self.S
         urow = Ut[o]
         b.take(to, out=urow)
-        urow *= -gamma
         ft = self._tmpN
-        b.take(fr, out=ft)
-        urow += ft
-        # the new transition s_t -> s_{t+1} (row q): u = K[p] - gamma K[o]
+        if self._nspecial:              # per-row discounts g_i (episodic window)
+            urow *= self._g
+            b.take(fr, out=ft)
+            np.subtract(ft, urow, out=urow)
+        else:
+            urow *= -gamma
+            b.take(fr, out=ft)
+            urow += ft
+        # the new transition s_t -> s_{t+1} (row q): u = K[p] - g K[o]
         unew = self._tmpS
-        np.multiply(K[o], -gamma, out=unew)
-        unew += K[p]
+        if bridge:
+            unew.fill(0.0)
+        elif g_new == 0.0:
+            np.copyto(unew, K[p])
+        else:
+            np.multiply(K[o], -g_new, out=unew)
+            unew += K[p]
         Ut[:, q] = unew
-        fr[q] = p
-        to[q] = o
+        if not bridge:
+            fr[q] = p
+            to[q] = o
         w = self._row_weights()
         wu = self._tmpN2
         np.multiply(w, urow, out=wu)
         if lstd:
             Phit = self._Phit
             Phit[o] = ft
-            Phit[o, q] = K[p, o]
-            Phit[:, q] = K[p]
-            _ger(inv, unew, K[p], a=M.T, overwrite_a=1)
+            if bridge:
+                Phit[:, q] = 0.0
+            else:
+                Phit[o, q] = K[p, o]
+                Phit[:, q] = K[p]
+                _ger(inv, unew, K[p], a=M.T, overwrite_a=1)
             col = Phit.dot(wu, out=self._tmpS2)
             col *= inv
             M[:, o] = col
@@ -457,7 +623,8 @@ class SlidingWindowCritic:
             row = Ut.dot(ft, out=M[o])
             row *= inv
         else:
-            _ger(inv, unew, unew, a=M.T, overwrite_a=1)
+            if not bridge:
+                _ger(inv, unew, unew, a=M.T, overwrite_a=1)
             col = Ut.dot(wu, out=self._tmpS)
             col *= inv
             M[o] = col
@@ -489,7 +656,7 @@ class SlidingWindowCritic:
             return
         self._A = x
 
-    def _push_alternative(self, s_next, r, o, q, full_states) -> None:
+    def _push_alternative(self, s_next, r, o, q, full_states, g_new, m_new) -> None:
         Kinv = self._Kinv
         bs = self._bS
         if full_states:
@@ -511,14 +678,21 @@ class SlidingWindowCritic:
             np.multiply(qv, -g, out=Kinv[o])
             Kinv[:, o] = Kinv[o]
             Kinv[o, o] = g
-        self._admit_common(s_next, r, o, q, full_states)
+        self._admit_common(s_next, r, o, q, full_states, g_new, m_new)
         if breakdown or (self._rebuild_every and self._slides >= self._rebuild_every):
             self.rebuild()
             self.recoveries_ += int(breakdown)
         if self._wait and self.n_transitions < self.N:
             return
         # Y = (DH)^+ D R (Eq. 32) in slot order, then A = (K + cI)^-1 Y (Eq. 29)
-        if self.n_transitions == self.N:
+        if self._nspecial:
+            # episodic window: Y = (D M H_g)^+ D M R for this window's rows, O(N)
+            rows = self._time_rows()
+            Y = self._rhs
+            Y[:] = 0.0
+            Y[self._time_slots()] = masked_bellman_solution(self._R2[rows], self._g[rows],
+                                                            self._m[rows])
+        elif self.n_transitions == self.N:
             j0 = self._j % self.S         # slot of the oldest state
             Y = self._P2[self.S - j0: 2 * self.S - j0].dot(self._time_rewards(), out=self._rhs)
         else:
@@ -574,7 +748,10 @@ class SlidingWindowCritic:
             self._Kinv[:] = 0.5 * (Kinv + Kinv.T)
             return
         Kz = np.vstack([K, np.zeros((1, S))])
-        U = Kz[self._from] - self.gamma * Kz[self._to]
+        if self._nspecial:
+            U = Kz[self._from] - self._g[:, None] * Kz[self._to]
+        else:
+            U = Kz[self._from] - self.gamma * Kz[self._to]
         self._Ut[:] = U.T
         w = self._row_weights()
         self._gscale = 1.0
@@ -588,7 +765,7 @@ class SlidingWindowCritic:
 
     # ------------------------------------------------------------------ persistence
     _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_",
-                "drift_recoveries_")
+                "drift_recoveries_", "_nspecial")
     _FLOATS = ("_gscale",)
 
     def state_dict(self) -> Dict[str, object]:
@@ -607,6 +784,11 @@ class SlidingWindowCritic:
         if str(d["method"]) != self.method:
             raise ValueError(f"state_dict is for critic method {d['method']!r}, "
                              f"this critic is {self.method!r}")
+        # state files from before the episodic rows have no _g / _m / _nspecial: every row
+        # is then an ordinary continuing transition
+        self._g[:] = self.gamma
+        self._m[:] = 1.0
+        self._nspecial = 0
         for name, val in d.items():
             if name == "method":
                 continue

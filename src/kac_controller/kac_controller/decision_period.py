@@ -129,6 +129,13 @@ class DecisionPeriod(_Wrapper):
     """Hold the inner controller's action for ``period`` plant steps; learn from the
     aggregated k-step transition (see the module docstring).
 
+    Episodic tasks (Observation flags, interface.py): a ``terminated`` observation ends the
+    period early (the inner learner sees the partial transition, which has no bootstrap, so
+    its shorter length does not matter); an ``episode_start`` observation always begins a new
+    decision, and a period cut short by a time limit (truncation) is dropped: its bootstrap
+    would need the discount of fewer than k steps, which the inner critic does not know.
+    Observations are passed through unchanged, flags included.
+
     Args:
         inner:        any Controller.
         period:       k >= 1 plant steps per decision (1 = transparent).
@@ -162,7 +169,8 @@ class DecisionPeriod(_Wrapper):
 
     # --------------------------------------------------------------- interface
     def act(self, observation: Observation) -> Action:
-        if self._held is None or self._k == 0:
+        if self._held is None or self._k == 0 or getattr(observation, "episode_start", False):
+            self._k = 0                 # a period cut by truncation is dropped (class doc)
             self._held = self.inner.act(observation)
             self.decisions_ += 1
             self._acc, self._disc = 0.0, 1.0
@@ -178,7 +186,7 @@ class DecisionPeriod(_Wrapper):
         self._acc += self._disc * float(reward)
         self._disc *= self.reward_gamma
         self._k += 1
-        if self._k < self.period:
+        if self._k < self.period and not getattr(next_observation, "terminated", False):
             return _between_info(self._last_info)
         self._k = 0
         info = self.inner.observe(self._acc * self._scale, next_observation)

@@ -12,6 +12,13 @@ One step, in interface order (interface.py):
 If ``act`` receives a state different from the last ``next_observation`` (e.g. the plant was
 reset without resetting the controller), the critic starts a new chain from that state (empty
 window; the actor keeps theta), because the window must hold consecutive transitions.
+
+Episodic tasks (Observation flags, interface.py; beyond the paper): ``observe(r, obs)`` with
+``obs.terminated`` admits a terminal transition (no bootstrap: TD = r - V(s_t)), and
+``act(obs)`` with ``obs.episode_start`` bridges the critic's window to the new episode's first
+state (SlidingWindowCritic.bridge: the window is kept, the link is weighted 0) instead of
+starting a new chain; with an empty window it starts one as before. No actor update happens at
+a bridge (there is no transition to learn from).
 """
 from __future__ import annotations
 
@@ -57,9 +64,14 @@ class KernelActorCritic(PolicyControllerBase):
     def act(self, observation: Observation) -> Action:
         action = self._policy_act(observation)
         c = self.critic
+        if c.n_states and getattr(observation, "episode_start", False):
+            # a new environment episode: link the window across the boundary (no transition
+            # leads into this state); in evaluation (learning off) the critic is left alone
+            if self.learning_enabled:
+                c.bridge(self._s_t)
         # the chain continues if this is the state observe() received (same object or equal)
-        if c.n_states == 0 or (observation.state is not self._next_state_ref
-                               and not np.array_equal(c.last_state, self._s_t)):
+        elif c.n_states == 0 or (observation.state is not self._next_state_ref
+                                 and not np.array_equal(c.last_state, self._s_t)):
             c.start(self._s_t)
         return action
 
@@ -72,13 +84,18 @@ class KernelActorCritic(PolicyControllerBase):
             s_next = np.asarray(s_next, dtype=float).reshape(-1)
         self._pending = False
         self.steps_ += 1
+        terminated = getattr(next_observation, "terminated", False)
         if not self.learning_enabled:
             self._next_state_ref = None     # the window did not advance: next act() re-checks
-            v = c.value(s_next)
-            td = float(reward) + c.gamma * v - c.value(self._s_t)
+            if terminated:                  # no bootstrap from a terminal state
+                v = 0.0
+                td = float(reward) - c.value(self._s_t)
+            else:
+                v = c.value(s_next)
+                td = float(reward) + c.gamma * v - c.value(self._s_t)
             return StepInfo(td_error=td, value=v, window_fill=c.n_transitions,
                             window_size=c.N, learning=False)
-        td = c.push(self._s_t, reward, s_next)
+        td = c.push(self._s_t, reward, s_next, terminated)
         learning = c.ready
         if learning and td == td:
             if self._gibbs:
