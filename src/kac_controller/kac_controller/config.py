@@ -90,12 +90,26 @@ class RBFConfig(Validated):
                              f"{self.state_dim}: valid range per_dim^state_dim <= 100000")
 
 
+GAUSSIAN_BOUNDS = ("clip", "tanh")
+
+
 @dataclass(frozen=True)
 class GaussianActorConfig(Validated):
-    """Gaussian policy, Eqs. 45-46: a ~ N(offset + theta^T phi(s), sigma_a^2).
+    """Gaussian policy, Eqs. 45-46: a ~ N(offset + Theta^T phi(s), sigma_a^2 I).
 
-    The plant receives ``applied = clip(round(a), low, high)`` if ``integer`` else
-    ``clip(a, low, high)``; the gradient uses the raw sample a. Defaults: tunnel fan count.
+    ``action_dim`` = 1 (default, the paper's scalar k_theta(s)): theta is a vector. For
+    ``action_dim`` d > 1 (a d-dimensional Box of the gym task) Theta is (n_features, d) and the
+    d components are independent with the same sigma_a (actors.VectorGaussianActor).
+    ``action_dim`` is not a user parameter: the task profile fixes it, as it fixes
+    ``RBFConfig.state_dim``.
+
+    The plant receives ``applied = g(a)`` per component, with ``bound``:
+      "clip" (the paper's tunnel): g(a) = clip(round(a), low, high) if ``integer`` else
+             clip(a, low, high);
+      "tanh": g(a) = low + (high - low) (tanh(a) + 1) / 2 (then rounded if ``integer``), a
+             smooth squashing; the mean offset + Theta^T phi = 0 maps to the middle of
+             [low, high] and sigma_a is in the units of the raw, unsquashed sample.
+    The gradient always uses the raw sample a (actors.py). Defaults: tunnel fan count.
     """
 
     alpha: float = setting(0.3, "actor learning rate alpha of Eq. 43", min=0.0, runtime=True)
@@ -107,6 +121,13 @@ class GaussianActorConfig(Validated):
     high: float = setting(32.0, "upper action bound (plant units, e.g. fans)")
     integer: bool = setting(True, "round the sample to the nearest integer before clipping")
     theta0: float = setting(0.0, "initial value of every actor parameter")
+    bound: str = setting("clip", "how the raw Gaussian sample a becomes the applied action: "
+                         "'clip' = clip(a, low, high) (the paper's); 'tanh' = low + (high - "
+                         "low) (tanh(a) + 1) / 2; the gradient uses the raw a in both",
+                         choices=GAUSSIAN_BOUNDS)
+    action_dim: int = setting(1, "number of action components d (Theta is n_features x d); "
+                              "fixed by the task profile, not a user parameter",
+                              unit="components", min=1, max=64)
 
     def _extra_checks(self) -> None:
         if not self.high >= self.low:

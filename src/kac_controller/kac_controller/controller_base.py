@@ -1,5 +1,11 @@
 """Shared plumbing of the learning controllers: seeding, the pending (s_t, a_t) between act and
-observe, the action mapping and state_dict persistence (including the RNG state)."""
+observe, the action mapping and state_dict persistence (including the RNG state).
+
+Three actor paths in ``_policy_act``: Gibbs (an index), the scalar Gaussian (the paper's; a
+float, its code unchanged) and the vector Gaussian (``action_dim`` d > 1; arrays of d). For
+the vector actor the pending sample and mean (``pending_a``, ``pending_mu`` in the state dict)
+are (d,) arrays; for the scalar one they stay 0-d, so state files saved before the vector
+actor existed load unchanged."""
 from __future__ import annotations
 
 import json
@@ -7,7 +13,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from .actors import GaussianActor, GibbsActor
+from .actors import GibbsActor, VectorGaussianActor
 from .interface import Action, Observation, StepInfo
 
 _STEPINFO_FIELDS = ("td_error", "value", "critic_solve_time_s", "window_fill", "window_size",
@@ -64,6 +70,7 @@ class PolicyControllerBase:
     def _init_policy(self, actor, features, seed: Optional[int]) -> None:
         self.actor = actor
         self._gibbs = isinstance(actor, GibbsActor)
+        self._vector = isinstance(actor, VectorGaussianActor)
         self.features = features
         self.seed = seed
         self.rng = make_rng(seed)
@@ -73,6 +80,9 @@ class PolicyControllerBase:
         self._s_t: Optional[np.ndarray] = None
         self._a_t = 0.0
         self._mu_t = 0.0
+        if self._vector:
+            self._a_t = np.zeros(actor.action_dim)
+            self._mu_t = np.zeros(actor.action_dim)
         self._pending = False
         self._obs_state_ref = None
         self._next_state_ref = None
@@ -94,6 +104,11 @@ class PolicyControllerBase:
         if self._gibbs:
             a = actor.sample(self._phi_t, self.rng) if self.explore else \
                 actor.greedy(self._phi_t)
+        elif self._vector:                         # mu(s) + sigma_a z, z ~ N(0, I_d)
+            mu = actor.mean(self._phi_t)
+            self._mu_t = mu
+            a = (mu + actor._sigma_a * self.rng.standard_normal(actor.action_dim)
+                 if self.explore else mu.copy())
         else:
             mu = actor.mean(self._phi_t)           # cached for the Eq. 43 step in observe
             self._mu_t = mu
@@ -103,6 +118,8 @@ class PolicyControllerBase:
         self._pending = True
         if self._gibbs:
             return fast_action(actor.applied(a), np.array([a], dtype=np.int64))
+        if self._vector:
+            return fast_action(actor.applied(a), a.copy())
         return fast_action(actor.applied(a), np.array([a], dtype=float))
 
     def greedy_action(self, observation: Observation) -> Action:
@@ -111,6 +128,8 @@ class PolicyControllerBase:
         a = self.actor.greedy(self.features(s))
         if isinstance(self.actor, GibbsActor):
             return Action(applied=self.actor.applied(a), sample=np.array([a], dtype=np.int64))
+        if isinstance(self.actor, VectorGaussianActor):
+            return Action(applied=self.actor.applied(a), sample=np.array(a, dtype=float))
         return Action(applied=self.actor.applied(a), sample=np.array([a], dtype=float))
 
     def _require_pending(self) -> None:
@@ -125,8 +144,8 @@ class PolicyControllerBase:
             "steps": int(self.steps_),
             "pending": bool(self._pending),
             "pending_phi": self._phi_t.copy(),
-            "pending_a": np.asarray(self._a_t, dtype=float),
-            "pending_mu": np.asarray(self._mu_t, dtype=float),
+            "pending_a": np.array(self._a_t, dtype=float),      # 0-d, or (d,) for a vector
+            "pending_mu": np.array(self._mu_t, dtype=float),
             "explore": bool(self.explore),
             "learning_enabled": bool(self.learning_enabled),
         }
@@ -140,9 +159,17 @@ class PolicyControllerBase:
         self.steps_ = int(d["steps"])
         self._pending = bool(d["pending"])
         self._phi_t[:] = np.asarray(d["pending_phi"])
-        a = float(np.asarray(d["pending_a"]))
-        self._a_t = int(a) if isinstance(self.actor, GibbsActor) else a
-        self._mu_t = float(np.asarray(d["pending_mu"]))
+        if isinstance(self.actor, VectorGaussianActor):
+            dim = self.actor.action_dim
+            a_t, mu_t = (np.asarray(d[k], dtype=float) for k in ("pending_a", "pending_mu"))
+            if a_t.size != dim or mu_t.size != dim:
+                raise ValueError(f"state has a pending action of {a_t.size} components, this "
+                                 f"actor has action_dim {dim}")
+            self._a_t, self._mu_t = a_t.reshape(dim).copy(), mu_t.reshape(dim).copy()
+        else:
+            a = float(np.asarray(d["pending_a"]))
+            self._a_t = int(a) if isinstance(self.actor, GibbsActor) else a
+            self._mu_t = float(np.asarray(d["pending_mu"]))
         ps = np.asarray(d["pending_s"], dtype=float)
         self._s_t = ps.copy() if ps.size else None
         self.explore = bool(d["explore"])
