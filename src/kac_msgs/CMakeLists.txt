@@ -11,6 +11,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CrawlerState.msg"
   "msg/MotorCommand.msg"
   "msg/LearnerStatus.msg"
+  "msg/GymState.msg"
+  "msg/GymCommand.msg"
   "srv/ResetEpisode.srv"
   "srv/SaveState.srv"
   DEPENDENCIES std_msgs

@@ -1,0 +1,60 @@
+"""The gym_sim node: a registered Gymnasium environment as a ROS 2 simulator that owns /clock.
+
+    ros2 run gym_sim gym_sim --ros-args -p env_id:=CartPole-v1
+    ros2 run gym_sim gym_sim --ros-args --params-file src/gym_sim/config/gym_sim.yaml
+
+The node is ``kac_ros_common.lockstep.LockstepPlantNode`` (lockstep and free-running stepping,
+the fail-safe watchdog, republishing, the reset service, /clock, parameters; its docstring
+says how each behaves) around ``gym_sim.plant.GymPlant``, which holds the environment. The
+Gymnasium plant's part, given here:
+
+- kac_msgs/GymState out on /gym/state and kac_msgs/GymCommand in on /gym/command
+  (``kac_ros_common.topics``; conversions in ``ros_conversions``); a command whose action has
+  the wrong size, a NaN/inf, a fractional or out-of-range Discrete index or a Box value
+  outside the bounds is rejected and counted.
+- episodes: one plant episode (from a reset of the node) spans many environment episodes;
+  the state after a termination or truncation says so, the command answering it is validated
+  but not applied, and the next state is the next environment episode's first (seeded with
+  ``plant.env_seed(seed, env_episode)``).
+- the fail-safe action: ``safe_action``, else Box 0 clipped into the bounds, Discrete the
+  space's start.
+- time: /clock and plant_time advance ``step_duration`` per step (0: the environment's own).
+- parameters: the lockstep node's and every ``GymConfig`` field, all read-only (they build
+  the environment). An unknown env id, a space other than Box or Discrete, or an environment
+  that raises makes the node exit 1 with one line naming it.
+"""
+from __future__ import annotations
+
+import sys
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+
+from kac_ros_common.lockstep import LockstepPlantNode
+from kac_ros_common.runtime import run_node
+
+from .spec import GymAdapter
+
+
+class GymPlantNode(LockstepPlantNode):
+    """The lockstep plant node, with list parameters whose default is empty (``safe_action``)
+    typed by the value given: rclpy types an empty list as a byte array and would refuse
+    ``safe_action:=[0.5]`` (a double array) or ``[1]`` (an integer array)."""
+
+    def declare_parameter(self, name, value=None, descriptor=None, ignore_override=False):
+        if not (isinstance(value, list) and not value):
+            return super().declare_parameter(name, value, descriptor, ignore_override)
+        descriptor = ParameterDescriptor() if descriptor is None else descriptor
+        descriptor.dynamic_typing = True
+        param = super().declare_parameter(name, value, descriptor, ignore_override)
+        if param.value is None:          # `[]` in a parameter file carries no type at all
+            return Parameter(name, value=[])
+        return param
+
+
+def main(args=None) -> int:
+    return run_node(GymAdapter.topics.node, lambda: GymPlantNode(GymAdapter), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
