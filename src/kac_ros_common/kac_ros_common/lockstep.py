@@ -47,6 +47,9 @@ safe command); :class:`LockstepPlantNode` does the rest, the same for every plan
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset.
 - invalid commands are rejected (the adapter's ``parse_command`` says why), counted
   (``commands_rejected``) and logged, throttled.
+- a plant that raises (its core's step or reset fails: a hosted Gymnasium environment's
+  error) stops the node: exit 1 with one line naming the exception (``runtime.run_node``),
+  at start as while running; the node takes no step after it.
 
 Parameters: the node's own (:class:`LockstepSettings`, a plant may extend it) and every field
 of the plant's config class, all declared from ``kac_ros_common.schema`` settings with full
@@ -70,7 +73,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from kac_msgs.srv import ResetEpisode
 from kac_ros_common.parameters import declare_all, refuse_undeclared
 from kac_ros_common.plant_state import NS_PER_S, InvalidCommand, stamp_from_ns
-from kac_ros_common.runtime import publish_waiting, run_node
+from kac_ros_common.runtime import StartFailure, publish_waiting, run_node
 from kac_ros_common.plant import (LockstepSettings, PlantAdapter, node_defaults,  # noqa: F401
                                   parameter_specs)
 from kac_ros_common.schema import Spec, build
@@ -104,8 +107,15 @@ class LockstepPlantNode(Node):
         s = self.settings
         self.topics = topics
         self.executor_kind = s.executor
-        self.plant = adapter_class(config, s.seed)   # may raise (the tunnel: a bad CSV file)
-        self.last_result = self.plant.reset(s.seed)
+        self.failure: Optional[Exception] = None    # the plant raised: spinning ends with it
+        try:
+            self.plant = adapter_class(config, s.seed)  # ValueError: the tunnel's bad CSV file
+            self.last_result = self.plant.reset(s.seed)
+        except ValueError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the plant's failure, in one line
+            raise StartFailure(f"the plant failed at start: {type(exc).__name__}: {exc}") \
+                from None
         self._reset_seed: Optional[int] = None       # seed of the last reset (repeat answered)
 
         qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
@@ -278,8 +288,12 @@ class LockstepPlantNode(Node):
         elif self.fail_safe and not fail_safe:
             self.get_logger().info(f"valid commands again at step {step}: fail-safe cleared")
         self.fail_safe = fail_safe
-        self.last_result = self.plant.safe_step() if command is None else \
-            self.plant.step(command)
+        try:
+            self.last_result = self.plant.safe_step() if command is None else \
+                self.plant.step(command)
+        except Exception as exc:  # noqa: BLE001 - recorded: run_node reports it, exit 1
+            self._fail(exc)
+            return
         self.sim_ns += self.step_ns
         self._publish(self.last_result)
         self.await_since_ns = self.last_publish_ns
@@ -351,6 +365,13 @@ class LockstepPlantNode(Node):
         return (f"foreign publisher on {topic}: {len(infos)} publishers ({', '.join(names)}), "
                 "expected only the agent")
 
+    def _fail(self, exc: Exception) -> None:
+        """The plant raised: no step after it; spinning ends with ``exc`` (runtime.run_node
+        logs it in one line and exits 1; raised here, the EventsExecutor would log it as FATAL
+        with a traceback first)."""
+        self.failure = exc
+        self.done = True
+
     def _on_reset(self, request, response):
         foreign = self._foreign_commanders()
         if foreign:
@@ -366,7 +387,13 @@ class LockstepPlantNode(Node):
             self.get_logger().info(response.message + " (repeated request)")
             return response
         self._reset_seed = seed
-        self.last_result = self.plant.reset(seed)
+        try:
+            self.last_result = self.plant.reset(seed)
+        except Exception as exc:  # noqa: BLE001 - recorded: run_node reports it, exit 1
+            self._fail(exc)
+            response.success, response.episode = False, self.episode
+            response.message = f"the plant failed: {type(exc).__name__}: {exc}"
+            return response
         self.episode += 1
         self.started = True
         self.done = self._episode_over()

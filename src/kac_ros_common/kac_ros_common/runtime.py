@@ -26,17 +26,26 @@ STOP_REPORT_S = 20.0   # run_node: a node still stopping this long dumps its thr
 EXECUTOR_STOP_S = 5.0  # run_node: longest wait for the executor to shut down [s]
 
 
+class StartFailure(RuntimeError):
+    """A node that cannot start for a reason its message names (a plant that raised when it
+    was built or first reset): ``run_node`` prints the message in one line and exits 1, as for
+    a bad parameter."""
+
+
 def run_node(name: str, make_node: Callable[[], object], args=None, *,
              finish: Optional[Callable[[object], int]] = None) -> int:
     """A node's ``main()``: the exit code of running the node ``make_node()`` builds.
 
     * DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
     * ``make_node`` raising ValueError (a bad parameter, an unknown name, an unreadable file:
-      the message names it): that message on stderr as ``NAME: message``, exit 1.
+      the message names it) or :class:`StartFailure`: that message on stderr as
+      ``NAME: message``, exit 1.
     * Then :func:`spin_until_shutdown` with the node's ``executor_kind``. Ctrl-C and SIGTERM
       are a normal stop (0). Any other exception while rclpy is still up is logged
       (``NAME failed: Type: message``) and gives 1; one raised once shutdown has begun (Ctrl-C
-      while a callback was publishing) is a normal stop.
+      while a callback was publishing) is a normal stop. An exception a callback recorded as
+      ``node.failure`` instead of raising it is logged the same way
+      (:func:`spin_until_shutdown`).
     * ``finish(node)``, if given, runs first once spinning has ended, also after a failure
       (the agent saves its learner there), before the executor and the node are shut down; a
       non-zero return is the exit code, an exception is logged (``NAME: finishing failed:
@@ -56,7 +65,7 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
     rclpy.init(args=args)
     try:
         node = make_node()
-    except ValueError as exc:
+    except (ValueError, StartFailure) as exc:
         text = str(exc)
         print(text if text.startswith(f"{name}: ") else f"{name}: {text}", file=sys.stderr,
               flush=True)
@@ -116,10 +125,17 @@ def spin_until_shutdown(node, executor) -> None:
     Driven by ``spin_once`` in a loop: in rclpy 9.1.2 the EventsExecutor's ``spin()`` neither
     answers services nor returns on SIGTERM, while ``spin_once`` does both (NOTES.md). The
     caller shuts the executor down, before it destroys the node (rclpy #1644).
+
+    A callback that cannot go on records the exception as ``node.failure`` instead of raising
+    it (the EventsExecutor would log it as FATAL with its traceback before passing it on);
+    the loop raises it after that callback, for ``run_node`` to report in one line.
     """
     executor.add_node(node)
     while rclpy.ok():
         executor.spin_once(timeout_sec=0.5)
+        failure = getattr(node, "failure", None)
+        if failure is not None:
+            raise failure
 
 
 def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
