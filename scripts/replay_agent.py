@@ -67,7 +67,7 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
     spec = orchestrate.RunSpec(task=task, plant_params=json.loads(meta.get("plant_params") or "{}"))
     values = {"controller": controller, "task": task, "seed": int(meta.get("seed", 0) or 0),
               **{k: v for k, v in overrides.items() if k not in OURS and k != "controller"},
-              **orchestrate._plant_geometry(spec),
+              **orchestrate.coupled_agent_params(spec, params_file),
               "learning": False, "explore": bool(args.explore), "save_on_shutdown": False}
     state_file = args.state_file or overrides.get("state_file") or None
     if state_file:
@@ -87,7 +87,7 @@ def replay(bag: Path, args, out: Path) -> dict:
 
     meta = dict((read_metadata(bag).get("rosbag2_bagfile_information") or {}).get("custom_data") or {})
     if meta.get("task") not in PLANTS:
-        raise RunFailed(f"{bag}: its metadata.yaml names no task (tunnel or crawler): not a bag "
+        raise RunFailed(f"{bag}: its metadata.yaml names no task: not a bag "
                         "of an orchestrated run")
     plant = PLANTS[meta["task"]]
     (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -196,11 +196,11 @@ def replay(bag: Path, args, out: Path) -> dict:
                   state_file=custom["state_file"])
     ep = analysis.load_episode(bag, with_profiles=False)
     with open(out / "comparison.csv", "w") as fh:
-        fh.write("step,co_peak,sent,policy\n" if meta["task"] == "tunnel" else "step,sent,policy\n")
-        co = dict(zip(ep["step"].tolist(), ep.get("co_peak", [])))
+        co = dict(zip(ep["step"].tolist(), ep.get("co_peak", [])))   # the tunnel's CO, if any
+        fh.write("step,co_peak,sent,policy\n" if co else "step,sent,policy\n")
         for s in sorted(set(sent) | set(policy)):
             cells = [" ".join(f"{v:g}" for v in c) if c else "" for c in (sent.get(s), policy.get(s))]
-            fh.write(",".join([str(s)] + ([f"{co[s]:.4f}" if s in co else ""] if meta["task"] == "tunnel" else [])
+            fh.write(",".join([str(s)] + ([f"{co[s]:.4f}" if s in co else ""] if co else [])
                               + cells) + "\n")
     from kac_tools import figures
     result["figure"] = str(figures.fig_replay(

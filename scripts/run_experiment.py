@@ -16,6 +16,7 @@ Use scripts/env.sh first, or scripts/run.sh, which bootstraps and then calls thi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -23,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
+from kac_tools import tasks  # noqa: E402
 from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
 
 
@@ -50,25 +52,10 @@ def _pairs(items, flag):
     return out
 
 
-def check_plant_params(task: str, values: dict) -> None:
-    """ValueError for a --plant-set name the plant node does not declare (with the nearest
-    one) or a value outside its declared range, before any node is started."""
-    from kac_ros_common import lockstep, schema
-    if task == "tunnel":
-        from tunnel_sim.node import TunnelAdapter as adapter
-    else:
-        from crawler_sim.node import CrawlerAdapter as adapter
-    node_specs, plant_specs = lockstep.parameter_specs(adapter)
-    specs = {s.name: s for s in node_specs + plant_specs}
-    schema.refuse_unknown(values, specs, f"--plant-set ({task} plant node)")
-    for name, value in values.items():
-        specs[name].coerce(value)   # type and range, as the node would check them
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    p.add_argument("--task", default="tunnel", choices=("tunnel", "crawler"))
+    p.add_argument("--task", default="tunnel", choices=tuple(tasks.TASKS))
     p.add_argument("--controller", nargs="+", default=["kernel_ac_main"],
                    help="one or more of kernel_ac_main kernel_ac_alternative kernel_ac_lstd nac_rls "
                         "dqn fixed threshold pi")
@@ -101,13 +88,16 @@ def main(argv=None) -> int:
     params_file = args.params_file or (ROOT / "src" / "kac_controller" / "config" /
                                        f"{args.task}.yaml")
     file_values = schema.node_parameters(params_file, "kac_agent")
-    for controller in args.controller:
-        try:
-            factory.run_config(controller, args.task, {**file_values, **agent_params})
-        except ValueError as exc:
-            p.error(f"{exc}")
     try:
-        check_plant_params(args.task, plant_params)
+        tasks.check_plant_params(args.task, plant_params)
+        plant_config = tasks.plant_config(args.task, {
+            k: v for k, v in plant_params.items()
+            if k in {f.name for f in dataclasses.fields(tasks.get(args.task).plant.config_class)}})
+        plant_values = {f.name: getattr(plant_config, f.name)
+                        for f in dataclasses.fields(plant_config)}
+        agent_values = tasks.couple(args.task, plant_values, {**file_values, **agent_params})
+        for controller in args.controller:
+            factory.run_config(controller, args.task, agent_values)
     except ValueError as exc:
         p.error(f"{exc}")
     results = {}

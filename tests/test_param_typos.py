@@ -6,6 +6,8 @@ import pytest
 
 from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 CASES = [
@@ -68,7 +70,7 @@ def test_the_paper_setting_files_hold_the_codes_defaults_key_by_key(name):
     task = values.pop("task")
     specs = {s.name: s for s in factory.SELECTORS + tuple(factory.node_specs(task))}
     for kind in factory.CONTROLLERS:
-        if kind not in factory.TUNNEL_ONLY or task == "tunnel":
+        if kind in factory.controllers_for(task):
             specs.update({s.name: s for s in factory.parameter_specs(kind, task)})
     assert len(values) >= 10
     for key, value in values.items():

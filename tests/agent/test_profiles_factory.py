@@ -17,7 +17,7 @@ def tunnel_msg(co_peak=24.0, energy=7.5, cells=4, **kw):
     co = np.linspace(co_peak - 3, co_peak, cells)
     fields = dict(co=list(co), cell_position=[50.0 * i for i in range(cells)], co_peak=co_peak,
                   pollutant_source=[0.005] * cells, energy=energy, air_velocity=2.0,
-                  jet_fans_running=15)
+                  jet_fans_running=15, jet_fans_installed=32)
     fields.update(kw)
     return SimpleNamespace(**fields)
 
@@ -71,7 +71,7 @@ def test_crawler_profile():
 @pytest.mark.parametrize("task", factory.TASKS)
 @pytest.mark.parametrize("kind", factory.CONTROLLERS)
 def test_every_controller_builds_from_declared_defaults_and_steps(kind, task):
-    if (kind in factory.BASELINES or kind in factory.RESIDUAL_KINDS) and task == "crawler":
+    if kind not in factory.controllers_for(task):
         # refused when built, naming the combination, not at the first step
         with pytest.raises(ValueError, match=f"controller = '{kind}' runs on task 'tunnel' only"):
             factory.make_controller(kind, task, seed=3)

@@ -108,7 +108,7 @@ def test_seeds_reproduce_and_differ():
 
 
 def test_unknown_plant_setting_and_bad_action_refused():
-    with pytest.raises(TypeError, match="no field 'trafic_mode'"):
+    with pytest.raises(ValueError, match="trafic_mode.*traffic_mode"):
         gym.make("kac/Tunnel-v0", trafic_mode="realistic")
     env = gym.make("kac/Tunnel-v0").unwrapped
     env.reset(seed=1)

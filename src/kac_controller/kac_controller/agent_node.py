@@ -48,7 +48,7 @@ from kac_ros_common.topics import PLANTS, message_class
 
 from kac_controller import factory
 from kac_controller.interface import Action
-from kac_controller.checks import check_geometry, restore_learner
+from kac_controller.checks import restore_learner
 from kac_controller.persistence import save_controller_state
 from kac_controller.profiles import InvalidState
 from kac_controller.runtime_params import apply_runtime_value, check_runtime_value
@@ -78,8 +78,14 @@ class AgentNode(Node):
             self.kind, self.task = top["controller"], top["task"]
             factory.check_combination(self.kind, self.task)
             own = declare_all(self, factory.node_specs(self.task))
-            self.specs = {s.name: s for s in factory.parameter_specs(self.kind, self.task)}
-            self.values = declare_all(self, self.specs.values())
+            # the profile first: its settings can choose the actor (the gym task's env)
+            profile_specs = [s for s in factory.parameter_specs(self.kind, self.task)
+                             if s.name.startswith("profile.")]
+            profile_values = declare_all(self, profile_specs)
+            self.specs = {s.name: s for s in factory.parameter_specs(self.kind, self.task,
+                                                                     profile_values)}
+            self.values = {**profile_values, **declare_all(
+                self, [s for s in self.specs.values() if not s.name.startswith("profile.")])}
             # another controller's parameters in the shared file are fine, a typo is not
             refuse_undeclared(self, known=factory.all_parameter_names())
             self.run_config = factory.run_config(self.kind, self.task, self.values,
@@ -88,6 +94,7 @@ class AgentNode(Node):
         except (ValueError, TypeError) as exc:
             raise ConfigError(str(exc)) from None
         self.profile = factory.build_profile(self.run_config)
+        self.command_field = factory.task_profile(self.task).command_field
         self.seed, self.state_file = own["seed"], own["state_file"]
         restore, self.save_on_shutdown = own["restore_state"], own["save_on_shutdown"]
         self.executor_kind, self.learning = own["executor"], own["learning"]
@@ -96,11 +103,12 @@ class AgentNode(Node):
         command_type = message_class(PLANTS[self.task].command_type)
         state_topic, command_topic = own["state_topic"], own["command_topic"]
         status_topic = own["status_topic"]
-        # the plant's declared geometry: a state with another cell count is refused before
-        # any bookkeeping (a foreign publisher on the state topic); 0 = the first valid state
-        # of each episode fixes it
-        self.plant_cells = own.get("plant_cells", 0)
-        self._episode_cells = self.plant_cells
+        # the plant's declared geometry (the tunnel's cells): a state with another one is
+        # refused before any bookkeeping (a foreign publisher on the state topic); 0 = the
+        # first valid state of each episode fixes it
+        geometry_param = factory.task_profile(self.task).geometry_param
+        self.plant_geometry = own[geometry_param] if geometry_param else 0
+        self._episode_geometry = self.plant_geometry
         if restore:
             if not self.state_file:
                 raise ConfigError("parameter 'restore_state' is true but 'state_file' is ''")
@@ -190,7 +198,7 @@ class AgentNode(Node):
         self._last = None
         self._last_action = None
         self._wait_for_episode_start = True
-        self._episode_cells = self.plant_cells
+        self._episode_geometry = self.plant_geometry
         response.success = True
         response.message = f"{self.kind} reset with seed {request.seed}; waiting for step 0"
         return response
@@ -217,8 +225,7 @@ class AgentNode(Node):
         # Validate first, then do bookkeeping: a bad or foreign state carrying the next step
         # number must not make the real state of that step look like a duplicate.
         try:
-            if self.task == "tunnel":
-                cells = check_geometry(msg, self._episode_cells)
+            geometry = self.profile.geometry(msg, self._episode_geometry)
             obs, reward = self.profile.observe(msg)
         except InvalidState as exc:
             self.states_rejected += 1
@@ -242,10 +249,11 @@ class AgentNode(Node):
             if self._last_action is not None:
                 self._publish_command(msg, self._last_action)
             return
-        if self.task == "tunnel" and self._episode_cells == 0:
-            self._episode_cells = cells
+        if self._episode_geometry == 0:
+            self._episode_geometry = geometry
+        # an environment episode's first state follows no transition (interface.Observation)
         successor = (self._chain and self._last is not None and msg.episode == self._last[0]
-                     and msg.step == self._last[1] + 1)
+                     and msg.step == self._last[1] + 1 and not obs.episode_start)
         t0 = time.perf_counter()
         info = None
         if successor:
@@ -265,10 +273,7 @@ class AgentNode(Node):
         cmd = self._command_msg   # refilled, not rebuilt: every field is set below
         cmd.header.stamp = state_msg.header.stamp
         cmd.step = state_msg.step
-        if self.task == "tunnel":
-            cmd.fan_count = self.profile.command(action)
-        else:
-            cmd.direction = self.profile.command(action)
+        setattr(cmd, self.command_field, self.profile.command(action))
         publish_waiting(self.command_pub, cmd, self.get_logger())
 
     def _publish_status(self, state_msg, obs, reward, info, action: Action, elapsed: float) -> None:

@@ -17,7 +17,10 @@ Parameter groups (prefix -> config class) by controller kind, see :data:`GROUPS`
 ``features.state_dim`` is not a parameter: the profile decides it.
 
 Defaults are the dataclasses' own, which are the paper's tunnel settings, except where a task
-needs another value: :data:`TASK_DEFAULTS` (the one place those are written).
+needs another value: its ``profiles.PROFILES`` entry (``defaults``, the one place those are
+written). Everything that differs between tasks comes from that entry and from the profile
+class it names (the actor, the discrete action set, the command field); nothing here tests a
+task's name.
 """
 from __future__ import annotations
 
@@ -45,26 +48,27 @@ RESIDUAL_KINDS = ("kernel_ac_residual",)
 CONTROLLERS = tuple(KERNEL_KINDS) + ("nac_rls",) + tuple(DEEP_KINDS) + tuple(BASELINES) + \
     RESIDUAL_KINDS
 TASKS = tuple(PROFILES)
-# Controllers that only make sense on one task (they act on tunnel signals or fan counts).
-TUNNEL_ONLY = tuple(BASELINES) + RESIDUAL_KINDS
 DEEP_PREFIXES = tuple(prefix for prefix, _, _ in DEEP_KINDS.values())
-
-# Task settings that differ from the config classes' defaults (the paper's tunnel settings).
-# The crawler's are the ones of docs/results_crawler.md (Fig. 1 sweeps the window N).
-TASK_DEFAULTS: dict[str, dict[str, Any]] = {
-    # controller 3 starts from the nominal 15 of 32 fans (offset + theta_0^T phi = 15)
-    # controller 1 (the RLS natural actor-critic) takes natural-gradient steps of 0.05 on both
-    "tunnel": {"actor.offset": 15.0, "nac.alpha": 0.05, "dqn.gamma": 0.9},
-    "crawler": {"critic.window": 25, "critic.gamma": 0.95, "actor.alpha": 0.005,
-                "features.per_dim": 7, "features.width": 0.1667, "nac.gamma": 0.95,
-                "nac.alpha": 0.05},
-}
+# every actor config a profile can ask for: their parameters are all known names
+ACTOR_CONFIGS = (cfg.GaussianActorConfig, cfg.GibbsActorConfig)
 
 
 # What the agent node runs: declared first, the rest of its parameters depend on them.
 SELECTORS = (Spec("controller", "kernel_ac_main", "controller to run", choices=CONTROLLERS,
                   owner="agent"),
              Spec("task", "tunnel", "task profile", choices=TASKS, owner="agent"))
+
+
+def task_profile(task: str):
+    """The ``profiles.PROFILES`` entry of ``task``; ValueError naming the tasks if unknown."""
+    if task not in PROFILES:
+        raise ValueError(f"task = {task!r} is not one of {', '.join(TASKS)}")
+    return PROFILES[task]
+
+
+def controllers_for(task: str) -> tuple[str, ...]:
+    """The controller kinds that run on ``task``."""
+    return task_profile(task).controllers or CONTROLLERS
 
 
 def node_specs(task: str) -> list[Spec]:
@@ -87,10 +91,7 @@ def node_specs(task: str) -> list[Spec]:
              "probable action, to evaluate it; DQN acts greedily when learning is off)",
              runtime=True),
     ]
-    if task == "tunnel":
-        own.append(Spec("plant_cells", 0, "cells of the tunnel plant's states (its geometry; "
-                        "states with another count are rejected); 0 = fixed by the first "
-                        "valid state of each episode", unit="cells", min=0, max=1_000_000))
+    own += task_profile(task).node_specs
     return [dataclasses.replace(s, owner="agent") for s in own]
 
 
@@ -99,26 +100,41 @@ def _deep_rl():
     return deep_rl
 
 
-def _actor_cls(task: str):
-    return cfg.GibbsActorConfig if task == "crawler" else cfg.GaussianActorConfig
-
-
 def check_combination(kind: str, task: str) -> None:
     """ValueError unless the controller ``kind`` can run on ``task``."""
     if kind not in CONTROLLERS:
         raise ValueError(f"controller = {kind!r} is not one of {', '.join(CONTROLLERS)}")
-    if task not in TASKS:
-        raise ValueError(f"task = {task!r} is not one of {', '.join(TASKS)}")
-    if kind in TUNNEL_ONLY and task != "tunnel":
-        raise ValueError(f"controller = {kind!r} runs on task 'tunnel' only (it acts on the "
-                         f"tunnel's CO and fan counts), not on {task!r}")
+    if kind not in controllers_for(task):
+        where = [repr(t) for t in TASKS if kind in controllers_for(t)]
+        raise ValueError(f"controller = {kind!r} runs on task {' and '.join(where)} only, not "
+                         f"on {task!r} (there: {', '.join(controllers_for(task))})")
 
 
-def groups(kind: str, task: str) -> list[tuple[str, type, tuple[str, ...]]]:
-    """(prefix, config class, fields that are not parameters) of every parameter group."""
+def profile_values(task: str, values: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The ``profile.*`` values of ``values``, coerced; a name the profile lacks is refused."""
+    specs = {s.name: s for s in schema.specs_of(task_profile(task).config_class, "profile")}
+    given = {k: v for k, v in (values or {}).items() if k.startswith("profile.")}
+    schema.refuse_unknown(given, specs, f"task {task!r}")
+    return {k: specs[k].coerce(v) for k, v in given.items()}
+
+
+def make_profile(task: str, values: Mapping[str, Any] | None = None):
+    """The task profile from flat ``profile.*`` values (other names ignored)."""
+    entry = task_profile(task)
+    return entry.profile_class(schema.build(entry.config_class, profile_values(task, values),
+                                            "profile"))
+
+
+def groups(kind: str, task: str, profile=None) -> list[tuple[str, type, tuple[str, ...]]]:
+    """(prefix, config class, fields that are not parameters) of every parameter group;
+    ``profile`` (default: the task's with default settings) chooses the actor."""
     check_combination(kind, task)
-    out: list[tuple[str, type, tuple[str, ...]]] = [("profile", PROFILES[task][1], ())]
-    actor = [("actor", _actor_cls(task), ("actions",)), ("features", cfg.RBFConfig, ("state_dim",))]
+    entry = task_profile(task)
+    profile = profile if profile is not None else make_profile(task)
+    fixed = tuple(profile.actor_setup().fixed) + ("actions", "action_dim")
+    out: list[tuple[str, type, tuple[str, ...]]] = [("profile", entry.config_class, ())]
+    actor = [("actor", profile.actor_setup().config_class, fixed),
+             ("features", cfg.RBFConfig, ("state_dim",))]
     if kind in KERNEL_KINDS:
         out += [("critic", cfg.CriticConfig, ("method",))] + actor
         out.append(("decision_period", DecisionPeriodConfig, ()))
@@ -137,11 +153,13 @@ def groups(kind: str, task: str) -> list[tuple[str, type, tuple[str, ...]]]:
     return out
 
 
-def parameter_specs(kind: str, task: str) -> list[Spec]:
-    """Every parameter the controller ``kind`` on ``task`` takes, with its task default."""
-    task_defaults = TASK_DEFAULTS[task] if task in TASK_DEFAULTS else {}
+def parameter_specs(kind: str, task: str, values: Mapping[str, Any] | None = None) -> list[Spec]:
+    """Every parameter the controller ``kind`` on ``task`` takes, with its task default
+    (``values``: the ``profile.*`` settings, which can choose the actor, e.g. the gym task's
+    environment)."""
+    task_defaults = task_profile(task).defaults
     specs = []
-    for prefix, cls, skip in groups(kind, task):
+    for prefix, cls, skip in groups(kind, task, make_profile(task, values)):
         specs += schema.specs_of(cls, prefix, skip=skip)
     if kind in DEEP_KINDS:
         prefix = DEEP_KINDS[kind][0]
@@ -159,11 +177,10 @@ def all_parameter_names() -> set[str]:
     names = {s.name for s in SELECTORS}
     for task in TASKS:
         names.update(s.name for s in node_specs(task))
-    for kind in CONTROLLERS:
-        for task in TASKS:
-            if kind in TUNNEL_ONLY and task != "tunnel":
-                continue
+        for kind in controllers_for(task):
             names.update(spec.name for spec in parameter_specs(kind, task))
+    for actor in ACTOR_CONFIGS:
+        names.update(s.name for s in schema.specs_of(actor, "actor"))
     return names
 
 
@@ -190,24 +207,23 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
     names of other controllers are ignored (one parameter file serves every controller, as
     the agent node does)."""
     values = dict(values or {})
-    specs = parameter_specs(kind, task)
     schema.refuse_unknown(values, all_parameter_names(), f"controller {kind!r} on {task!r}")
+    task_profile_obj = make_profile(task, values)
+    specs = parameter_specs(kind, task, values)
     flat = {s.name: s.default for s in specs}
     flat.update({s.name: s.coerce(values[s.name]) for s in specs if s.name in values})
-    profile = schema.build(PROFILES[task][1], flat, "profile")
-    state_dim = PROFILES[task][0](profile).state_dim
+    profile = task_profile_obj.config
+    state_dim = task_profile_obj.state_dim
     parts: list[tuple[str, Any]] = [("profile", profile)]
     fixed: dict[str, dict[str, Any]] = {
         "features": {"state_dim": state_dim}, "critic_features": {"state_dim": state_dim},
         "critic": {"method": KERNEL_KINDS.get(kind, "main")}}
     for prefix in DEEP_PREFIXES:
         fixed[prefix] = {"seed": int(seed or 0)}
-    if task == "tunnel":
-        fans = profile.jet_fans_installed
-        fixed["base"] = {"n_max": int(fans)}
-        if "actor.high" not in values:       # the actor's upper bound: the fans installed
-            fixed["actor"] = {"high": float(fans)}
-    for prefix, cls, _ in groups(kind, task)[1:]:
+    if kind in RESIDUAL_KINDS:      # the PI base's bound: the profile's action bound
+        fixed["base"] = {"n_max": int(task_profile_obj.actor_setup().defaults["high"])}
+    fixed["actor"] = _actor_fields(task, task_profile_obj.actor_setup(), values)
+    for prefix, cls, _ in groups(kind, task, task_profile_obj)[1:]:
         if prefix == "nac":
             continue   # built below, around its nested actor and feature configs
         own = {k: v for k, v in flat.items()
@@ -223,14 +239,27 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
         prefix = DEEP_KINDS[kind][0]
         parts.append(("action_step", int(flat[f"{prefix}.action_step"])))
     if "decision_period" in dict(parts):
-        _check_wrappers_fit_actions(dict(parts)["decision_period"], task)
+        _check_wrappers_fit_actions(dict(parts)["decision_period"], task, dict(parts)["actor"])
     return RunConfig(kind, task, seed, tuple(parts))
 
 
-def _check_wrappers_fit_actions(dp: DecisionPeriodConfig, task: str) -> None:
+def _actor_fields(task: str, setup, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The actor fields the profile sets: its defaults unless given, its fixed fields always
+    (a given value that differs from a fixed one is refused, naming both)."""
+    out = {k: v for k, v in setup.defaults.items() if f"actor.{k}" not in values}
+    for k, v in setup.fixed.items():
+        given = values.get(f"actor.{k}")
+        if given is not None and given != v:
+            raise ValueError(f"actor.{k} = {given!r}: task {task!r} fixes it to {v!r} (the "
+                             "profile's action space)")
+        out[k] = v
+    return out
+
+
+def _check_wrappers_fit_actions(dp: DecisionPeriodConfig, task: str, actor) -> None:
     """The Gibbs actor (discrete actions) has no sigma_a to anneal and no count to hold: a
     schedule or hysteresis asked for there would be accepted and do nothing."""
-    if _actor_cls(task) is cfg.GaussianActorConfig:
+    if isinstance(actor, cfg.GaussianActorConfig):
         return
     asked = [name for name, on in (("decision_period.sigma_start", dp.sigma_start > 0),
                                    ("decision_period.hysteresis", dp.hysteresis >= 0)) if on]
@@ -240,19 +269,9 @@ def _check_wrappers_fit_actions(dp: DecisionPeriodConfig, task: str) -> None:
                          "nothing; leave it at its default")
 
 
-def make_profile(task: str, values: Mapping[str, Any] | None = None):
-    """The task profile from flat ``profile.*`` values (other names ignored)."""
-    profile_cls, config_cls = PROFILES[task]
-    specs = {s.name: s for s in schema.specs_of(config_cls, "profile")}
-    own = {k: specs[k].coerce(v) for k, v in (values or {}).items() if k in specs}
-    schema.refuse_unknown([k for k in (values or {}) if k.startswith("profile.")], specs,
-                          f"task {task!r}")
-    return profile_cls(schema.build(config_cls, own, "profile"))
-
-
 def build_profile(run: RunConfig):
     """The task profile a :class:`RunConfig` describes."""
-    return PROFILES[run.task][0](run["profile"])
+    return task_profile(run.task).profile_class(run["profile"])
 
 
 def build_controller(run: RunConfig):
@@ -264,11 +283,7 @@ def build_controller(run: RunConfig):
     if kind in DEEP_KINDS:
         deep_rl = _deep_rl()
         prefix, _, agent_name = DEEP_KINDS[kind]
-        if task == "crawler":
-            actions = cfg.CRAWLER_ACTIONS
-        else:
-            actions = deep_rl.tunnel_actions(profile.config.jet_fans_installed,
-                                             run["action_step"])
+        actions = profile.discrete_actions(run["action_step"])
         return getattr(deep_rl, agent_name)(profile.state_dim, actions, run[prefix])
     actor = run["actor"]
     if kind in RESIDUAL_KINDS:
@@ -276,7 +291,7 @@ def build_controller(run: RunConfig):
         return ResidualKernelAC(profile.state_dim, critic=run["critic"], actor=actor,
                                 features=run["features"], residual=run["residual"],
                                 base=dataclasses.asdict(run["base"]), seed=seed,
-                                n_max=int(profile.config.jet_fans_installed))
+                                n_max=run["base"].n_max)
     if kind in KERNEL_KINDS:
         from kac_controller.kernel_ac import KernelActorCritic
         inner = KernelActorCritic(cfg.KernelACConfig(critic=run["critic"], actor=actor,

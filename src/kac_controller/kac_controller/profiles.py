@@ -17,11 +17,12 @@ these parameters (and topic remaps).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from kac_ros_common.schema import Validated, setting
+from kac_ros_common.schema import Spec, Validated, setting
+from kac_controller.config import GaussianActorConfig, GibbsActorConfig
 from kac_controller.interface import Action, Observation
 
 
@@ -124,6 +125,10 @@ class TunnelProfile:
         if energy < 0:
             raise InvalidState(f"energy = {energy} kWh is negative")
         fans = int(msg.jet_fans_running)
+        if int(msg.jet_fans_installed) != c.jet_fans_installed:
+            raise InvalidState(f"the plant has jet_fans_installed = {int(msg.jet_fans_installed)}, "
+                               f"the agent's profile.jet_fans_installed = "
+                               f"{c.jet_fans_installed}: the two must agree")
         state = [_scale(co_peak, c.co_low, c.co_high)]
         if c.use_source:
             state.append(_scale(source_total, 0.0, c.source_high))
@@ -137,6 +142,22 @@ class TunnelProfile:
         """The fan count to send: a whole number in [0, jet_fans_installed]."""
         n = float(np.asarray(action.applied, dtype=float).ravel()[0])
         return float(min(self.config.jet_fans_installed, max(0, round(n))))
+
+    def actor_setup(self) -> "ActorSetup":
+        """A Gaussian policy over the fan count, bounded by the fans installed."""
+        return ActorSetup(GaussianActorConfig,
+                          defaults={"high": float(self.config.jet_fans_installed)})
+
+    def discrete_actions(self, step: int) -> tuple[tuple[float, ...], ...]:
+        """The deep RL agents' action set: fan counts 0, step, ..., jet_fans_installed."""
+        from kac_controller.deep_rl.actions import tunnel_actions
+        return tunnel_actions(self.config.jet_fans_installed, step)
+
+    @staticmethod
+    def geometry(msg, expected: int) -> int:
+        """The state's cell count, checked against ``expected`` (> 0: the plant's)."""
+        from kac_controller.checks import check_geometry
+        return check_geometry(msg, expected)
 
 
 # ------------------------------------------------------------------------------------ crawler
@@ -178,6 +199,80 @@ class CrawlerProfile:
         """Motor directions to send: +1/-1 per joint."""
         return [1 if d > 0 else -1 for d in np.asarray(action.applied, dtype=float).ravel()]
 
+    @staticmethod
+    def actor_setup() -> "ActorSetup":
+        """A Gibbs policy over the four motor-direction pairs (GibbsActorConfig's default)."""
+        return ActorSetup(GibbsActorConfig)
 
-PROFILES = {"tunnel": (TunnelProfile, TunnelProfileConfig),
-            "crawler": (CrawlerProfile, CrawlerProfileConfig)}
+    @staticmethod
+    def discrete_actions(step: int) -> tuple[tuple[float, ...], ...]:
+        from kac_controller.config import CRAWLER_ACTIONS
+        return CRAWLER_ACTIONS
+
+    @staticmethod
+    def geometry(msg, expected: int) -> int:
+        return 0
+
+
+# ------------------------------------------------------------------------------ the table
+
+@dataclass(frozen=True)
+class ActorSetup:
+    """The actor a profile needs: its config class, the fields the profile fixes (a value
+    given for one of them that differs is refused) and the defaults it sets (a given value
+    wins)."""
+    config_class: type
+    fixed: dict = field(default_factory=dict)
+    defaults: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TaskProfile:
+    """The agent's side of one task, looked up by the ``task`` parameter (:data:`PROFILES`).
+
+    A profile class provides ``observe(msg) -> (Observation, reward)``, ``command(action)``
+    (the value of the command message's ``command_field``), ``state_dim``,
+    ``actor_setup() -> ActorSetup``, ``discrete_actions(step)`` (the deep RL agents' action
+    set) and ``geometry(msg, expected)`` (a state's geometry, checked against the expected
+    one when that is > 0; the first valid state of an episode fixes it otherwise).
+    """
+    name: str
+    profile_class: type
+    config_class: type
+    command_field: str                       # the command message's field command() fills
+    #: settings that differ from the config classes' defaults (the paper's tunnel settings)
+    defaults: dict = field(default_factory=dict)
+    #: controller kinds that run on it (None: every controller not declared for one task)
+    controllers: tuple | None = None
+    #: the agent's extra parameters for this task (the node declares them)
+    node_specs: tuple = ()
+    #: the name of the node parameter holding the plant's declared geometry ('' = none)
+    geometry_param: str = ""
+
+
+def _gym_profile():
+    from kac_controller.gym_profile import GymProfile, GymProfileConfig
+    return GymProfile, GymProfileConfig
+
+
+PROFILES: dict[str, TaskProfile] = {p.name: p for p in (
+    TaskProfile(
+        "tunnel", TunnelProfile, TunnelProfileConfig, command_field="fan_count",
+        # controller 3 starts from the nominal 15 of 32 fans (offset + theta_0^T phi = 15);
+        # controller 1 (the RLS natural actor-critic) takes natural-gradient steps of 0.05
+        defaults={"actor.offset": 15.0, "nac.alpha": 0.05, "dqn.gamma": 0.9},
+        controllers=("kernel_ac_main", "kernel_ac_alternative", "kernel_ac_lstd", "nac_rls",
+                     "dqn", "fixed", "threshold", "pi", "kernel_ac_residual"),
+        node_specs=(Spec("plant_cells", 0, "cells of the tunnel plant's states (its geometry; "
+                         "states with another count are rejected); 0 = fixed by the first "
+                         "valid state of each episode", unit="cells", min=0, max=1_000_000),),
+        geometry_param="plant_cells"),
+    # the crawler's settings are the ones of docs/results_crawler.md (Fig. 1 sweeps N)
+    TaskProfile(
+        "crawler", CrawlerProfile, CrawlerProfileConfig, command_field="direction",
+        defaults={"critic.window": 25, "critic.gamma": 0.95, "actor.alpha": 0.005,
+                  "features.per_dim": 7, "features.width": 0.1667, "nac.gamma": 0.95,
+                  "nac.alpha": 0.05},
+        controllers=("kernel_ac_main", "kernel_ac_alternative", "kernel_ac_lstd", "nac_rls",
+                     "dqn")),
+)}

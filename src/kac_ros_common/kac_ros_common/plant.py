@@ -106,6 +106,12 @@ class PlantAdapter:
         """Appended to the reset reply's message."""
         return ""
 
+    @staticmethod
+    def geometry(config) -> int:
+        """The geometry the agent checks this plant's states against (its
+        ``geometry_param``; the tunnel: cells), from the config; 0 = none declared."""
+        return 0
+
 
 def node_defaults(adapter_class) -> LockstepSettings:
     """The node's settings with the plant's default topics and frame (topics.PLANTS)."""

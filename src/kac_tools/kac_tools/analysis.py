@@ -26,28 +26,17 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
+from kac_tools import tasks
 from kac_tools.bag import iter_bag, read_metadata, recorded_counts
+from kac_tools.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
+                                    crawler_metrics, gym_metrics, tunnel_metrics)
 
-TUNNEL_FIELDS = {  # array name -> TunnelState attribute
-    "co_peak": "co_peak", "energy": "energy", "fans_running": "jet_fans_running",
-    "fans_commanded": "jet_fans_commanded", "fans_started": "jet_fans_started",
-    "air_velocity": "air_velocity", "fail_safe": "fail_safe", "plant_time": "plant_time",
-    "commands_rejected": "commands_rejected",
-}
-CRAWLER_FIELDS = {
-    "body_position": "body_position", "displacement": "displacement", "tip_contact": "tip_contact",
-    "fail_safe": "fail_safe", "plant_time": "plant_time", "commands_rejected": "commands_rejected",
-}
 STATUS_FIELDS = ("reward", "td_error", "value", "critic_solve_time", "window_fill", "learning",
                  "states_rejected", "solve_failures")
 
 
 class BagRefused(ValueError):
     """A bag the analysis will not use: foreign or conflicting data. The message is one line."""
-
-
-class PartialEpisode(ValueError):
-    """Metrics asked of an episode that is not whole (truncated, damaged, steps missing)."""
 
 
 class PartialBagWarning(UserWarning):
@@ -159,11 +148,12 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
     planned = int(custom["steps"]) if str(custom.get("steps", "")).isdigit() else None
     topics = _episode_topics(metadata)
     states, statuses, status = [], [], {}
-    state_topics = set()
+    state_topics, state_types = set(), tasks.state_types()
     for m in iter_bag(bag_dir, topics=topics, status=status):
-        if m.type in ("kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState"):
+        if m.type in state_types:
             states.append(m.message)
             state_topics.add(m.topic)
+            state_type = m.type
         elif m.type == "kac_msgs/msg/LearnerStatus":
             statuses.append(m.message)
     said = recorded_counts(metadata)
@@ -180,7 +170,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
     kept, own_status, problems = select_own(states, statuses, planned, str(bag_dir), strict)
     for p in problems:
         warnings.warn(p, PartialBagWarning, stacklevel=2)
-    ep = episode_arrays(kept, own_status, with_profiles)
+    ep = episode_arrays(kept, own_status, with_profiles, task=task_of(state_type))
     lost = max(0, said_states - len(states))       # state messages missing against metadata
     expected = planned + 1 if planned is not None else None
     steps = ep["step"]
@@ -208,30 +198,31 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
 def _episode_topics(metadata: Mapping) -> list[str] | None:
     """The plant-state and learner-status topics of a bag (from metadata.yaml), or None (all)."""
     info = (metadata or {}).get("rosbag2_bagfile_information") or {}
-    wanted = {"kac_msgs/msg/TunnelState", "kac_msgs/msg/CrawlerState", "kac_msgs/msg/LearnerStatus"}
+    wanted = tasks.state_types() | {"kac_msgs/msg/LearnerStatus"}
     topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count") or []
               if t["topic_metadata"]["type"] in wanted]
     return topics or None
 
 
+def task_of(type_name: str) -> str:
+    """The task whose plant publishes states of ``type_name``."""
+    task = tasks.by_state_type(type_name)
+    if task is None:
+        raise ValueError(f"{type_name!r} is no task's state type "
+                         f"({', '.join(sorted(tasks.state_types()))})")
+    return task.name
+
+
 def episode_arrays(states: Mapping[int, object], statuses: Mapping[int, object],
-                   with_profiles: bool = True) -> dict:
-    """Arrays from plant states and learner statuses keyed by step (messages or look-alikes)."""
+                   with_profiles: bool = True, task: str | None = None) -> dict:
+    """Arrays from plant states and learner statuses keyed by step (messages or look-alikes);
+    ``task`` (default: from the states' message class) chooses the task's arrays."""
     steps = np.array(sorted(states))
-    first = states[steps[0]]
-    task = "tunnel" if hasattr(first, "co_peak") else "crawler"
+    if task is None:
+        cls = type(states[steps[0]])
+        task = task_of(f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}")
     ep: dict = {"task": task, "step": steps, "meta": {}}
-    fields = TUNNEL_FIELDS if task == "tunnel" else CRAWLER_FIELDS
-    for name, attr in fields.items():
-        ep[name] = np.array([getattr(states[s], attr) for s in steps], dtype=float)
-    if task == "tunnel":
-        ep["source_total"] = np.array([float(np.sum(states[s].pollutant_source)) for s in steps])
-        ep["vehicle_count"] = np.array([list(states[s].vehicle_count) for s in steps], dtype=float)
-        if with_profiles:
-            ep["cell_position"] = np.asarray(first.cell_position, dtype=float)
-            ep["co"] = np.array([list(states[s].co) for s in steps], dtype=float)
-    else:
-        ep["joint_angle"] = np.array([list(states[s].joint_angle) for s in steps], dtype=float)
+    ep.update(tasks.get(task).analysis.arrays(states, steps, with_profiles))
     nan = math.nan
     for name in STATUS_FIELDS:
         ep[name] = np.array([float(getattr(statuses[s], name)) if s in statuses else nan for s in steps])
@@ -252,41 +243,6 @@ def load_run(run_dir: str | Path, jobs: int = 1, with_profiles: bool = True) -> 
     from concurrent.futures import ProcessPoolExecutor
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         return list(pool.map(load_episode, bags, [with_profiles] * len(bags)))
-
-
-def _check_whole(ep: Mapping, allow_partial: bool) -> None:
-    if ep.get("partial") and not allow_partial:
-        raise PartialEpisode(f"{ep.get('path', 'episode')}: partial episode "
-                             f"({ep.get('missing_steps', '?')} steps missing"
-                             f"{', truncated' if ep.get('truncated') else ''}"
-                             f"{', damaged' if ep.get('damaged') else ''}); metrics refused "
-                             "(allow_partial=True to compute them anyway)")
-
-
-def tunnel_metrics(ep: Mapping, window: int = 500, allow_partial: bool = False) -> dict:
-    """Table 1 of the paper for one episode: peak CO mean/std/max/min [ppm] over the states of
-    the last ``window`` steps, the fan energy of those steps [kWh], fan starts per minute,
-    the mean fans running, and the share of those steps above 25 ppm. A partial episode
-    (``ep['partial']``) raises PartialEpisode unless ``allow_partial``."""
-    _check_whole(ep, allow_partial)
-    co = np.asarray(ep["co_peak"])[-window:]
-    energy = np.asarray(ep["energy"])[-window:]
-    starts = np.asarray(ep["fans_started"])[-window:]
-    return {"co_mean": float(co.mean()), "co_std": float(co.std()), "co_max": float(co.max()),
-            "co_min": float(co.min()), "energy_kwh": float(energy.sum()),
-            "starts_per_min": float(starts.mean()),
-            "fans_mean": float(np.asarray(ep["fans_running"])[-window:].mean()),
-            "over_limit": float(np.mean(co > 25.0)),
-            "fail_safe_steps": int(np.sum(np.asarray(ep["fail_safe"]) > 0))}
-
-
-def crawler_metrics(ep: Mapping, window: int = 1000, allow_partial: bool = False) -> dict:
-    """Average forward speed over the last ``window`` steps [m/step] and overall (a partial
-    episode raises PartialEpisode unless ``allow_partial``)."""
-    _check_whole(ep, allow_partial)
-    d = np.asarray(ep["displacement"])[1:]
-    return {"speed_last": float(d[-window:].mean()), "speed_all": float(d.mean()),
-            "distance": float(d.sum())}
 
 
 def block_std(ep: Mapping, block: int = 500) -> np.ndarray:
@@ -313,19 +269,20 @@ TABLE1_COLUMNS = (("co_mean", "CO mean"), ("co_std", "CO std"), ("co_max", "CO m
                   ("over_limit", "> 25 ppm"))
 
 
-def markdown_table(rows: Mapping[str, Mapping], columns=TABLE1_COLUMNS, spread: bool = True) -> str:
+def markdown_table(rows: Mapping[str, Mapping], columns=TABLE1_COLUMNS, spread: bool = True,
+                   formats: Mapping[str, tuple] | None = None) -> str:
+    """Rows (name -> aggregate) as Markdown; ``formats``: key -> (format, scale)."""
     head = "| case | episodes | " + " | ".join(title for _, title in columns) + " |"
     sep = "|---|---|" + "---|" * len(columns)
     lines = [head, sep]
     for name, agg in rows.items():
         cells = []
         for key, _ in columns:
-            v = agg[key]
-            fmt = {"energy_kwh": "{:.0f}", "over_limit": "{:.1%}"}.get(
-                key, "{:.5f}" if key.startswith("speed") else "{:.2f}")
-            cell = fmt.format(v)
-            if spread and agg.get("episodes", 1) > 1 and key != "over_limit":
-                cell += " ± " + fmt.format(agg[key + "_sd"])
+            fmt, scale = (formats or {}).get(key) or (
+                {"energy_kwh": "{:.0f}", "over_limit": "{:.1%}"}.get(key, "{:.2f}"), 1.0)
+            cell = fmt.format(agg[key] * scale)
+            if spread and agg.get("episodes", 1) > 1 and "%" not in fmt:
+                cell += " ± " + fmt.format(agg[key + "_sd"] * scale)
             cells.append(cell)
         lines.append(f"| {name} | {agg.get('episodes', 1)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -342,18 +299,19 @@ def csv_table(rows: Mapping[str, Mapping]) -> str:
 
 
 def summarize_runs(task: str, runs: Mapping[str, list]) -> str:
-    """A Markdown summary of finished runs (controller -> bag dirs)."""
+    """A Markdown summary of finished runs (controller -> bag dirs): the task's table of
+    ``analyze`` (its columns, default window and 25 ppm for the tunnel's limit)."""
+    analysis = tasks.get(task).analysis
     rows = {}
     for controller, bags in runs.items():
         episodes = [load_episode(b, with_profiles=False) for b in bags]
-        if task == "tunnel":
-            rows[controller] = aggregate(tunnel_metrics(ep, min(500, len(ep["step"]) - 1)) for ep in episodes)
-        else:
-            rows[controller] = aggregate(crawler_metrics(ep) for ep in episodes)
-    if task == "tunnel":
-        return markdown_table(rows)
-    return markdown_table(rows, columns=(("speed_last", "speed, last 1000 steps [m/step]"),
-                                         ("speed_all", "speed, all steps [m/step]")))
+        rows[controller] = aggregate(analysis.report(ep, analysis.window, 25.0,
+                                                     ep["meta"].get("plant_params", ""))
+                                     for ep in episodes)
+    columns = [(c[0], c[1]) for c in analysis.columns]
+    return markdown_table(rows, columns=columns,
+                          formats={c[0]: (c[2], c[3] if len(c) > 3 else 1.0)
+                                   for c in analysis.columns})
 
 
 def excess_metrics(ep: Mapping, window: int = 500, limit_ppm: float = 25.0) -> dict:

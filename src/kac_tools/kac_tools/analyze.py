@@ -15,7 +15,13 @@ cases go side by side into one table per task (a run's row is the mean ± sd ove
   of max(peak CO - limit, 0) over that time [ppm min];
 - crawler: the mean speed over the last ``--window`` steps (default 1000) and over the whole
   episode, as a fraction of the exact optimum of the plant the bag was recorded from
-  (``crawler_sim.gait.optimal_gait`` with the run's plant parameters).
+  (``crawler_sim.gait.optimal_gait`` with the run's plant parameters);
+- gym: the environment episodes that ended in the run (a run of T steps spans many): their
+  count, mean return, the mean return of the last ``--window`` of them (default 100), the
+  best return and the mean length, and a figure of each episode's return against the step it
+  ended at (``gym_returns.png``).
+
+What each task's row, columns and figures are is declared in ``kac_tools.tasks``.
 
 Below the table, each case's provenance as its bags' metadata.yaml records it (controller,
 seeds, the parameter file, overrides and every effective parameter, the commit).
@@ -46,9 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kac_tools import cli
+from kac_tools import cli, tasks
 
-TUNNEL_WINDOW, CRAWLER_WINDOW = 500, 1000
 
 
 @dataclass
@@ -167,57 +172,9 @@ def load(episode: Episode) -> None:
         episode.note = "; ".join(notes)
 
 
-def _step_minutes(ep: dict) -> float:
-    """Minutes of plant time per control step (the tunnel integrates 60 s per step)."""
-    t = np.asarray(ep.get("plant_time", []), dtype=float)
-    if len(t) < 2:
-        return 1.0
-    dt = float(np.median(np.diff(t)))
-    return dt / 60.0 if dt > 0 else 1.0
-
-
-_optima: dict[str, float] = {}
-
-
-def crawler_optimum(plant_params: str) -> float:
-    """The exact optimal speed [m/step] of the crawler configured by ``plant_params`` (the
-    JSON the orchestrator records); the default plant if empty."""
-    if plant_params not in _optima:
-        import dataclasses
-
-        from crawler_sim.config import CrawlerConfig
-        from crawler_sim.gait import optimal_gait
-        from kac_ros_common.schema import build
-        fields = {f.name for f in dataclasses.fields(CrawlerConfig)}
-        values = json.loads(plant_params) if plant_params else {}
-        config = build(CrawlerConfig, {k: v for k, v in values.items() if k in fields})
-        _optima[plant_params] = float(optimal_gait(config).speed)
-    return _optima[plant_params]
-
-
 def episode_metrics(ep: dict, task: str, window: int, limit: float, plant_params: str) -> dict:
-    """One episode's numbers over its last ``window`` steps (see the module docstring)."""
-    from kac_tools import analysis
-
-    n = min(window, max(1, len(ep["step"]) - 1))   # states after a control step (not the reset's)
-    if task == "tunnel":
-        m = analysis.tunnel_metrics(ep, n, allow_partial=True)
-        minutes = _step_minutes(ep)
-        co = np.asarray(ep["co_peak"])[-n:]
-        m["starts_per_min"] = m["starts_per_min"] / minutes
-        m["over_limit"] = float(np.mean(co > limit))
-        m["minutes_over"] = float(np.sum(co > limit) * minutes)
-        m["excess_ppm_min"] = float(np.maximum(co - limit, 0.0).sum() * minutes)
-    else:
-        if len(ep["step"]) < 2:
-            raise ValueError("the episode has no step after its initial state")
-        n = min(window, len(ep["step"]) - 1)
-        m = analysis.crawler_metrics(ep, n, allow_partial=True)
-        optimum = crawler_optimum(plant_params)
-        m.update(optimum=optimum, fraction_last=m["speed_last"] / optimum,
-                 fraction_all=m["speed_all"] / optimum)
-    m["window"] = float(n)
-    return m
+    """One episode's numbers over its last ``window`` steps (the task's ``report``)."""
+    return tasks.get(task).analysis.report(ep, window, limit, plant_params)
 
 
 def analyse(case: Case, window: int | None, limit: float, allow_partial: bool) -> None:
@@ -236,7 +193,7 @@ def analyse(case: Case, window: int | None, limit: float, allow_partial: bool) -
             continue
         if e.status == "partial" and not allow_partial:
             continue
-        w = window or (TUNNEL_WINDOW if task == "tunnel" else CRAWLER_WINDOW)
+        w = window or tasks.get(task).analysis.window
         try:
             e.metrics = episode_metrics(e.ep, task, w, limit, e.meta.get("plant_params", ""))
         except (ValueError, KeyError) as exc:
@@ -276,21 +233,6 @@ def provenance(case: Case) -> dict:
 
 # ------------------------------------------------------------------------------------ output
 
-TUNNEL_COLUMNS = (("co_mean", "CO mean [ppm]", "{:.2f}"), ("co_std", "CO std", "{:.2f}"),
-                  ("co_max", "CO max", "{:.2f}"), ("co_min", "CO min", "{:.2f}"),
-                  ("energy_kwh", "energy [kWh]", "{:.0f}"),
-                  ("starts_per_min", "fan starts/min", "{:.2f}"),
-                  ("minutes_over", "min > limit", "{:.0f}"),
-                  ("excess_ppm_min", "excess [ppm min]", "{:.1f}"),
-                  ("fail_safe_steps", "fail-safe steps", "{:.0f}"))
-CRAWLER_COLUMNS = (("speed_last", "speed, last N [mm/step]", "{:.3f}"),
-                   ("speed_all", "speed, all [mm/step]", "{:.3f}"),
-                   ("fraction_last", "of optimum, last N", "{:.1%}"),
-                   ("fraction_all", "of optimum, all", "{:.1%}"),
-                   ("optimum", "optimum [mm/step]", "{:.3f}"))
-_SCALE = {"speed_last": 1000.0, "speed_all": 1000.0, "optimum": 1000.0}
-
-
 def _status(case: Case) -> str:
     left = [e for e in case.episodes if e.metrics is None]
     partial_in = [e for e in case.analysed if e.status == "partial"]
@@ -303,8 +245,10 @@ def _status(case: Case) -> str:
     return "; ".join(parts) or "whole"
 
 
-def _cell(row: dict, key: str, fmt: str, spread: bool) -> str:
-    scale = _SCALE.get(key, 1.0)
+def _cell(row: dict, column: tuple, spread: bool) -> str:
+    """A table cell: ``column`` is (key, title, format[, scale]) of the task's columns."""
+    key, fmt = column[0], column[2]
+    scale = column[3] if len(column) > 3 else 1.0
     v = row[key] * scale
     text = fmt.format(v)
     if spread and row.get("episodes", 1) > 1:
@@ -314,23 +258,24 @@ def _cell(row: dict, key: str, fmt: str, spread: bool) -> str:
 
 def markdown(cases: list[Case], problems: list[str], limit: float, figures: list[Path]) -> str:
     lines: list[str] = []
-    for task, columns in (("tunnel", TUNNEL_COLUMNS), ("crawler", CRAWLER_COLUMNS)):
+    for task, spec in tasks.TASKS.items():
+        columns = spec.analysis.columns
         mine = [c for c in cases if c.task == task]
         if not mine:
             continue
         windows = sorted({int(e.metrics["window"]) for c in mine for e in c.analysed})
-        over = ", ".join(map(str, windows))
-        what = (f"last {over} steps of each episode" if windows else "no episode analysed")
-        what = f"{what}; limit {limit:g} ppm" if task == "tunnel" else f"N = {what}"
+        what = (spec.analysis.heading(", ".join(map(str, windows)), limit) if windows
+                else "no episode analysed")
         lines += [f"## {task.capitalize()} ({what})", "",
-                  "| case | episodes | " + " | ".join(t for _, t, _ in columns) + " | status |",
+                  "| case | episodes | " + " | ".join(c[1] for c in columns) + " | status |",
                   "|---|---|" + "---|" * len(columns) + "---|"]
         for c in mine:
             if c.row is None:
                 cells = ["-"] * len(columns)
                 n = 0
             else:
-                cells = [_cell(c.row, k, f, k not in ("optimum", "fail_safe_steps")) for k, _, f in columns]
+                cells = [_cell(c.row, col, col[0] not in ("optimum", "fail_safe_steps"))
+                         for col in columns]
                 n = c.row["episodes"]
             lines.append(f"| {c.name} | {n} | " + " | ".join(cells) + f" | {_status(c)} |")
         lines.append("")
@@ -430,19 +375,11 @@ def write_figures(cases: list[Case], out: Path, limit: float) -> list[Path]:
     from kac_tools import figures
 
     written: list[Path] = []
-    for task in ("tunnel", "crawler"):
+    for task, spec in tasks.TASKS.items():
         shown = {c.name: c.analysed[0].ep for c in cases if c.task == task and c.analysed}
         if not shown:
             continue
-        if task == "tunnel":
-            for name, ep in shown.items():
-                written.append(figures.fig_peak_co(
-                    ep, out / f"tunnel_peak_co_{_slug(name)}.png", co_ref=limit,
-                    title=f"{name}: peak CO and fans running ({Path(ep['path']).name})"))
-            profiles = {n: ep for n, ep in shown.items() if "co" in ep}
-            if profiles:
-                last = min(50, min(len(ep["step"]) for ep in profiles.values()))
-                written.append(figures.fig_co_surface(profiles, out / "tunnel_co_profile.png", last=last))
+        written += spec.analysis.figures(shown, out, limit, _slug)
         learners = {n: ep for n, ep in shown.items()
                     if np.isfinite(np.asarray(ep["td_error"], dtype=float)).any()}
         if learners:
@@ -463,14 +400,17 @@ def write_figures(cases: list[Case], out: Path, limit: float) -> list[Path]:
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ros2 run kac_tools analyze", formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="What happened in a bag: Table 1 (tunnel) or the speed against the optimum "
-                    "(crawler), figures and provenance; several bags or runs side by side.",
+        description="What happened in a bag: Table 1 (tunnel), the speed against the optimum "
+                    "(crawler) or the environment episodes' returns (gym), figures and "
+                    "provenance; several bags or runs side by side.",
         epilog=__doc__.split("\n\n", 2)[2])
     p.add_argument("paths", nargs="+", metavar="BAG_OR_RUN_DIR",
                    help="a bag, a run folder (bags as subfolders) or a folder of runs")
     p.add_argument("--window", type=cli.positive_int, default=None,
-                   help=f"steps at the end of each episode the numbers cover (default "
-                        f"{TUNNEL_WINDOW} tunnel, {CRAWLER_WINDOW} crawler)")
+                   help="steps at the end of each episode the numbers cover; gym: the last "
+                        "environment episodes (default: "
+                        + ", ".join(f"{t.analysis.window} {n}" for n, t in tasks.TASKS.items())
+                        + ")")
     p.add_argument("--limit", type=cli.positive_float, default=25.0,
                    help="tunnel CO limit for the time above it and the excess [ppm] (default 25)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write the table and the figures here")

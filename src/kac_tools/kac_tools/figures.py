@@ -8,6 +8,7 @@ in-process runner). Every function writes one PNG and returns its path. matplotl
 - fig_learning:       reward and TD error over an episode (moving averages)
 - fig_settling:       where the learned peak CO settles under different E_JF units
 - fig_replay:         commands sent vs a replayed policy's, over the step
+- fig_env_returns:    episodic tasks: each environment episode's return over the run
 - fig_overlay:        several episodes on one time axis: peak CO and fans (tunnel), or body
                       position (crawler)
 """
@@ -208,4 +209,24 @@ def fig_replay(ep: Mapping, sent: Mapping[int, Sequence[float]], replayed: Mappi
         a2.set_ylabel("peak CO [ppm]")
         a2.grid(alpha=0.3)
     axes[-1][0].set_xlabel("control step")
+    return _save(fig, path)
+
+
+def fig_env_returns(curves: Mapping[str, tuple], path, window: int = 20) -> Path:
+    """Episodic tasks: each environment episode's return against the control step it ended
+    at (dots) and the mean of the last ``window`` episodes (line), one colour per case.
+    ``curves``: name -> (end steps, returns)."""
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for name, (steps, returns) in curves.items():
+        steps, returns = np.asarray(steps, dtype=float), np.asarray(returns, dtype=float)
+        if not len(returns):
+            continue
+        dots = ax.plot(steps, returns, ".", ms=3, alpha=0.35)[0]
+        mean = np.array([returns[max(0, i - window + 1): i + 1].mean() for i in range(len(returns))])
+        ax.plot(steps, mean, lw=1.5, color=dots.get_color(), label=f"{name} ({window}-episode mean)")
+    ax.set_xlabel("control step (environment steps)")
+    ax.set_ylabel("return of the environment episode")
+    ax.set_title("Learning curve: environment episode returns")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(fig, path)

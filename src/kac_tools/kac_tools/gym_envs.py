@@ -37,51 +37,35 @@ import numpy as np
 from gymnasium import spaces
 
 from kac_controller import factory
-from kac_tools.inprocess import _blank_message, make_plant
+from kac_controller.interface import Action
+from kac_tools import tasks
+from kac_tools.inprocess import _blank_message, command_message, make_plant
 
-TUNNEL_EPISODE_STEPS = 5000      # the paper's episode: 5,000 one-minute control steps
-CRAWLER_EPISODE_STEPS = 20000    # the crawler experiment's trial length
 SEED_BOUND = 2**31 - 1           # plant seeds drawn when reset() gets none
 
 
 def plant_config(task: str, values: Mapping[str, Any] | None):
-    """The plant's configuration from keyword values; unknown names are refused."""
-    if task == "tunnel":
-        from tunnel_sim.config import TunnelConfig as cls
-    else:
-        from crawler_sim.config import CrawlerConfig as cls
-    values = dict(values or {})
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise TypeError(f"{cls.__name__} has no field {', '.join(map(repr, unknown))} "
-                        f"(fields: {', '.join(sorted(names))})")
-    return cls(**values)
-
-
-def crawler_actions():
-    from crawler_sim.plant import ACTIONS
-    return ACTIONS
+    """The plant's configuration from keyword values (``tasks.plant_config``: coerced and
+    range-checked as the node does; an unknown name is refused with the nearest one)."""
+    return tasks.plant_config(task, values)
 
 
 class _ProfileSpaces:
     """Spaces, observation and command of a task, shared by the in-process and ROS envs."""
 
-    def _init_task(self, task: str, profile: Mapping[str, Any] | None, n_fans: int):
-        if task not in ("tunnel", "crawler"):
-            raise ValueError(f"task {task!r}: one of tunnel, crawler")
+    def _init_task(self, task: str, profile: Mapping[str, Any] | None, plant_config) -> None:
         self.task = task
-        profile = dict(profile or {})
-        if task == "tunnel":
-            # the profile's action bound is the plant's fan count unless given
-            profile.setdefault("jet_fans_installed", n_fans)
-            if profile["jet_fans_installed"] != n_fans:
-                raise ValueError(f"profile jet_fans_installed = {profile['jet_fans_installed']} "
-                                 f"but the plant has {n_fans} fans installed")
-        self.profile = factory.make_profile(task, {f"profile.{k}": v for k, v in profile.items()})
+        plant_values = {f.name: getattr(plant_config, f.name)
+                        for f in dataclasses.fields(plant_config)}
+        # the profile's coupled settings follow the plant's (the tunnel's fans installed)
+        agent = tasks.couple(task, plant_values,
+                             {f"profile.{k}": v for k, v in (profile or {}).items()})
+        self.profile = factory.make_profile(task, agent)
+        self._command_field = tasks.get(task).profile.command_field
+        self._actions = self.profile.discrete_actions(1)
         dim = self.profile.state_dim
         self.observation_space = spaces.Box(0.0, 1.0, shape=(dim,), dtype=np.float64)
-        self.action_space = spaces.Discrete(n_fans + 1 if task == "tunnel" else 4)
+        self.action_space = spaces.Discrete(len(self._actions))
 
     def _observe(self, msg) -> tuple[np.ndarray, float, dict]:
         obs, reward = self.profile.observe(msg)
@@ -89,11 +73,13 @@ class _ProfileSpaces:
         return np.asarray(obs.state, dtype=np.float64), float(reward), info
 
     def _plant_action(self, action):
-        """The command the plant gets for ``action``: a fan count, or two motor directions."""
+        """The command message's value for ``action``, as the agent node fills it from the
+        profile (a fan count, or two motor directions)."""
         a = int(action)
         if not self.action_space.contains(a):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        return a if self.task == "tunnel" else tuple(int(d) for d in crawler_actions()[a])
+        applied = np.asarray(self._actions[a], dtype=float)
+        return self.profile.command(Action(applied, np.array([float(a)])))
 
 
 class PlantEnv(_ProfileSpaces, gym.Env):
@@ -104,9 +90,9 @@ class PlantEnv(_ProfileSpaces, gym.Env):
     def __init__(self, task: str = "tunnel", profile: Mapping[str, Any] | None = None,
                  **plant_values):
         config = plant_config(task, plant_values)
-        n_fans = getattr(config, "fans_installed", 0)
-        self._init_task(task, profile, n_fans)
-        self.plant, self._fill_state, self._frame = make_plant(task, 0, config)
+        self._init_task(task, profile, config)
+        self.plant = make_plant(task, 0, config)
+        self._fill_state, self._frame = self.plant.fill_state, self.plant.topics.frame_id
         self._msg = _blank_message()
         self._episode = 0
         self._t = 0
@@ -131,15 +117,21 @@ class PlantEnv(_ProfileSpaces, gym.Env):
         return obs, dict(info, plant_seed=plant_seed)
 
     def step(self, action):
-        result = self.plant.step(self._plant_action(action))
+        value = self._plant_action(action)
+        result = self.plant.step(self.plant.parse_command(
+            command_message(self.task, self._t, value)))
         self._t += 1
         obs, reward, info = self._state(result)
         return obs, reward, False, False, info
 
 
+#: the project's own plants as Gymnasium ids (the gym task hosts Gymnasium's own envs)
+ENV_NAMES = {"tunnel": "Tunnel", "crawler": "Crawler"}
+
+
 def _register() -> None:
-    for name, task, steps in (("Tunnel", "tunnel", TUNNEL_EPISODE_STEPS),
-                              ("Crawler", "crawler", CRAWLER_EPISODE_STEPS)):
+    for task, name in ENV_NAMES.items():
+        steps = tasks.get(task).episode_steps
         for suffix, entry in (("", "PlantEnv"), ("Ros", "RosPlantEnv")):
             env_id = f"kac/{name}{suffix}-v0"
             if env_id not in gym.registry:

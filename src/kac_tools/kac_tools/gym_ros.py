@@ -60,7 +60,7 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
                  step_timeout_s: float = 30.0, log_dir: str | Path | None = None,
                  **plant_values):
         config = plant_config(task, plant_values)          # refuses unknown names
-        self._init_task(task, profile, getattr(config, "fans_installed", 0))
+        self._init_task(task, profile, config)
         self.plant_spec = orchestrate.PLANTS[task]
         self.step_timeout_s = float(step_timeout_s)
         # held until close(): no other run (orchestrator, test, env) may use this domain
@@ -251,10 +251,7 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
     def _command(self, action):
         value = self._plant_action(action)
         cmd = self._command_type()
-        if self.task == "tunnel":
-            cmd.fan_count = float(value)
-        else:
-            cmd.direction = list(value)
+        setattr(cmd, self._command_field, value)
         return cmd
 
     def _publish(self, cmd, state) -> None:

@@ -6,12 +6,16 @@ profile + controller, with the plant's states converted exactly as the plant nod
     ep = run_episode("tunnel", "kernel_ac_main", steps=5000, seed=1)
     analysis.tunnel_metrics(ep)
 
-It mirrors the orchestrated run step for step: the controller is built with ``seed`` and reset
-with the episode's seed, the plant is reset with the episode's seed, and each state is observed
-(learn) then acted on. The result has the keys of ``analysis.load_episode``.
+It mirrors the orchestrated run step for step: the plant is the task's adapter (``kac_tools.tasks``,
+the object the plant node steps), the controller is built with ``seed`` and reset with the
+episode's seed, the plant is reset with the episode's seed, each state is observed (learn) then
+acted on, and each command goes through a look-alike of the command message and the plant's
+own parser. The result has the keys of ``analysis.load_episode``.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from types import SimpleNamespace
 from typing import Callable, Mapping
@@ -20,6 +24,7 @@ from kac_controller import factory
 from kac_ros_common import schema
 from kac_controller.status import fill_status
 
+from kac_tools import tasks
 from kac_tools.analysis import episode_arrays
 
 
@@ -35,20 +40,26 @@ def _blank_message():
 
 
 def make_plant(task: str, seed: int, plant_config=None):
-    if task == "tunnel":
-        from tunnel_sim.plant import TunnelPlant
-        from tunnel_sim.ros_conversions import fill_state
-        return TunnelPlant(plant_config, seed=seed), fill_state, "tunnel"
-    from crawler_sim.plant import CrawlerPlant
-    from crawler_sim.ros_conversions import fill_state
-    return CrawlerPlant(plant_config, seed=seed), fill_state, "world"
+    """The task's plant adapter (the very object the plant node steps) around its core."""
+    adapter = tasks.get(task).plant
+    return adapter(plant_config if plant_config is not None else adapter.config_class(), seed)
+
+
+def command_message(task: str, step: int, value) -> SimpleNamespace:
+    """A look-alike of the task's command message, as the agent node fills it."""
+    return SimpleNamespace(step=step, **{tasks.get(task).profile.command_field: value})
 
 
 def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | None = None,
                 plant_config=None, controller=None, with_profiles: bool = False,
                 on_step: Callable[[int], None] | None = None, episode: int = 1) -> dict:
     """One episode of ``steps`` control steps; returns the arrays of analysis.load_episode
-    (plus ``controller``: the controller object, for inspection)."""
+    (plus ``controller``: the controller object, for inspection). The agent's coupled
+    parameters follow the plant's config (``tasks.couple``): a 20-fan plant bounds the
+    agent's actions at 20, and an explicit value that disagrees is refused."""
+    plant = make_plant(task, seed, plant_config)
+    plant_values = {f.name: getattr(plant.config, f.name) for f in dataclasses.fields(plant.config)}
+    values = tasks.couple(task, plant_values, values)
     if controller is None:
         run = factory.run_config(kind, task, values, seed=seed)
         profile, controller = factory.build_profile(run), factory.build_controller(run)
@@ -59,24 +70,28 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
                              f"values apply, not {', '.join(ignored)}")
         profile = factory.make_profile(task, values)
     controller.reset(seed)
-    plant, fill_state, frame = make_plant(task, seed, plant_config)
+    frame = plant.topics.frame_id
     result = plant.reset(seed)
     states, statuses = {}, {}
     for t in range(steps + 1):
-        msg = fill_state(_blank_message(), result, episode=episode, stamp_ns=t * 1_000_000_000,
-                         frame_id=frame, fail_safe=False, commands_rejected=0)
+        msg = plant.fill_state(_blank_message(), result, episode=episode,
+                               stamp_ns=t * 1_000_000_000, frame_id=frame, fail_safe=False,
+                               commands_rejected=0)
         states[t] = msg
         t0 = time.perf_counter()
         obs, reward = profile.observe(msg)
-        info = controller.observe(reward, obs) if t > 0 else None
+        # an environment episode's first state follows no transition (interface.Observation)
+        learn = t > 0 and not obs.episode_start
+        info = controller.observe(reward, obs) if learn else None
         action = controller.act(obs)
-        statuses[t] = fill_status(_blank_message(), msg, getattr(controller, "name", kind), obs, reward,
-                                  info, action, time.perf_counter() - t0)
+        statuses[t] = fill_status(_blank_message(), msg, getattr(controller, "name", kind), obs,
+                                  math.nan if t > 0 and not learn else reward, info, action,
+                                  time.perf_counter() - t0)
         if t < steps:
-            command = profile.command(action)
-            result = plant.step(int(command) if task == "tunnel" else tuple(command))
+            command = command_message(task, t, profile.command(action))
+            result = plant.step(plant.parse_command(command))
         if on_step is not None:
             on_step(t)
-    ep = episode_arrays(states, statuses, with_profiles)
+    ep = episode_arrays(states, statuses, with_profiles, task=task)
     ep["controller"] = controller
     return ep

@@ -29,6 +29,7 @@ one name; anything else stops the run with a message naming the foreign particip
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import queue
@@ -241,16 +242,28 @@ def effective_agent_params(controller: str, task: str, params_file: Path | None,
     return values
 
 
-def _plant_geometry(spec: RunSpec) -> dict:
-    """The agent's ``plant_cells`` for a tunnel run: the plant's cell count, so that a state of
-    another geometry on the state topic is rejected."""
-    if spec.task != "tunnel":
-        return {}
-    from tunnel_sim.config import TunnelConfig
+def coupled_agent_params(spec: RunSpec, params_file) -> dict:
+    """The agent parameters the plant decides (``tasks.TASKS``: the couplings, and the plant's
+    geometry the agent checks states against), given to the agent as overrides; an explicit
+    agent value (file or override) that disagrees with the plant's is refused naming both."""
+    from kac_tools import tasks
+    from kac_tools.inprocess import params_file_values
 
-    keys = ("tunnel_length_m", "cell_length_m")
-    return {"plant_cells": TunnelConfig(**{k: float(spec.plant_params[k]) for k in keys
-                                           if k in spec.plant_params}).n_cells}
+    task = tasks.get(spec.task)
+    config_names = {f.name for f in dataclasses.fields(task.plant.config_class)}
+    plant_values = {k: v for k, v in spec.plant_params.items() if k in config_names}
+    from_file = params_file_values(params_file) if params_file and Path(params_file).exists() \
+        else {}
+    given = {**from_file, **spec.agent_params}
+    try:
+        coupled = tasks.couple(spec.task, plant_values, given)
+        out = {c.agent: coupled[c.agent] for c in task.couplings}
+        param = task.profile.geometry_param
+        if param:
+            out[param] = task.plant.geometry(tasks.plant_config(spec.task, plant_values))
+    except ValueError as exc:
+        raise RunFailed(str(exc)) from None
+    return out
 
 
 def node_env(domain: int) -> dict[str, str]:
@@ -460,7 +473,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     plant_cmd = plant_command(plant, plant_args)
     ros2 = plant_cmd[0]
     agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
-                  **_plant_geometry(spec), **spec.agent_params}
+                  **spec.agent_params, **coupled_agent_params(spec, params_file)}
     agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
     if params_file and Path(params_file).exists():
         agent_cmd += ["--params-file", str(params_file)]

@@ -232,11 +232,9 @@ def episode_metrics(task: str, kind: str, steps: int, seed: int, values: dict | 
                     plant_values: dict | None = None) -> dict:
     """A ready-made trial: one in-process episode (``kac_tools.inprocess.run_episode``) and its
     metrics (Table 1's for the tunnel over the last 500 steps, the speed for the crawler)."""
-    from kac_tools.analysis import crawler_metrics, tunnel_metrics
-    from kac_tools.gym_envs import plant_config
+    from kac_tools import tasks
     from kac_tools.inprocess import run_episode
+    analysis = tasks.get(task).analysis
     ep = run_episode(task, kind, steps, seed=seed, values=values,
-                     plant_config=plant_config(task, plant_values) if plant_values else None)
-    if task == "tunnel":
-        return tunnel_metrics(ep, window=min(500, steps))
-    return crawler_metrics(ep, window=min(1000, steps))
+                     plant_config=tasks.plant_config(task, plant_values) if plant_values else None)
+    return analysis.summary(ep, min(analysis.window, steps))

@@ -46,5 +46,10 @@ class TunnelAdapter(PlantAdapter):
         return (f"tunnel plant ({c.n_cells} cells, {c.fans_installed} fans, {c.traffic_mode} "
                 f"traffic, {c.plant_seconds_per_step:g} s per step)")
 
+    @staticmethod
+    def geometry(config: TunnelConfig) -> int:
+        """The cell count of the tunnel's states (the agent's ``plant_cells``)."""
+        return config.n_cells
+
     def reset_note(self, result) -> str:
         return f" (co_peak {result.co_peak_ppm:.2f} ppm)"
