@@ -211,6 +211,8 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
     task_profile_obj = make_profile(task, values)
     specs = parameter_specs(kind, task, values)
     flat = {s.name: s.default for s in specs}
+    # defaults the task's settings decide (the tunnel's bounds: its fans), then given values
+    flat.update({k: v for k, v in task_profile_obj.parameter_defaults().items() if k in flat})
     flat.update({s.name: s.coerce(values[s.name]) for s in specs if s.name in values})
     profile = task_profile_obj.config
     state_dim = task_profile_obj.state_dim
@@ -220,8 +222,8 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
         "critic": {"method": KERNEL_KINDS.get(kind, "main")}}
     for prefix in DEEP_PREFIXES:
         fixed[prefix] = {"seed": int(seed or 0)}
-    if kind in RESIDUAL_KINDS:      # the PI base's bound: the profile's action bound
-        fixed["base"] = {"n_max": int(task_profile_obj.actor_setup().defaults["high"])}
+    if kind in RESIDUAL_KINDS:      # the PI base's bound: the baselines' (the fans installed)
+        fixed["base"] = {"n_max": int(task_profile_obj.parameter_defaults()["baseline.n_max"])}
     fixed["actor"] = _actor_fields(task, task_profile_obj.actor_setup(), values)
     for prefix, cls, _ in groups(kind, task, task_profile_obj)[1:]:
         if prefix == "nac":
@@ -244,9 +246,9 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
 
 
 def _actor_fields(task: str, setup, values: Mapping[str, Any]) -> dict[str, Any]:
-    """The actor fields the profile sets: its defaults unless given, its fixed fields always
-    (a given value that differs from a fixed one is refused, naming both)."""
-    out = {k: v for k, v in setup.defaults.items() if f"actor.{k}" not in values}
+    """The actor fields the profile fixes (a given value that differs is refused, naming
+    both)."""
+    out = {}
     for k, v in setup.fixed.items():
         given = values.get(f"actor.{k}")
         if given is not None and given != v:

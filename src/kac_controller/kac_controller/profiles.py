@@ -143,10 +143,17 @@ class TunnelProfile:
         n = float(np.asarray(action.applied, dtype=float).ravel()[0])
         return float(min(self.config.jet_fans_installed, max(0, round(n))))
 
-    def actor_setup(self) -> "ActorSetup":
-        """A Gaussian policy over the fan count, bounded by the fans installed."""
-        return ActorSetup(GaussianActorConfig,
-                          defaults={"high": float(self.config.jet_fans_installed)})
+    @staticmethod
+    def actor_setup() -> "ActorSetup":
+        """A Gaussian policy over the fan count (bounded by :meth:`parameter_defaults`)."""
+        return ActorSetup(GaussianActorConfig)
+
+    def parameter_defaults(self) -> dict:
+        """Every controller's action bound is the number of fans installed (a value given
+        explicitly wins): the kernel actor-critic's ``actor.high`` and the classical
+        baselines' ``baseline.n_max``."""
+        fans = self.config.jet_fans_installed
+        return {"actor.high": float(fans), "baseline.n_max": int(fans)}
 
     def discrete_actions(self, step: int) -> tuple[tuple[float, ...], ...]:
         """The deep RL agents' action set: fan counts 0, step, ..., jet_fans_installed."""
@@ -205,6 +212,10 @@ class CrawlerProfile:
         return ActorSetup(GibbsActorConfig)
 
     @staticmethod
+    def parameter_defaults() -> dict:
+        return {}
+
+    @staticmethod
     def discrete_actions(step: int) -> tuple[tuple[float, ...], ...]:
         from kac_controller.config import CRAWLER_ACTIONS
         return CRAWLER_ACTIONS
@@ -218,12 +229,10 @@ class CrawlerProfile:
 
 @dataclass(frozen=True)
 class ActorSetup:
-    """The actor a profile needs: its config class, the fields the profile fixes (a value
-    given for one of them that differs is refused) and the defaults it sets (a given value
-    wins)."""
+    """The actor a profile needs: its config class and the fields the profile fixes (a value
+    given for one of them that differs is refused)."""
     config_class: type
     fixed: dict = field(default_factory=dict)
-    defaults: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -232,8 +241,9 @@ class TaskProfile:
 
     A profile class provides ``observe(msg) -> (Observation, reward)``, ``command(action)``
     (the value of the command message's ``command_field``), ``state_dim``,
-    ``actor_setup() -> ActorSetup``, ``discrete_actions(step)`` (the deep RL agents' action
-    set) and ``geometry(msg, expected)`` (a state's geometry, checked against the expected
+    ``actor_setup() -> ActorSetup``, ``parameter_defaults()`` (controller parameters whose
+    default the task's settings decide, e.g. the tunnel's action bounds: the fans installed),
+    ``discrete_actions(step)`` (the deep RL agents' action set) and ``geometry(msg, expected)`` (a state's geometry, checked against the expected
     one when that is > 0; the first valid state of an episode fixes it otherwise).
     """
     name: str
