@@ -1,6 +1,8 @@
 """The Gymnasium plant's core (no ROS): gym_sim.plant.GymPlant against Gymnasium's own
 trajectories, bit for bit, across env episodes; its spaces, commands, fail-safe action, seed
 stream and failures; the adapter and the conversions the node uses."""
+import re
+from pathlib import Path
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -12,36 +14,12 @@ import gym_sim_test_envs  # noqa: F401 - registers the test environments
 from gym_sim import EnvFailure, GymConfig, GymPlant, env_seed
 from gym_sim.ros_conversions import fill_state, parse_command, state_fields
 from gym_sim.spec import GymAdapter
+from gym_sim_reference import gym_reference
 from kac_ros_common.plant import parameter_specs
 from kac_ros_common.plant_state import InvalidCommand
 
-from pathlib import Path
-
 ROOT = Path(__file__).resolve().parents[2]
 T = "gym_sim_test_envs:"
-
-
-def gym_reference(env_id, seed, actions, **make_kwargs):
-    """What Gymnasium itself gives for ``actions`` from a plant reset with ``seed``, with the
-    plant's episode rule: after a terminated or truncated state the next action is not
-    applied, the env is reset with env_seed(seed, j) for env episode j instead. Each state:
-    (observation as float64, reward, terminated, truncated, env_episode, env_step, env_return)."""
-    env = gym.make(env_id, **make_kwargs)
-    j, i, ret = 0, 0, 0.0
-    obs, _ = env.reset(seed=env_seed(seed, 0))
-    out = [(np.asarray(obs, np.float64).ravel(), 0.0, False, False, 0, 0, 0.0)]
-    for a in actions:
-        if out[-1][2] or out[-1][3]:
-            j, i, ret = j + 1, 0, 0.0
-            obs, _ = env.reset(seed=env_seed(seed, j))
-            out.append((np.asarray(obs, np.float64).ravel(), 0.0, False, False, j, 0, 0.0))
-            continue
-        obs, r, term, trunc, _ = env.step(a)
-        i, ret = i + 1, ret + float(r)
-        out.append((np.asarray(obs, np.float64).ravel(), float(r), bool(term), bool(trunc), j,
-                    i, ret))
-    env.close()
-    return out
 
 
 def as_tuple(r):
@@ -162,7 +140,7 @@ def test_box_of_any_shape_is_flattened_row_major_and_discrete_start_is_honoured(
                      ([2.5, 0.0, 1.0, 1.0], "action[0] = 2.5 outside the bounds [-1, 2]"),
                      ([0.0, np.nan, 1.0, 1.0], "action[1] = nan is not finite"),
                      ([0.0, 0.0, np.inf, 1.0], "action[2] = inf is not finite")):
-        with pytest.raises(InvalidCommand, match=__import__("re").escape(why)):
+        with pytest.raises(InvalidCommand, match=re.escape(why)):
             plant.step(bad)
 
     start = GymPlant(GymConfig(env_id=T + "GymSimDiscreteStart-v0"), seed=0)
@@ -173,7 +151,7 @@ def test_box_of_any_shape_is_flattened_row_major_and_discrete_start_is_honoured(
     for bad, why in (([2.0], "action 2 outside Discrete(3, start=-1)'s [-1, 1]"),
                      ([-2.0], "outside"), ([0.5], "not a whole number"), ([np.nan], "not finite"),
                      ([], "has 0 values, expected 1"), ([0.0, 1.0], "has 2 values")):
-        with pytest.raises(InvalidCommand, match=__import__("re").escape(why)):
+        with pytest.raises(InvalidCommand, match=re.escape(why)):
             start.step(bad)
 
     counted = GymPlant(GymConfig(env_id=T + "GymSimShapes-v0", env_kwargs='{"discrete_obs": true}'))
