@@ -289,3 +289,18 @@ def test_config_yaml_matches_the_declared_defaults():
     assert not any(s.runtime for s in plant_specs)
     assert (specs["state_topic"].default, specs["command_topic"].default,
             specs["frame_id"].default) == ("/gym/state", "/gym/command", "world")
+
+
+@pytest.mark.parametrize("env_id", ["InvertedPendulum-v5", "Swimmer-v5"])
+def test_mujoco_envs_equal_gymnasium(env_id):
+    """The optional MuJoCo extra (requirements/mujoco.txt, KAC_EXTRAS=mujoco): its envs load
+    and step like any Box env. Skipped, saying why, where the extra is not installed."""
+    pytest.importorskip("mujoco", reason="the optional MuJoCo extra is not installed "
+                                         "(KAC_EXTRAS=mujoco bash scripts/bootstrap.sh)")
+    plant = GymPlant(GymConfig(env_id=env_id), seed=8)
+    assert plant.step_duration == 0.04 and plant.time_limit == 1000
+    low, high = plant.action_space.low, plant.action_space.high
+    sent = np.random.default_rng(5).uniform(low, high, (40,) + low.shape).tolist()
+    assert_same([plant.reset(8)] + [plant.step(a) for a in sent],
+                gym_reference(env_id, 8, [np.array(a, np.float32) for a in sent]))
+    assert plant.safe_action.tolist() == [0.0] * low.size
