@@ -140,7 +140,10 @@ def test_episodic_window_matches_dense_reference_step_by_step(method, case):
                 v_s, v_next = c.value(s_prev), c.value(s_next)
             expected = r - v_s if term else r + cfg.gamma * v_next - v_s
             assert abs(td - expected) < 1e-9 * (1.0 + abs(expected))
-            assert (c.last_value_ == 0.0) if term else abs(c.last_value_ - c.value(s_next)) < 1e-9
+            if term:
+                assert c.last_value_ == 0.0
+            else:
+                assert abs(c.last_value_ - c.value(s_next)) < 1e-9
     assert worst < 1e-9
     assert n_special_seen > 50     # terminal rows and bridges were inside the window
     assert n_plain_seen > 20       # ... and slid out again (the continuing path came back)

@@ -76,6 +76,7 @@ _f64 = np.zeros((1, 1))
 _ger = get_blas_funcs("ger", (_f64,))
 _potrf, _potrs = get_lapack_funcs(("potrf", "potrs"), (_f64,))
 _getrf, _getrs = get_lapack_funcs(("getrf", "getrs"), (_f64,))
+_ptsv, = get_lapack_funcs(("ptsv",), (_f64,))
 
 
 def bellman_matrix(n: int, gamma: float) -> np.ndarray:
@@ -114,7 +115,7 @@ def min_norm_bellman_solution(R: np.ndarray, gamma: float) -> np.ndarray:
 
 
 def masked_bellman_solution(R: np.ndarray, g: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Y = (D M H_g)^+ D M R for the episodic window (Eq. 32 with terminal rows and bridges), O(n).
+    """Y = (D M H_g)^+ D M R of an episodic window (Eq. 32, terminal rows and bridges), O(n).
 
     H_g (n x (n+1)) has rows e_i - g_i e_{i+1} (g_i = gamma, or 0 for a transition into a
     terminal state), M = diag(m) with m_i = 0 for a bridge row (an episode boundary) and 1
@@ -122,26 +123,29 @@ def masked_bellman_solution(R: np.ndarray, g: np.ndarray, m: np.ndarray) -> np.n
     result is the minimum-norm solution of the unmasked rows of H_g Y = R (those rows have full
     row rank: each has its own leading 1), so D drops out: Y = H_m^T z with (H_m H_m^T) z = R_m.
     H_g H_g^T is tridiagonal (1 + g_i^2 on, -g_i off the diagonal); a masked row is given the
-    decoupled equation z_i = 0, so one banded solve of size n covers every segment.
+    decoupled equation z_i = 0, so one tridiagonal solve of size n (LAPACK ptsv) covers every
+    segment.
     """
     R = np.asarray(R, float)
     g = np.asarray(g, float)
-    m = np.asarray(m, float)
+    m = np.asarray(m, float)            # 0 / 1
     n = len(R)
-    keep = m != 0.0
-    diag = np.where(keep, 1.0 + g * g, 1.0)
-    rhs = np.where(keep, R, 0.0)
+    d = g * g
+    d *= m
+    d += 1.0                            # 1 + g_i^2, or 1 for a masked row
+    e = m[:-1] * m[1:]
+    e *= g[:-1]
+    np.negative(e, out=e)               # -g_i between rows i and i + 1, 0 next to a bridge
     if n == 1:
-        z = rhs / diag
+        z, info = R * m / d, 0
     else:
-        ab = np.empty((2, n))
-        ab[0, 0] = 0.0
-        ab[0, 1:] = np.where(keep[:-1] & keep[1:], -g[:-1], 0.0)
-        ab[1, :] = diag
-        z = solveh_banded(ab, rhs)
-        z[~keep] = 0.0
-    Y = np.zeros(n + 1)
+        _, _, z, info = _ptsv(d, e, R * m, overwrite_d=1, overwrite_e=1, overwrite_b=1)
+    if info != 0:                       # cannot happen for m in {0, 1}: SPD, diagonal >= 1
+        raise np.linalg.LinAlgError(f"masked_bellman_solution: ptsv info {info}")
+    z *= m
+    Y = np.empty(n + 1)
     Y[:n] = z
+    Y[n] = 0.0
     Y[1:] -= g * z
     return Y
 
