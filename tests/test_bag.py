@@ -11,6 +11,8 @@ import yaml
 from ros_helpers import RecorderProcess as _Recorder
 from ros_helpers import new_domain_id, require_ros, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

@@ -9,7 +9,11 @@ import math
 
 import numpy as np
 
+import pytest
+
 from ros_helpers import require_ros
+
+pytestmark = pytest.mark.ros
 
 require_ros()       # a missing ROS environment fails, never skips (as in every ROS test here)
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402

@@ -10,6 +10,8 @@ import pytest
 
 from ros_helpers import call_service, new_domain_id, require_ros, ros2_command, spawn, stop, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

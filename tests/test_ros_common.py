@@ -6,6 +6,8 @@ import pytest
 
 from ros_helpers import require_ros
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 from rclpy.executors import ExternalShutdownException  # noqa: E402

@@ -5,7 +5,11 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 from ros_helpers import new_domain_id, read_until, require_ros, ros_env
+
+pytestmark = pytest.mark.ros
 
 require_ros()
 

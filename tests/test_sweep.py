@@ -35,6 +35,7 @@ def serial_and_ray(fn, arg_tuples, drop=()):
     return [strip(r) for r in serial], [strip(r) for r in on_ray]
 
 
+@pytest.mark.ray
 def test_four_trials_on_local_ray_equal_the_serial_run():
     serial, on_ray = serial_and_ray(sweep.episode_metrics, TRIALS)
     import ray
@@ -44,6 +45,7 @@ def test_four_trials_on_local_ray_equal_the_serial_run():
     assert len({str(r) for r in serial}) == 4      # four different trials, not one repeated
 
 
+@pytest.mark.ray
 def test_the_local_ray_is_our_own(tmp_path):
     """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
     ``ray start`` runs on this machine) says."""
@@ -58,13 +60,14 @@ def test_the_local_ray_is_our_own(tmp_path):
     assert out.returncode == 0 and out.stdout.strip() == "True", out.stderr[-2000:]
 
 
+@pytest.mark.ray
 def test_a_failing_trial_is_named():
     with pytest.raises(RuntimeError, match="trial 1 .*no_such_kind"):
         sweep.run_all(sweep.episode_metrics, [TRIALS[0], ("crawler", "no_such_kind", 10, 1)],
                       jobs=2)
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("jobs", [1, pytest.param(2, marks=pytest.mark.ray)])
 def test_errors_return_keeps_the_sweep_going(jobs):
     out = sweep.run_all(sweep.episode_metrics, [("crawler", "no_such_kind", 10, 1), TRIALS[0]],
                         jobs=jobs, errors="return")
@@ -78,7 +81,7 @@ def _slow(seconds: float) -> float:
     return seconds
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("jobs", [1, pytest.param(2, marks=pytest.mark.ray)])
 def test_tick_runs_while_no_trial_completes(jobs):
     from ray import cloudpickle
     cloudpickle.register_pickle_by_value(sys.modules[__name__])   # _slow: the workers have no tests/
@@ -91,6 +94,7 @@ def test_tick_runs_while_no_trial_completes(jobs):
 
 # ------------------------------------------------------------- the scripts' trial functions
 
+@pytest.mark.ray
 def test_experiment_crawler_inprocess_trials():
     import experiment_crawler as ec
     base = ec.yaml_params()
@@ -103,6 +107,7 @@ def test_experiment_crawler_inprocess_trials():
                                                           for s in (3, 4)]
 
 
+@pytest.mark.ray
 def test_tune_learners_trials():
     import tune_learners as tl
     cases = [tl.case("pi (paper)", "pi"), tl.case("fixed (paper)", "fixed")]
@@ -112,6 +117,7 @@ def test_tune_learners_trials():
     assert serial[0]["co_std"] != serial[1]["co_std"]
 
 
+@pytest.mark.ray
 def test_experiment_pareto_trials():
     import experiment_pareto as ep
     jobs = [((name, kv, mode, 1, 600),) for name, kv in (("pi", 24.5), ("residual", 24.75))
@@ -121,6 +127,7 @@ def test_experiment_pareto_trials():
     assert [r[:4] for r in serial] == [j[0][:4] for j in jobs]
 
 
+@pytest.mark.ray
 def test_diagnose_crawler_trials():
     import diagnose_crawler as dc
     from crawler_sim.gait import optimal_gait
@@ -131,6 +138,7 @@ def test_diagnose_crawler_trials():
     assert len(serial[0]["blocks"]) == 3
 
 
+@pytest.mark.ray
 def test_experiment_tunnel_inprocess_and_settling_trials():
     import experiment_tunnel as et
     jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
@@ -148,6 +156,7 @@ def test_experiment_tunnel_inprocess_and_settling_trials():
     assert on_ray == serial and len(set(serial)) == 4
 
 
+@pytest.mark.ray
 def test_experiment_tunnel_ros_case_runner(tmp_path):
     """The ROS cases' runner (a child process per case) returns the child's exit code, logs
     its output, and stops its child with SIGINT when the sweep stops early."""
@@ -160,6 +169,7 @@ def test_experiment_tunnel_ros_case_runner(tmp_path):
         "the child was killed, not stopped with SIGINT"
 
 
+@pytest.mark.ray
 def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_path):
     """A driver started in the background by a shell (a CI runner) has SIGINT ignored, and its
     Ray inherits that; the stop must still reach the case's child as SIGINT."""
@@ -172,6 +182,7 @@ def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_pa
     assert out.stdout.split()[-1] == "sigint", "the child was killed, not stopped with SIGINT"
 
 
+@pytest.mark.ray
 def test_tunnel_limit_trials():
     import tunnel_limit as tlim
     trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),

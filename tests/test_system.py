@@ -13,6 +13,8 @@ import pytest
 
 from ros_helpers import ROOT, new_domain_id, require_ros, ros2_command, ros_env
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 from mcap_ros2.reader import read_ros2_messages  # noqa: E402

@@ -8,6 +8,8 @@ import pytest
 
 from ros_helpers import NODES, call_service, new_domain_id, require_ros, ros2_command, ros_env, spawn_python, stop, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

@@ -15,6 +15,8 @@ import pytest
 from ros_helpers import (call_service, new_domain_id, read_until, require_ros, ros2_command, ros_env, spawn, stop,
                          wait_for)
 
+pytestmark = pytest.mark.ros
+
 try:  # the ROS imports fail only outside scripts/test.sh; then every test here fails (no skip)
     import rclpy
     import rclpy.executors

@@ -46,6 +46,7 @@ def _png_size(path: Path) -> tuple[int, int]:
     return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
 
 
+@pytest.mark.ray
 def test_inprocess_tiny_configuration_end_to_end(tmp_path):
     out = tmp_path / "crawler"
     args = ["--trials", "2", "--windows", "5", "15", "--steps", "300", "--out", str(out),
@@ -86,6 +87,7 @@ def test_inprocess_tiny_configuration_end_to_end(tmp_path):
     assert "note:" not in again.stderr
 
 
+@pytest.mark.ray
 def test_tuned_methods_take_their_own_yaml_and_sit_beside_the_paper_rows(tmp_path):
     import yaml
     out = tmp_path / "crawler"
@@ -115,6 +117,7 @@ def test_tuned_methods_take_their_own_yaml_and_sit_beside_the_paper_rows(tmp_pat
     assert "| main, tuned + skip_repeats | 15 | 1 |" in table and "| alternative | 15 | 1 |" in table
 
 
+@pytest.mark.ros
 def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
     require_ros()
     from kac_tools import analysis

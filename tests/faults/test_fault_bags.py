@@ -15,6 +15,8 @@ import os
 
 from ros_helpers import ROOT, new_domain_id, read_until, require_ros, ros_env, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

@@ -8,6 +8,8 @@ import pytest
 
 from ros_helpers import new_domain_id, read_until, require_ros, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

@@ -83,6 +83,7 @@ def test_good_state_file_restores(tmp_path):
     assert np.array_equal(fresh.theta_, _learner().theta_)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("kind", ["truncated", "random", "crc", "missing"])
 def test_agent_process_refuses_to_start_on_an_unreadable_state_file(tmp_path, kind):
     from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env

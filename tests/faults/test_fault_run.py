@@ -12,6 +12,8 @@ import pytest
 
 from ros_helpers import new_domain_id, require_ros
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 from kac_tools.orchestrate import RunFailed, RunSpec, run  # noqa: E402

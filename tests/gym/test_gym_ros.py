@@ -10,6 +10,8 @@ import pytest
 
 from ros_helpers import new_domain_id, require_ros
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import kac_tools.gym_envs  # noqa: E402,F401 - registers the ids

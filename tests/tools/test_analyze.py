@@ -11,6 +11,8 @@ import pytest
 
 from ros_helpers import ROOT, new_domain_id, require_ros, ros2_command, ros_env
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 from rclpy.serialization import serialize_message  # noqa: E402

@@ -3,7 +3,11 @@ panel of the layout tree configured, and every plotted message path a field of a
 bag from scripts/run.sh holds; the README says how to open a bag with it."""
 import json
 
+import pytest
+
 from ros_helpers import ROOT, require_ros
+
+pytestmark = pytest.mark.ros
 
 require_ros()
 

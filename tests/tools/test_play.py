@@ -11,6 +11,8 @@ import pytest
 from ros_helpers import (RecorderProcess, call_service, new_domain_id, read_until, require_ros,
                          ros2_command, ros_env, stop, wait_for)
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402

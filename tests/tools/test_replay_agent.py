@@ -10,7 +10,11 @@ import sys
 
 import numpy as np
 
+import pytest
+
 from ros_helpers import ROOT, new_domain_id, require_ros, ros_env
+
+pytestmark = pytest.mark.ros
 
 require_ros()
 

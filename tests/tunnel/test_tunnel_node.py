@@ -14,6 +14,8 @@ import pytest
 
 from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env, spawn, stop, wait_for
 
+pytestmark = pytest.mark.ros
+
 require_ros()
 
 import rclpy  # noqa: E402
