@@ -3,8 +3,9 @@
 <package format="3">
   <name>kac_msgs</name>
   <version>0.1.0</version>
-  <description>Interfaces of the kernel actor-critic control system: tunnel and crawler plant
-    states, their commands, the learner's per-step status and the episode reset service.</description>
+  <description>Interfaces of the kernel actor-critic control system: the tunnel, crawler and
+    Gymnasium plant states, their commands, the learner's per-step status and the episode reset
+    service.</description>
   <maintainer email="kac@example.com">kac maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -22,7 +22,8 @@ class GymAdapter(PlantAdapter):
         return parse_command(msg, self.core)
 
     def step(self, command) -> GymStepResult:
-        return self.core.apply(command)          # parse_command has checked it
+        """One step with a command ``parse_command`` returned (checked there, not again)."""
+        return self.core.apply(command)
 
     def safe_step(self) -> GymStepResult:
         return self.core.safe_step()
