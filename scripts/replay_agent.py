@@ -67,7 +67,7 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
     spec = orchestrate.RunSpec(task=task, plant_params=json.loads(meta.get("plant_params") or "{}"))
     values = {"controller": controller, "task": task, "seed": int(meta.get("seed", 0) or 0),
               **{k: v for k, v in overrides.items() if k not in OURS and k != "controller"},
-              **orchestrate.coupled_agent_params(spec, params_file),
+              **orchestrate.coupled_params(spec, params_file)[1],
               "learning": False, "explore": bool(args.explore), "save_on_shutdown": False}
     state_file = args.state_file or overrides.get("state_file") or None
     if state_file:

@@ -73,7 +73,7 @@ def test_crawler_profile():
 def test_every_controller_builds_from_declared_defaults_and_steps(kind, task):
     if kind not in factory.controllers_for(task):
         # refused when built, naming the combination, not at the first step
-        with pytest.raises(ValueError, match=f"controller = '{kind}' runs on task 'tunnel' only"):
+        with pytest.raises(ValueError, match=f"controller = '{kind}' runs on task .* only, not on '{task}'"):
             factory.make_controller(kind, task, seed=3)
         return
     specs = factory.parameter_specs(kind, task)
@@ -86,7 +86,7 @@ def test_every_controller_builds_from_declared_defaults_and_steps(kind, task):
 
 def run_steps(controller, task, n):
     rng = np.random.default_rng(0)
-    dim = 2
+    dim = factory.make_profile(task).state_dim
     for _ in range(n):
         obs = Observation(rng.random(dim), {"co_peak_ppm": 24.0, "pollutant_source_total_ppm_s": 2.0,
                                             "fans_running": 15.0, "air_velocity_m_s": 2.0})

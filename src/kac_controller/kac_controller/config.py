@@ -8,7 +8,7 @@ derive from. Each config validates itself on construction (``schema.Validated``)
 
 The class defaults are the settings every task shares; the few that differ per task (the
 tunnel actor's offset of 15 fans, the crawler's window, gamma and actor features) are
-``factory.TASK_DEFAULTS``, which ``factory.run_config`` applies, so a config built there (as
+the task's ``profiles.PROFILES`` entry (``defaults``), which ``factory.run_config`` applies, so a config built there (as
 the node, ``run_episode`` and the scripts do) holds the paper's settings of its task, and a
 class built directly (``KernelACConfig()``) does not.
 """

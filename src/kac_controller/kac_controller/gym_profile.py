@@ -36,7 +36,7 @@ into it) and the reward ``msg.reward * reward_scale`` of the transition that led
 ``signals``: ``obs_<i>`` (the raw observation), ``reward`` (unscaled), ``env_episode``,
 ``env_step``, ``env_return``, ``truncated`` (0/1). A malformed message (wrong size, NaN/inf in
 the observation or the reward, a Discrete value that is not one of the space's, an ``env_id``
-other than the profile's when the message carries one) raises ``profiles.InvalidState``.
+other than the profile's when the message carries one) raises ``interface.InvalidState``.
 
 Actions (``command(action)`` -> kac_msgs/GymCommand ``action``)
 ---------------------------------------------------------------
@@ -65,7 +65,7 @@ import numpy as np
 from kac_ros_common.schema import Validated, setting
 from kac_controller.config import GaussianActorConfig, GibbsActorConfig
 from kac_controller.interface import Action, Observation
-from kac_controller.profiles import InvalidState
+from kac_controller.interface import InvalidState
 
 SUPPORTED_SPACES = ("Box", "Discrete")
 
@@ -75,7 +75,7 @@ class GymProfileConfig(Validated):
     """Which Gymnasium environment the ``gym`` task hosts and how its observation becomes the
     learner's state in [0, 1]^d (module docstring)."""
 
-    env_id: str = setting("CartPole-v1", "Gymnasium environment id (gymnasium.make), or "
+    env_id: str = setting("Pendulum-v1", "Gymnasium environment id (gymnasium.make), or "
                           "'module:Id' to import the module that registers Id first; "
                           "observation and action spaces must be Box or Discrete")
     env_kwargs: str = setting("{}", "keyword arguments of gymnasium.make as a JSON object, "
@@ -393,6 +393,12 @@ class GymProfile:
         return GymActorSetup(GaussianActorConfig, {"low": -1.0, "high": 1.0, "integer": False,
                                                    "offset": 0.0,
                                                    "action_dim": int(self.action_dim)})
+
+    @staticmethod
+    def parameter_defaults() -> dict:
+        """No controller parameter follows the environment (the actor's fixed fields are in
+        :meth:`actor_setup`)."""
+        return {}
 
     def discrete_actions(self, step: int = 1) -> tuple[tuple[float, ...], ...]:
         """The discrete action set (deep RL agents, the Gibbs actor): ((0.,), (1.,), ...,

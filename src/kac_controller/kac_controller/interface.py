@@ -23,6 +23,11 @@ from typing import Mapping, Protocol, runtime_checkable
 import numpy as np
 
 
+class InvalidState(ValueError):
+    """A plant state that must not be learned from; the message says why (a task profile's
+    ``observe`` raises it)."""
+
+
 @dataclass(frozen=True)
 class Observation:
     """What a controller sees of the plant at one step.

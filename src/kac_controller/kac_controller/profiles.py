@@ -23,11 +23,8 @@ import numpy as np
 
 from kac_ros_common.schema import Spec, Validated, setting
 from kac_controller.config import GaussianActorConfig, GibbsActorConfig
-from kac_controller.interface import Action, Observation
-
-
-class InvalidState(ValueError):
-    """A plant state that must not be learned from; the message says why."""
+from kac_controller.gym_profile import GymProfile, GymProfileConfig
+from kac_controller.interface import Action, InvalidState, Observation  # noqa: F401 (re-export)
 
 
 def _finite(name: str, value: float) -> float:
@@ -260,11 +257,6 @@ class TaskProfile:
     geometry_param: str = ""
 
 
-def _gym_profile():
-    from kac_controller.gym_profile import GymProfile, GymProfileConfig
-    return GymProfile, GymProfileConfig
-
-
 PROFILES: dict[str, TaskProfile] = {p.name: p for p in (
     TaskProfile(
         "tunnel", TunnelProfile, TunnelProfileConfig, command_field="fan_count",
@@ -285,4 +277,12 @@ PROFILES: dict[str, TaskProfile] = {p.name: p for p in (
                   "nac.alpha": 0.05},
         controllers=("kernel_ac_main", "kernel_ac_alternative", "kernel_ac_lstd", "nac_rls",
                      "dqn")),
+    # any Gymnasium environment hosted by gym_sim (gym_profile.py); the actor works in
+    # normalised action units ([-1, 1] per Box dimension), so its sigma and step are small;
+    # per-environment settings: config/gym_*.yaml
+    TaskProfile(
+        "gym", GymProfile, GymProfileConfig, command_field="action",
+        defaults={"actor.sigma_a": 0.3, "actor.alpha": 0.002, "critic.gamma": 0.99,
+                  "nac.gamma": 0.99},
+        controllers=("kernel_ac_main", "kernel_ac_alternative", "kernel_ac_lstd", "nac_rls")),
 )}

@@ -14,6 +14,7 @@ from typing import Any, Iterable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
+from rclpy.parameter import Parameter
 
 from kac_ros_common.schema import Spec, unknown_names
 
@@ -44,10 +45,16 @@ def declare(node, spec: Spec) -> Any:
     """Declare ``spec`` on ``node`` and return its value, coerced to the spec's type.
     ValueError naming the node and the parameter if the value given is refused."""
     default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+    if default == []:
+        # rclpy types an empty list as a byte array, which refuses a list of numbers given
+        # for it: an empty default is declared as a (not yet set) double array instead
+        default = Parameter.Type.DOUBLE_ARRAY
     try:
         value = node.declare_parameter(spec.name, default, descriptor(spec)).value
     except ParameterException as exc:
         raise ValueError(f"{node.get_name()}: parameter '{spec.name}': {exc}") from None
+    if value is None:                     # the empty double array above, not given
+        value = spec.default
     if hasattr(value, "tolist"):          # array.array for integer/double arrays
         value = value.tolist()
     try:

@@ -54,12 +54,17 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
                 plant_config=None, controller=None, with_profiles: bool = False,
                 on_step: Callable[[int], None] | None = None, episode: int = 1) -> dict:
     """One episode of ``steps`` control steps; returns the arrays of analysis.load_episode
-    (plus ``controller``: the controller object, for inspection). The agent's coupled
-    parameters follow the plant's config (``tasks.couple``): a 20-fan plant bounds the
-    agent's actions at 20, and an explicit value that disagrees is refused."""
+    (plus ``controller``: the controller object, for inspection). Coupled parameters are
+    made equal (``tasks.join``): a 20-fan ``plant_config`` bounds the agent's actions at 20,
+    ``values={"profile.env_id": "Pendulum-v1"}`` without a plant config hosts that env, and an
+    explicit value that disagrees is refused."""
+    if plant_config is None:     # the plant takes the agent's coupled values (the gym's env)
+        plant_values, values = tasks.join(task, {}, values)
+        plant_config = tasks.plant_config(task, plant_values)
+    else:
+        values = tasks.couple(task, {f.name: getattr(plant_config, f.name)
+                                     for f in dataclasses.fields(plant_config)}, values)
     plant = make_plant(task, seed, plant_config)
-    plant_values = {f.name: getattr(plant.config, f.name) for f in dataclasses.fields(plant.config)}
-    values = tasks.couple(task, plant_values, values)
     if controller is None:
         run = factory.run_config(kind, task, values, seed=seed)
         profile, controller = factory.build_profile(run), factory.build_controller(run)

@@ -242,10 +242,11 @@ def effective_agent_params(controller: str, task: str, params_file: Path | None,
     return values
 
 
-def coupled_agent_params(spec: RunSpec, params_file) -> dict:
-    """The agent parameters the plant decides (``tasks.TASKS``: the couplings, and the plant's
-    geometry the agent checks states against), given to the agent as overrides; an explicit
-    agent value (file or override) that disagrees with the plant's is refused naming both."""
+def coupled_params(spec: RunSpec, params_file) -> tuple[dict, dict]:
+    """(plant config values, agent overrides) of a run with its couplings applied
+    (``tasks.join``: the tunnel's fans, the gym's env) and the plant's geometry the agent
+    checks states against; an explicit agent value (file or override) that disagrees with
+    the plant's is refused naming both (RunFailed)."""
     from kac_tools import tasks
     from kac_tools.inprocess import params_file_values
 
@@ -256,14 +257,14 @@ def coupled_agent_params(spec: RunSpec, params_file) -> dict:
         else {}
     given = {**from_file, **spec.agent_params}
     try:
-        coupled = tasks.couple(spec.task, plant_values, given)
-        out = {c.agent: coupled[c.agent] for c in task.couplings}
+        plant, agent = tasks.join(spec.task, plant_values, given)
+        out = {c.agent: agent[c.agent] for c in task.couplings}
         param = task.profile.geometry_param
         if param:
-            out[param] = task.plant.geometry(tasks.plant_config(spec.task, plant_values))
+            out[param] = task.plant.geometry(tasks.plant_config(spec.task, plant))
     except ValueError as exc:
         raise RunFailed(str(exc)) from None
-    return out
+    return plant, out
 
 
 def node_env(domain: int) -> dict[str, str]:
@@ -470,10 +471,12 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     if spec.command_timeout_s is not None:
         plant_args["command_timeout"] = spec.command_timeout_s
     plant_args.update(spec.plant_params)
+    coupled_plant, coupled_agent = coupled_params(spec, params_file)
+    plant_args.update(coupled_plant)
     plant_cmd = plant_command(plant, plant_args)
     ros2 = plant_cmd[0]
     agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
-                  **spec.agent_params, **coupled_agent_params(spec, params_file)}
+                  **spec.agent_params, **coupled_agent}
     agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
     if params_file and Path(params_file).exists():
         agent_cmd += ["--params-file", str(params_file)]

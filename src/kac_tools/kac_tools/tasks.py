@@ -13,9 +13,9 @@ A task joins three declarations, each made where it belongs:
 :data:`TASKS` holds them together with the **couplings** between plant and agent: a plant
 parameter the agent must agree with (the tunnel's ``fans_installed`` is the agent's action
 bound ``profile.jet_fans_installed``; the gym plant's ``env_id`` is the agent's
-``profile.env_id``). :func:`couple` applies them on every path (the orchestrator, the
-in-process runner, the Gymnasium environments): the agent's value follows the plant's, and two
-explicit values that disagree are refused, naming both.
+``profile.env_id``). :func:`join` applies them on every path (the orchestrator, the
+in-process runner, the Gymnasium environments): a value given on one side is taken by the
+other, and two explicit values that disagree are refused, naming both.
 
     >>> from kac_tools.tasks import TASKS
     >>> sorted(TASKS)
@@ -144,21 +144,31 @@ def check_plant_params(task: str, values: Mapping[str, Any]) -> None:
     plant_config(task, {k: v for k, v in values.items() if k in {s.name for s in plant_specs}})
 
 
+def join(task: str, plant_values: Mapping[str, Any] | None,
+         agent_values: Mapping[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(plant values, agent values) with every coupled pair made equal: a value given on one
+    side is taken by the other, neither given takes the plant's default. ValueError when both
+    sides give a value and they differ, naming both."""
+    plant, agent = dict(plant_values or {}), dict(agent_values or {})
+    for c in get(task).couplings:
+        if c.plant in plant:
+            value = getattr(plant_config(task, {c.plant: plant[c.plant]}), c.plant)
+            if c.agent in agent and _as(value, agent[c.agent]) != value:
+                raise ValueError(f"plant parameter {c.plant} = {value!r} but agent parameter "
+                                 f"{c.agent} = {agent[c.agent]!r}: {c.why}, so they must "
+                                 "agree (set one of them)")
+        elif c.agent in agent:
+            value = getattr(plant_config(task, {c.plant: agent[c.agent]}), c.plant)
+        else:
+            value = getattr(plant_config(task), c.plant)
+        plant[c.plant] = agent[c.agent] = value
+    return plant, agent
+
+
 def couple(task: str, plant_values: Mapping[str, Any] | None,
            agent_values: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The agent's values with every coupled parameter set from the plant's (its given value,
-    else the plant's default). ValueError when both sides give a value and they differ."""
-    plant_values = dict(plant_values or {})
-    out = dict(agent_values or {})
-    for c in get(task).couplings:
-        plant_value = getattr(plant_config(task, {k: v for k, v in plant_values.items()
-                                                  if k == c.plant}), c.plant)
-        if c.agent in out and _as(plant_value, out[c.agent]) != plant_value:
-            raise ValueError(f"plant parameter {c.plant} = {plant_value!r} but agent parameter "
-                             f"{c.agent} = {out[c.agent]!r}: {c.why}, so they must agree "
-                             f"(set one of them)")
-        out[c.agent] = plant_value
-    return out
+    """The agent's values of :func:`join`."""
+    return join(task, plant_values, agent_values)[1]
 
 
 def _as(like, value):
