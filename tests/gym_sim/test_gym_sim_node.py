@@ -157,7 +157,7 @@ def test_cartpole_through_ros_equals_gymnasium_bit_for_bit(node_and_peer):
     assert proc.poll() is None
 
 
-@pytest.mark.parametrize("node_and_peer", [["env_id:=CartPole-v1", "seed:=2", "safe_action:=[1]",
+@pytest.mark.parametrize("node_and_peer", [["env_id:=CartPole-v1", "seed:=2", "safe_action:=[1.0]",
                                             "command_timeout:=1.0"]], indirect=True)
 def test_a_silent_commander_gets_the_given_safe_action(node_and_peer):
     """A commander is present but silent: after command_timeout the node steps with
@@ -224,6 +224,7 @@ def _refused(params, params_file=None):
     (["env_kwargs:=nojson"], "env_kwargs"),
     (["env_id:=Pendulum-v1", "safe_action:=[3.0]"], "safe_action [3.0] does not fit"),
     (["max_episode_steps:=-1"], "max_episode_steps"),
+    (["safe_action:=[1]"], "gym_sim: parameter 'safe_action'"),      # floats, as every float list
 ])
 def test_bad_parameters_are_refused_in_one_line(params, expect):
     stderr = _refused(params)

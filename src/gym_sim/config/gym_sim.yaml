@@ -36,7 +36,7 @@ gym_sim:
     env_kwargs: "{}"
     # environment steps after which an environment episode is truncated; 0 = the environment's registered limit (none if it has none) [steps]
     max_episode_steps: 0
-    # the fail-safe action (Box: the action flattened, e.g. [0.5]; Discrete: the index, e.g. [1]); empty = the per-space default: Box 0 clipped into the bounds, Discrete the space's start
+    # the fail-safe action (Box: the action flattened, e.g. [0.5]; Discrete: the index, e.g. [1.0]; floats, as for every float list); empty = the per-space default: Box 0 clipped into the bounds, Discrete the space's start
     safe_action: []
     # sim time (/clock and plant_time) of one control step; 0 = the environment's own: its dt (Pendulum-v1 0.05 s, Acrobot-v1 0.2 s, MuJoCo frame_skip x timestep), else 1 / metadata['render_fps'] (CartPole-v1 0.02 s), else 1 s [s]
     step_duration: 0.0

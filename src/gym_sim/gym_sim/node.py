@@ -27,33 +27,13 @@ from __future__ import annotations
 
 import sys
 
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.parameter import Parameter
-
-from kac_ros_common.lockstep import LockstepPlantNode
-from kac_ros_common.runtime import run_node
+from kac_ros_common.lockstep import plant_main
 
 from .spec import GymAdapter
 
 
-class GymPlantNode(LockstepPlantNode):
-    """The lockstep plant node, with list parameters whose default is empty (``safe_action``)
-    typed by the value given: rclpy types an empty list as a byte array and would refuse
-    ``safe_action:=[0.5]`` (a double array) or ``[1]`` (an integer array)."""
-
-    def declare_parameter(self, name, value=None, descriptor=None, ignore_override=False):
-        if not (isinstance(value, list) and not value):
-            return super().declare_parameter(name, value, descriptor, ignore_override)
-        descriptor = ParameterDescriptor() if descriptor is None else descriptor
-        descriptor.dynamic_typing = True
-        param = super().declare_parameter(name, value, descriptor, ignore_override)
-        if param.value is None:          # `[]` in a parameter file carries no type at all
-            return Parameter(name, value=[])
-        return param
-
-
 def main(args=None) -> int:
-    return run_node(GymAdapter.topics.node, lambda: GymPlantNode(GymAdapter), args)
+    return plant_main(GymAdapter, args)
 
 
 if __name__ == "__main__":
