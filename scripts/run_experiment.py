@@ -5,12 +5,16 @@
     python scripts/run_experiment.py --task crawler --controller kernel_ac_alternative \
         --episodes 3 --steps 2000 --set critic.window=25
     python scripts/run_experiment.py --controller fixed pi kernel_ac_main --episodes 2
+    python scripts/run_experiment.py --task gym --set env_id=Pendulum-v1 --steps 20000
 
 Each controller is one run: a plant node, an agent node and a recorder on their own
 ROS_DOMAIN_ID, E episodes of T lockstep steps; episode e uses seed + e for the plant and the
 agent, so every controller sees the same traffic. Bags land in OUT/<task>_<controller>/
 episode_NNN/ (rosbag2 layout), node logs in OUT/<task>_<controller>/logs/. At the end a
-summary table (last 500 steps of each episode) is printed and written next to the bags.
+summary table (the task's ``analyze`` row: the tunnel's last 500 steps, the crawler's last
+1000, the gym's environment-episode returns) is printed and written next to the bags. A
+coupled parameter (the tunnel's fans_installed, the gym's env_id: kac_tools.tasks) may be set
+on either side, --set or --plant-set, and the other side takes it.
 Use scripts/env.sh first, or scripts/run.sh, which bootstraps and then calls this.
 """
 from __future__ import annotations
@@ -82,20 +86,26 @@ def main(argv=None) -> int:
         p.error("--name needs exactly one --controller")
 
     agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
+    # a coupled pair may be named by the plant's name in --set (--set env_id=Pendulum-v1):
+    # it is the agent's coupled parameter, and the plant takes it (tasks.join)
+    for c in tasks.get(args.task).couplings:
+        if c.plant in agent_params:
+            agent_params[c.agent] = agent_params.pop(c.plant)
     # the agent would refuse these at start; say so before anything is started
     from kac_controller import factory
     from kac_ros_common import schema
     params_file = args.params_file or (ROOT / "src" / "kac_controller" / "config" /
                                        f"{args.task}.yaml")
-    file_values = schema.node_parameters(params_file, "kac_agent")
+    try:
+        file_values = schema.node_parameters(params_file, "kac_agent")
+    except (OSError, ValueError) as exc:   # yaml's errors are ValueErrors
+        p.error(f"--params-file {params_file}: {exc}")
     try:
         tasks.check_plant_params(args.task, plant_params)
-        plant_config = tasks.plant_config(args.task, {
-            k: v for k, v in plant_params.items()
-            if k in {f.name for f in dataclasses.fields(tasks.get(args.task).plant.config_class)}})
-        plant_values = {f.name: getattr(plant_config, f.name)
-                        for f in dataclasses.fields(plant_config)}
-        agent_values = tasks.couple(args.task, plant_values, {**file_values, **agent_params})
+        config_names = {f.name for f in dataclasses.fields(tasks.get(args.task).plant.config_class)}
+        _, agent_values = tasks.join(args.task, {k: v for k, v in plant_params.items()
+                                                 if k in config_names},
+                                     {**file_values, **agent_params})
         for controller in args.controller:
             factory.run_config(controller, args.task, agent_values)
     except ValueError as exc:

@@ -28,7 +28,7 @@ def _state(step, co_peak=24.0):
     cells = 4
     msg = TunnelState(episode=1, step=step, co=[co_peak] * cells, cell_position=[float(i) for i in range(cells)],
                       co_peak=co_peak, pollutant_source=[0.5] * cells, energy=7.5, air_velocity=2.0,
-                      jet_fans_running=15)
+                      jet_fans_running=15, jet_fans_installed=32)
     msg.header.stamp.sec = step
     return msg
 

@@ -26,7 +26,7 @@ def _state(step, cells=CELLS, co_peak=24.0, episode=1):
     msg = TunnelState(episode=episode, step=step, co=[co_peak] * cells,
                       cell_position=[50.0 * i for i in range(cells)], co_peak=co_peak,
                       pollutant_source=[0.5] * cells, energy=7.5, air_velocity=2.0,
-                      jet_fans_running=15)
+                      jet_fans_running=15, jet_fans_installed=32)
     msg.header.stamp.sec = step
     return msg
 

@@ -90,6 +90,8 @@ def _ros_value(value) -> str:
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_ros_value(v) for v in value) + "]"
+    if isinstance(value, str):   # quoted: rcl reads the value as YAML ('{}' is no mapping)
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
 
 

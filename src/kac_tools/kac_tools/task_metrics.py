@@ -193,7 +193,9 @@ def no_figures(shown, out, limit, slug) -> list[Path]:
 
 # ---------------------------------------------------------------------------------------- gym
 
-GYM_FIELDS = {"env_reward": "reward", "terminated": "terminated", "truncated": "truncated",
+# "env_" names: an episode dict's own "truncated" says whether the bag file was cut
+GYM_FIELDS = {"env_reward": "reward", "env_terminated": "terminated",
+              "env_truncated": "truncated",
               "env_episode": "env_episode", "env_step": "env_step", "env_return": "env_return",
               "fail_safe": "fail_safe", "plant_time": "plant_time",
               "commands_rejected": "commands_rejected"}
@@ -206,7 +208,7 @@ def gym_arrays(states, steps, with_profiles: bool) -> dict:
 def env_episodes(ep: Mapping) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(returns, lengths, end steps) of the environment episodes that ended in the run (at a
     terminated or truncated state), in order."""
-    ended = (np.asarray(ep["terminated"]) > 0) | (np.asarray(ep["truncated"]) > 0)
+    ended = (np.asarray(ep["env_terminated"]) > 0) | (np.asarray(ep["env_truncated"]) > 0)
     return (np.asarray(ep["env_return"], dtype=float)[ended],
             np.asarray(ep["env_step"], dtype=float)[ended], np.asarray(ep["step"])[ended])
 
@@ -222,7 +224,7 @@ def gym_metrics(ep: Mapping, last: int = 100, allow_partial: bool = False) -> di
             f"return_last{last}": float(returns[-last:].mean()) if len(returns) else nan,
             "return_max": float(returns.max()) if len(returns) else nan,
             "length_mean": float(lengths.mean()) if len(lengths) else nan,
-            "terminated": float(np.sum(np.asarray(ep["terminated"]) > 0))}
+            "terminated": float(np.sum(np.asarray(ep["env_terminated"]) > 0))}
 
 
 def gym_report(ep: Mapping, window: int, limit: float, plant_params: str) -> dict:
