@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""Steps per second of a lockstep tunnel episode: through ROS 2 (plant, agent and recorder
-processes over DDS, with MCAP recording) and in one process without ROS, plus where a step's
-time goes: our own code per call, and each process's CPU per step while stepping (from /proc).
-Run after `. scripts/env.sh`:
+"""Steps per second of a lockstep episode: through ROS 2 (plant, agent and recorder
+processes over DDS, with MCAP recording) and in one process without ROS, plus where a tunnel
+step's time goes: our own code per call, and each process's CPU per step while stepping (from
+/proc). Run after `. scripts/env.sh`:
 
     python scripts/bench_system.py [--steps 5000] [--repeats 3] [--executor events single_threaded]
+    python scripts/bench_system.py --task gym --params-file src/kac_controller/config/gym_cartpole.yaml \
+        --no-breakdown      # any task of kac_tools.tasks, with its agent parameter file
 """
 from __future__ import annotations
 
@@ -147,6 +149,11 @@ def _spread(values, fmt: str = ",.0f") -> str:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--task", default="tunnel", help="a task of kac_tools.tasks")
+    p.add_argument("--params-file", type=Path,
+                   help="agent parameter file (default src/kac_controller/config/<task>.yaml)")
+    p.add_argument("--no-breakdown", action="store_true",
+                   help="skip the per-call breakdown (it times the tunnel's code)")
     p.add_argument("--controller", default="kernel_ac_main")
     p.add_argument("--executor", nargs="+", default=["events", "single_threaded"],
                    choices=("events", "single_threaded"),
@@ -159,25 +166,29 @@ def main() -> int:
     from kac_tools.inprocess import params_file_values, run_episode
     from kac_tools.orchestrate import ROOT, RunSpec, run
 
-    print("## Where a step's time goes (median of repeated calls, this machine)\n")
-    print("| part | us per call |\n|---|---|")
-    for name, us in breakdown(args.controller):
-        print(f"| {name} | {us:.1f} |")
+    if not args.no_breakdown:
+        print("## Where a tunnel step's time goes (median of repeated calls, this machine)\n")
+        print("| part | us per call |\n|---|---|")
+        for name, us in breakdown(args.controller):
+            print(f"| {name} | {us:.1f} |")
 
-    values = params_file_values(ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml")
+    params_file = args.params_file or ROOT / "src" / "kac_controller" / "config" / f"{args.task}.yaml"
+    values = params_file_values(params_file)
+    values.pop("task", None), values.pop("controller", None)
     inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
     cpu_ms = {e: {name: [] for name in PROCESSES} for e in args.executor}
     same = True
     # the first episode in a process pays for imports and first calls (about 0.7 s): not a rate
-    run_episode("tunnel", args.controller, 10, seed=1, values=values)
+    run_episode(args.task, args.controller, 10, seed=1, values=values)
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeats):
             t0 = time.perf_counter()
-            ep = run_episode("tunnel", args.controller, args.steps, seed=1, values=values)
+            ep = run_episode(args.task, args.controller, args.steps, seed=1, values=values)
             inproc.append(args.steps / (time.perf_counter() - t0))
             for executor in args.executor:
-                spec = RunSpec(task="tunnel", controller=args.controller, episodes=1, steps=args.steps,
-                               seed=1, out_dir=Path(tmp) / f"{executor}_{rep}",
+                spec = RunSpec(task=args.task, controller=args.controller, episodes=1,
+                               steps=args.steps, seed=1, out_dir=Path(tmp) / f"{executor}_{rep}",
+                               agent_params_file=params_file,
                                agent_params={"executor": executor}, plant_params={"executor": executor})
                 seconds, windows, sampler = [], [], CpuSampler()
                 t0 = time.perf_counter()
@@ -193,10 +204,11 @@ def main() -> int:
                 whole[executor].append(args.steps / total)
                 overhead.append(total - seconds[0])
                 ros_ep = analysis.load_episode(bag, with_profiles=False)
-                same = same and np.array_equal(ros_ep["co_peak"], ep["co_peak"])
+                same = same and all(np.array_equal(ros_ep[k], ep[k], equal_nan=True)
+                                    for k in ("reward", "action_applied", "td_error"))
                 print(f"run {rep + 1}/{args.repeats} {executor}: {stepping[executor][-1]:,.0f} steps/s",
                       file=sys.stderr, flush=True)
-    print(f"\n## Throughput ({args.steps}-step lockstep tunnel episode, {args.controller}; "
+    print(f"\n## Throughput ({args.steps}-step lockstep {args.task} episode, {args.controller}; "
           f"median [min-max] of {args.repeats} runs)\n")
     print("| loop | steps/s |\n|---|---|")
     print(f"| in-process, no ROS | {_spread(inproc)} |")
@@ -218,7 +230,8 @@ def main() -> int:
     print("\nThe plant and agent alternate in lockstep, but each also runs Fast DDS threads "
           "(shared-memory receive, event queue) while the other computes, so their sum can exceed "
           "the wall time per step. The recorder runs alongside on the second core.")
-    print(f"\nROS runs and in-process run identical peak CO at every step: {same}")
+    print(f"\nROS runs and in-process run identical rewards, actions and TD errors at every "
+          f"step: {same}")
     return 0
 
 
