@@ -8,7 +8,7 @@ std_msgs/Header header              # stamp: sim time of this step; frame_id: "w
 uint64 episode                      # plant episode counter, incremented by every reset of the node
 uint64 step                         # control step within the plant episode (0 = state right after
                                     # the reset); spans environment episodes
-float64 plant_time                  # step x the plant's step duration since the plant episode started [s]
+float64 plant_time                  # plant time since the plant episode started: step x step duration [s]
 string env_id                       # the Gymnasium id of the environment, e.g. "CartPole-v1"
 
 float64[] observation               # Box: the observation flattened (row-major), in the space's
