@@ -170,6 +170,18 @@ def test_conflicting_duplicate_states_are_refused_identical_repeats_are_kept_onc
         analysis.load_episode(other)
 
 
+def test_a_republished_state_differing_only_in_the_plants_counters_is_one_step(tmp_path):
+    """The plant republishes the awaited state with its counters as they are now: a command
+    ignored or rejected meanwhile, or the fail-safe flag, changes the copy, not the step."""
+    repeat = _tstate(9)
+    repeat.commands_ignored, repeat.commands_rejected = 1, 2
+    bag_dir = _bag(tmp_path / "counters", extra=[("/tunnel/state", repeat, 9)])
+    ep = analysis.load_episode(bag_dir)
+    assert len(ep["step"]) == STEPS + 1 and not ep["partial"]
+    assert ep["commands_rejected"][9] == 0          # the first copy is kept
+    assert analysis.tunnel_metrics(ep)["co_max"] > 0
+
+
 def test_states_beyond_the_planned_steps_are_refused(tmp_path):
     bag_dir = _bag(tmp_path / "ep", planned=STEPS - 10)
     with pytest.raises(analysis.BagRefused, match="beyond the episode's"):

@@ -102,3 +102,26 @@ def test_foreign_states_are_rejected_before_bookkeeping(agent):
                          for c in peer.commands), 20, spin=peer.spin,
              what=f"a step-2 command of the status's action {s2.action_applied[0]}")
     assert [c for c in peer.commands if c.step == 2][-1].fan_count == s2.action_applied[0]
+
+
+def test_valid_states_of_another_episode_are_rejected_counted_and_never_acted_on(agent):
+    """After a reset the episode the plant started is the agent's: a well-formed state of
+    episode 999, carrying the next step number, is rejected and counted, gets no command and
+    no status, and the real state of that step is acted on and learned from."""
+    peer = agent
+    peer.reset()
+    peer.pub.publish(_state(0))
+    wait_for(lambda: len(peer.statuses) == 1, 20, spin=peer.spin, what="status 0")
+    peer.pub.publish(_state(1, co_peak=31.0, episode=999))
+    peer.pub.publish(_state(1, co_peak=30.0))       # the plant's real step 1
+    wait_for(lambda: len(peer.statuses) == 2, 20, spin=peer.spin, what="status of real step 1")
+    s1 = peer.statuses[1]
+    assert s1.episode == 1 and s1.step == 1 and s1.states_rejected == 1 and s1.learning
+    # one more real state: had the foreign state been acted on, a second step-1 status or
+    # command from it would be in by now (they precede step 2's on their topics)
+    peer.pub.publish(_state(2, co_peak=29.0))
+    wait_for(lambda: len(peer.statuses) == 3, 20, spin=peer.spin, what="status of real step 2")
+    assert [s.episode for s in peer.statuses] == [1, 1, 1]
+    wait_for(lambda: any(c.step == 2 for c in peer.commands), 20, spin=peer.spin,
+             what="the step-2 command")
+    assert sum(c.step == 1 for c in peer.commands) == 1     # the real step's command only

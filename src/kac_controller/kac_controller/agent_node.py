@@ -137,6 +137,9 @@ class AgentNode(Node):
         self._chain = False        # the last state was valid and acted on: a transition can follow
         self._last_action: Action | None = None
         self._wait_for_episode_start = False
+        # the plant's episode once a reset started one (None: follow the plant's episodes, as
+        # in a graph without an orchestrator, where the plant may be reset alone)
+        self._episode: int | None = None
         self.get_logger().info(
             f"{self.kind} on {self.task}: {state_topic} -> {command_topic}, status {status_topic}")
 
@@ -198,6 +201,7 @@ class AgentNode(Node):
         self._last = None
         self._last_action = None
         self._wait_for_episode_start = True
+        self._episode = None
         self._episode_geometry = self.plant_geometry
         response.success = True
         response.message = f"{self.kind} reset with seed {request.seed}; waiting for step 0"
@@ -244,6 +248,15 @@ class AgentNode(Node):
             if msg.step != 0:
                 return  # a state of the previous episode, still in flight after a reset
             self._wait_for_episode_start = False
+            self._episode = int(msg.episode)   # the episode the reset started
+        elif self._episode is not None and msg.episode != self._episode:
+            # after a reset, one episode is the plant's: another one's state is foreign
+            self.states_rejected += 1
+            self.get_logger().warning(
+                f"rejected state episode {msg.episode} step {msg.step}: the episode started "
+                f"by the last reset is {self._episode} ({self.states_rejected} rejected so "
+                "far)", throttle_duration_sec=5.0)
+            return
         if key == self._last:
             # the plant republished a state it got no command for (one was lost): answer again
             if self._last_action is not None:

@@ -56,6 +56,16 @@ def _flat(value):
     return value
 
 
+#: fields of a plant state that count what the node saw, not what the plant computed: a state
+#: republished while its command is awaited may differ from the first copy in these alone
+COUNTERS = ("commands_ignored", "commands_rejected", "fail_safe")
+
+
+def _plant_content(m) -> tuple:
+    """A state's content without its :data:`COUNTERS` (what makes two copies one step)."""
+    return tuple(x for x in _flat(m) if x[0] not in COUNTERS)
+
+
 def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag",
                strict: bool = True) -> tuple[dict, dict, list[str]]:
     """Keep the plant's own states and the agent's statuses, keyed by step, from everything a
@@ -64,8 +74,10 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
     The plant's episode is the one of the bag's step-0 state (else the most common one), and
     its geometry (cells of a tunnel state) that of its states. Refused, with a one-line reason
     (BagRefused): states of another episode, of another geometry, beyond the planned ``steps``,
-    and two different states (or statuses) for one step. An identical repeat (the plant
-    republishes a state it got no command for) is kept once. With ``strict=False`` foreign
+    and two different states (or statuses) for one step. A repeat (the plant republishes a
+    state it got no command for) is kept once, the first: the plant's counters
+    (:data:`COUNTERS`: commands ignored or rejected meanwhile, the fail-safe flag) may differ
+    in it, the plant's result may not. With ``strict=False`` foreign
     states are dropped instead and the reasons returned."""
     problems: list[str] = []
     if not states:
@@ -98,7 +110,7 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
             continue
         step = int(m.step)
         if step in kept:
-            if _flat(kept[step]) != _flat(m):
+            if _plant_content(kept[step]) != _plant_content(m):
                 conflicts += 1
                 if conflicts == 1:
                     first_conflict = step
