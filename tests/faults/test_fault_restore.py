@@ -126,3 +126,42 @@ def test_save_is_atomic_a_failed_save_leaves_the_old_file(tmp_path, monkeypatch)
     restore_learner(factory.make_controller("kernel_ac_main", "tunnel", _defaults(), seed=1), path)
     assert [p.name for p in tmp_path.iterdir() if p.name != path.name] in ([], [path.name + ".tmp.npz"])
     assert os.path.getsize(path) == len(before)
+
+
+@pytest.mark.ros
+def test_a_fresh_agent_keeps_an_existing_state_file_as_a_numbered_backup(tmp_path):
+    """state_file given, restore_state false: the agent says at start that it keeps the
+    existing file, and on shutdown the learned state is FILE.1, byte for byte, beside the
+    fresh learner's FILE."""
+    from ros_helpers import new_domain_id, read_until, require_ros, ros2_command, ros_env, stop
+    require_ros()
+    path = _good_file(tmp_path)
+    (tmp_path / f"{path.name}.1").write_bytes(b"an older backup")     # taken: the next is .2
+    learned = path.read_bytes()
+    cmd = ros2_command() + ["run", "kac_controller", "agent", "--ros-args",
+                            "-p", f"state_file:={path}"]
+    proc = subprocess.Popen(cmd, env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    said = read_until(proc, "kernel_ac_main on tunnel", 60)
+    assert f"kept as {path}.2" in said, said
+    stop(proc)
+    assert (tmp_path / f"{path.name}.2").read_bytes() == learned
+    assert (tmp_path / f"{path.name}.1").read_bytes() == b"an older backup"
+    assert path.exists() and path.read_bytes() != learned
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("node, parameter", [("agent", "command_topic"),
+                                             ("tunnel_sim", "state_topic")])
+def test_a_bad_topic_name_is_refused_in_one_line_naming_the_parameter(node, parameter):
+    from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
+    require_ros()
+    package = "kac_controller" if node == "agent" else node
+    cmd = ros2_command() + ["run", package, node, "--ros-args", "-p",
+                            f"{parameter}:=bad topic name"]
+    done = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True,
+                          timeout=120)
+    out = done.stdout + done.stderr
+    assert done.returncode == 1 and "Traceback" not in out, out
+    lines = [line for line in out.splitlines() if parameter in line]
+    assert len(lines) == 1 and "'bad topic name' is not a valid topic name" in lines[0], out

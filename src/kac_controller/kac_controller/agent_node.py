@@ -18,7 +18,9 @@ Learner state: saved to ``state_file`` on shutdown and on the ``~/save_state`` s
 loaded at start when ``restore_state`` is true, so a restarted agent continues where it stopped.
 With ``restore_state`` true, a missing or unreadable file makes the node exit 1 with one line
 naming the file and the parameter (``checks.restore_learner``); it never starts a fresh learner
-that would later overwrite the file. A tunnel state whose cell count is not the plant's
+that would later overwrite the file. With ``restore_state`` false and an existing
+``state_file``, the node says at start that its first save keeps that file as ``FILE.N`` (the
+first free number) and does so: a learned state is never overwritten by a fresh learner. A tunnel state whose cell count is not the plant's
 (``plant_cells``) is rejected like a NaN state, and every check runs before the state's
 (episode, step) is used for anything. ``~/reset`` is refused while the state topic has more
 than one publisher (a foreign node or a second run on the domain), naming them.
@@ -32,6 +34,7 @@ and exploration (``actor.alpha``, ``actor.sigma_a``, ``actor.temperature``, ...)
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -114,6 +117,15 @@ class AgentNode(Node):
                 raise ConfigError("parameter 'restore_state' is true but 'state_file' is ''")
             restore_learner(self.controller, self.state_file)   # RestoreError: one line
             self.get_logger().info(f"restored learner state from {self.state_file}")
+        # an existing state_file this agent did not restore is another learner's: the first
+        # save keeps it as a numbered backup instead of overwriting it, and says so now
+        self._backup_before_save = bool(self.state_file and not restore and self.save_on_shutdown
+                                        and os.path.exists(self.state_file))
+        if self._backup_before_save:
+            self.get_logger().warning(
+                f"state_file {self.state_file} exists and restore_state is false: this agent "
+                f"starts a fresh learner; when it saves, the existing file is kept as "
+                f"{_free_backup_name(self.state_file)}")
         self._set_learning(self.learning)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -221,6 +233,11 @@ class AgentNode(Node):
 
     def save_state(self) -> None:
         if self.state_file and self.save_on_shutdown:
+            if self._backup_before_save:   # a learner this agent did not restore: keep it
+                backup = _free_backup_name(self.state_file)
+                os.replace(self.state_file, backup)
+                self.get_logger().info(f"kept the earlier learner state as {backup}")
+                self._backup_before_save = False
             save_controller_state(self.controller, self.state_file)
             self.get_logger().info(f"saved learner state to {self.state_file}")
 
@@ -294,6 +311,14 @@ class AgentNode(Node):
                              elapsed, states_rejected=self.states_rejected,
                              solve_failures=self.solve_failures)
         publish_waiting(self.status_pub, status, self.get_logger())
+
+
+def _free_backup_name(path: str) -> str:
+    """PATH.1, PATH.2, ...: the first that does not exist."""
+    n = 1
+    while os.path.exists(f"{path}.{n}"):
+        n += 1
+    return f"{path}.{n}"
 
 
 def _save_on_exit(node: "AgentNode") -> int:

@@ -4,8 +4,9 @@ Every node declares its parameters through :func:`declare_all`: the descriptor c
 description (with unit and range), the read-only flag and an Integer/FloatingPointRange, so
 rclpy itself refuses a wrong type or an out-of-range value, in a parameter file and in a
 runtime ``set_parameters``. What rclpy cannot express (choices, exclusive bounds, NaN) is
-checked by :meth:`Spec.coerce`. :func:`refuse_undeclared` then refuses any override in the
-node's parameter file that no spec declared.
+checked by :meth:`Spec.coerce`; a ``*_topic`` parameter must be a valid topic name.
+:func:`refuse_undeclared` then refuses any override in the node's parameter file that no spec
+declared.
 """
 from __future__ import annotations
 
@@ -58,9 +59,25 @@ def declare(node, spec: Spec) -> Any:
     if hasattr(value, "tolist"):          # array.array for integer/double arrays
         value = value.tolist()
     try:
-        return spec.coerce(value)
+        value = spec.coerce(value)
     except ValueError as exc:
         raise ValueError(f"{node.get_name()}: {exc}") from None
+    if spec.name.endswith("_topic"):       # a topic name rclpy would refuse with a traceback
+        check_topic_name(node.get_name(), spec.name, value)
+    return value
+
+
+def check_topic_name(node_name: str, parameter: str, value: str) -> None:
+    """ValueError naming the node and the parameter if ``value`` is not a valid ROS topic
+    name (rclpy's own rule, its first line of explanation)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+    try:
+        validate_topic_name(value)
+    except InvalidTopicNameException as exc:
+        reason = str(exc).splitlines()[0].replace("Invalid topic name: ", "")
+        raise ValueError(f"{node_name}: parameter '{parameter}' = {value!r} is not a valid "
+                         f"topic name: {reason}") from None
 
 
 def declare_all(node, specs: Iterable[Spec]) -> dict[str, Any]:
