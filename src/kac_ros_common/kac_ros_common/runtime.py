@@ -32,6 +32,24 @@ class StartFailure(RuntimeError):
     a bad parameter."""
 
 
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """Have the kernel send ``sig`` to this process when its parent dies (Linux
+    ``prctl(PR_SET_PDEATHSIG)``), so a node never outlives whoever started it: an orchestrator
+    killed with SIGKILL, or the ``ros2 run`` wrapper around the node. A parent already gone
+    when this runs (the process was reparented) sends ``sig`` at once. False where the call is
+    not available (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    parent = os.getppid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(1, int(sig), 0, 0, 0) != 0:     # 1 = PR_SET_PDEATHSIG
+        return False
+    if os.getppid() != parent:
+        os.kill(os.getpid(), sig)
+    return True
+
+
 def run_node(name: str, make_node: Callable[[], object], args=None, *,
              finish: Optional[Callable[[object], int]] = None) -> int:
     """A node's ``main()``: the exit code of running the node ``make_node()`` builds.
@@ -63,6 +81,7 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     _ignore_stop_signals()
     rclpy.init(args=args)
+    die_with_parent()       # after rclpy.init: its handler turns the SIGTERM into a stop
     try:
         node = make_node()
     except (ValueError, StartFailure) as exc:

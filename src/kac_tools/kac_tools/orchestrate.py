@@ -109,6 +109,11 @@ class DomainLease:
         if key is not None:
             _HELD[key] = self
 
+    def fds(self) -> tuple[int, ...]:
+        """The lock's file descriptor, for a child process to hold the lock with us (an
+        flock is released when the last process holding its file closes it)."""
+        return (self._fh.fileno(),) if self._fh is not None else ()
+
     def release(self) -> None:
         if self._fh is not None:
             self._fh.close()
@@ -117,6 +122,40 @@ class DomainLease:
 
 
 _HELD: dict[tuple, DomainLease] = {}   # (lock dir, domain) -> this process's lease
+
+
+def _die_with_parent() -> None:
+    """Popen's preexec_fn: SIGTERM to the child when the orchestrator dies (PR_SET_PDEATHSIG)."""
+    if _LIBC is not None:
+        _LIBC.prctl(1, signal.SIGTERM, 0, 0, 0)
+
+
+def _libc():
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    return ctypes.CDLL(None, use_errno=True)
+
+
+_LIBC = _libc()     # loaded before any fork: the child only calls it
+
+
+def lock_holders(path: Path) -> list[str]:
+    """'pid P (command)' of every live process holding ``path`` open: the processes of the
+    run that holds a domain lock."""
+    out = []
+    target = str(path.resolve())
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            held = any(os.readlink(fd) == target for fd in (proc / "fd").iterdir())
+            if held:
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+                out.append(f"pid {proc.name} ({cmd[:120]})")
+        except OSError:
+            continue
+    return out
 
 
 def _try_lock(domain: int, lock_dir: Path):
@@ -155,9 +194,13 @@ def reserve_domain(domain: int | None = None, domains: range = EXPERIMENT_DOMAIN
             return DomainLease(domain, None)     # borrowed: released by its owner
         fh, holder = _try_lock(domain, lock_dir)
         if fh is None:
+            path = lock_dir / f"domain_{domain}.lock"
+            live = lock_holders(path)
             raise RunFailed(f"ROS_DOMAIN_ID {domain} is in use by another run (pid {holder}, "
-                            f"lock {lock_dir / f'domain_{domain}.lock'}); two runs on one "
-                            "domain corrupt each other: pick another --domain-id or none")
+                            f"lock {path}"
+                            + (f"; held by {', '.join(live)}" if live else "")
+                            + "); two runs on one domain corrupt each other: pick another "
+                            "--domain-id or none")
         return DomainLease(domain, fh, (str(lock_dir), domain))
     ids = list(domains)
     start = os.getpid() % len(ids)
@@ -310,7 +353,8 @@ def ros2_executable() -> str:
 class Child:
     """A node process with its output in a log file (and, for the recorder, a line queue)."""
 
-    def __init__(self, name: str, cmd: list[str], env: dict, log_path: Path, control: bool = False):
+    def __init__(self, name: str, cmd: list[str], env: dict, log_path: Path, control: bool = False,
+                 lease: "DomainLease | None" = None):
         self.name = name
         self.log_path = log_path
         self._log = open(log_path, "w")
@@ -320,7 +364,10 @@ class Child:
             stdin=subprocess.PIPE if control else subprocess.DEVNULL,
             stdout=subprocess.PIPE if control else self._log,
             stderr=self._log if control else subprocess.STDOUT,
-            start_new_session=True)  # our Ctrl-C handling decides when children stop
+            start_new_session=True,  # our Ctrl-C handling decides when children stop
+            # nothing outlives the run: the child gets SIGTERM if this process dies (even by
+            # SIGKILL), and it holds the domain lock with us until it has ended
+            preexec_fn=_die_with_parent, pass_fds=lease.fds() if lease is not None else ())
         if control:
             threading.Thread(target=self._pump, daemon=True).start()
 
@@ -509,11 +556,12 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     dds_files: set[str] = set()
     dds_pids: list[int] = []
     try:
-        recorder = Child("recorder", recorder_cmd, env, out / "logs" / "recorder.log", control=True)
+        recorder = Child("recorder", recorder_cmd, env, out / "logs" / "recorder.log", control=True,
+                         lease=lease)
         children.append(recorder)
         recorder.expect("ready", 60)
-        children.append(Child("plant", plant_cmd, env, out / "logs" / "plant.log"))
-        children.append(Child("agent", agent_cmd, env, out / "logs" / "agent.log"))
+        children.append(Child("plant", plant_cmd, env, out / "logs" / "plant.log", lease=lease))
+        children.append(Child("agent", agent_cmd, env, out / "logs" / "agent.log", lease=lease))
         if on_started is not None:
             on_started({c.name: c.proc.pid for c in children})
         plant_reset = node.create_client(ResetEpisode, f"/{plant['node']}/reset")
