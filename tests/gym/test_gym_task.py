@@ -71,6 +71,7 @@ def _run_cli(*args):
                           env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
 
 
+@pytest.mark.ros        # runs scripts/run_experiment.py: needs the sourced workspace
 def test_an_unknown_env_id_and_a_typo_are_refused_in_one_line_before_anything_starts():
     bad = _run_cli("--set", "env_id=CartPol-v1", "--steps", "10")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
