@@ -140,7 +140,13 @@ def main(argv=None) -> int:
     if args.no_summary:
         return 0
     from kac_tools import analysis
-    table = analysis.summarize_runs(args.task, results)
+    try:
+        table = analysis.summarize_runs(args.task, results)
+    except (ValueError, OSError) as exc:     # BagRefused, PartialEpisode, an unreadable bag
+        print(f"run_experiment: the runs finished, but their summary was refused: {exc} "
+              f"(ros2 run kac_tools analyze {args.out} --allow-partial shows what was kept)",
+              file=sys.stderr)
+        return 1
     print(table)
     (args.out / f"summary_{args.task}.md").write_text(table + "\n")
     print(f"total {time.monotonic() - t0:.1f} s", file=sys.stderr)

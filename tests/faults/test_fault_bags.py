@@ -51,8 +51,10 @@ def _status(t, episode=1):
     return st
 
 
-def _bag(path, steps=STEPS, extra=(), chunk_size=8 * 1024, planned=None):
+def _bag(path, steps=STEPS, extra=(), chunk_size=8 * 1024, planned=None, plant_episode=None):
     custom = {"steps": str(planned if planned is not None else steps)}
+    if plant_episode is not None:     # what the orchestrator records
+        custom["plant_episode"] = str(plant_episode)
     with BagWriter(path, chunk_size=chunk_size, custom_data=custom) as bag:
         bag.add_topic("/tunnel/state", "kac_msgs/msg/TunnelState")
         bag.add_topic("/agent/status", "kac_msgs/msg/LearnerStatus")
@@ -159,6 +161,22 @@ def test_bag_with_another_episodes_states_is_refused(tmp_path):
         ep = analysis.load_episode(bag_dir, strict=False)
     assert len(ep["step"]) == STEPS + 1 and np.array_equal(ep["co_peak"],
                                                             [_tstate(t).co_peak for t in range(STEPS + 1)])
+
+
+def test_a_rogue_cannot_outvote_the_plant_whose_episode_the_bag_records(tmp_path):
+    """177 step-0 states (and statuses) of episode 999 beside the plant's complete episode 1:
+    with the plant's episode in the metadata the plant's states are analysed and the rogue's
+    dropped and counted in one line; an older bag without it is refused, not misread."""
+    extra = [("/tunnel/state", _tstate(0, co=40.0, episode=999), 0) for _ in range(177)]
+    extra += [("/agent/status", _status(0, episode=999), 0)]
+    recorded = _bag(tmp_path / "known", extra=extra, plant_episode=1)
+    with pytest.warns(analysis.PartialBagWarning, match="177 foreign state.*plant's episode is 1"):
+        ep = analysis.load_episode(recorded)
+    assert len(ep["step"]) == STEPS + 1 and not ep["partial"]
+    np.testing.assert_array_equal(ep["co_peak"], [_tstate(t).co_peak for t in range(STEPS + 1)])
+    old = _bag(tmp_path / "old", extra=extra)
+    with pytest.raises(analysis.BagRefused):
+        analysis.load_episode(old)
 
 
 def test_conflicting_duplicate_states_are_refused_identical_repeats_are_kept_once(tmp_path):

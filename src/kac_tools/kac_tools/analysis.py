@@ -29,7 +29,7 @@ import numpy as np
 from kac_tools import tasks
 from kac_tools.bag import iter_bag, read_metadata, recorded_counts
 from kac_tools.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
-                                    crawler_metrics, gym_metrics, tunnel_metrics)
+                                    check_whole, crawler_metrics, gym_metrics, tunnel_metrics)
 
 STATUS_FIELDS = ("reward", "td_error", "value", "critic_solve_time", "window_fill", "learning",
                  "states_rejected", "solve_failures")
@@ -67,14 +67,19 @@ def _plant_content(m) -> tuple:
 
 
 def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag",
-               strict: bool = True) -> tuple[dict, dict, list[str]]:
+               strict: bool = True, plant_episode: int | None = None
+               ) -> tuple[dict, dict, list[str]]:
     """Keep the plant's own states and the agent's statuses, keyed by step, from everything a
     bag holds on the state and status topics; refuse what cannot be the plant's.
 
-    The plant's episode is the one of the bag's step-0 state (else the most common one), and
-    its geometry (cells of a tunnel state) that of its states. Refused, with a one-line reason
-    (BagRefused): states of another episode, of another geometry, beyond the planned ``steps``,
-    and two different states (or statuses) for one step. A repeat (the plant republishes a
+    The plant's episode is ``plant_episode`` where the bag's metadata records it (the
+    orchestrator records the episode its reset of the plant started); then states and statuses
+    of any other episode are foreign: dropped, counted and reported in one line, never a
+    reason to refuse the plant's own complete episode. In an older bag without it the
+    episode is the one of the step-0 states' majority, and foreign states are a refusal. The
+    geometry (cells of a tunnel state) is that of the plant's states. Refused, with a one-line
+    reason (BagRefused): states of another geometry or beyond the planned ``steps`` in the
+    plant's episode, and two different states (or statuses) for one step. A repeat (the plant republishes a
     state it got no command for) is kept once, the first: the plant's counters
     (:data:`COUNTERS`: commands ignored or rejected meanwhile, the fail-safe flag) may differ
     in it, the plant's result may not. With ``strict=False`` foreign
@@ -84,7 +89,18 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
         return {}, {}, problems
     episodes = [int(m.episode) for m in states]
     zero = [int(m.episode) for m in states if int(m.step) == 0]
-    own = max(set(zero or episodes), key=(zero or episodes).count)
+    known = plant_episode is not None
+    own = int(plant_episode) if known else max(set(zero or episodes), key=(zero or episodes).count)
+    notes: list[str] = []      # foreign data dropped from a bag whose plant episode is known
+    other = [m for m in states if int(m.episode) != own] if known else []
+    if other:
+        notes.append(f"{bag}: {len(other)} foreign state(s) of other episodes on the state "
+                     f"topic dropped (the plant's episode is {own}; first: episode "
+                     f"{other[0].episode} step {other[0].step})")
+        ids = {id(m) for m in other}
+        states = [m for m in states if id(m) not in ids]
+        if not states:
+            raise BagRefused(f"{bag}: no state of the plant's episode {own}")
 
     def cells(m):
         return len(m.cell_position) if hasattr(m, "cell_position") else None
@@ -121,10 +137,14 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
                         f"one of their step (first: step {first_conflict})")
     own_status: dict = {}
     status_conflicts = 0
+    foreign_statuses = 0
     for m in statuses:
         step = int(m.step)
         if int(m.episode) != own:
-            status_conflicts += 1
+            if known:
+                foreign_statuses += 1
+            else:
+                status_conflicts += 1
             continue
         if step not in kept:
             continue      # its state was not recorded (a truncated bag): nothing to join
@@ -139,9 +159,11 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
     if status_conflicts:
         problems.append(f"{bag}: {status_conflicts} learner status(es) for no state of the "
                         "plant's episode, or differing from the first of their step")
+    if foreign_statuses:
+        notes.append(f"{bag}: {foreign_statuses} learner status(es) of other episodes dropped")
     if problems and strict:
         raise BagRefused(problems[0] if len(problems) == 1 else "; ".join(problems))
-    return kept, own_status, problems
+    return kept, own_status, notes + problems
 
 
 def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool = True) -> dict:
@@ -179,7 +201,10 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
                          f"metadata.yaml lists {said_states} state messages"
                          + (f", the episode was planned with {planned} steps" if planned else "")
                          + ")")
-    kept, own_status, problems = select_own(states, statuses, planned, str(bag_dir), strict)
+    plant_episode = (int(custom["plant_episode"]) if str(custom.get("plant_episode", "")).isdigit()
+                     else None)
+    kept, own_status, problems = select_own(states, statuses, planned, str(bag_dir), strict,
+                                            plant_episode)
     for p in problems:
         warnings.warn(p, PartialBagWarning, stacklevel=2)
     ep = episode_arrays(kept, own_status, with_profiles, task=task_of(state_type))
@@ -317,6 +342,8 @@ def summarize_runs(task: str, runs: Mapping[str, list]) -> str:
     rows = {}
     for controller, bags in runs.items():
         episodes = [load_episode(b, with_profiles=False) for b in bags]
+        for ep in episodes:
+            check_whole(ep, allow_partial=False)     # PartialEpisode: no row from a part
         rows[controller] = aggregate(analysis.report(ep, analysis.window, 25.0,
                                                      ep["meta"].get("plant_params", ""))
                                      for ep in episodes)

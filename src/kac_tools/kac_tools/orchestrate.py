@@ -16,7 +16,9 @@ recovered and the report says how many steps it saved. Ctrl-C stops everything t
 saves its learner then), fails the run after its bags are complete.
 
 Provenance: every bag's metadata.yaml (``custom_data``) says what made it: ``task``,
-``controller``, ``episode``, ``seed`` (the episode's), ``steps``, ``run``, ``agent_params`` and
+``controller``, ``episode``, ``plant_episode`` (the plant's episode number, which its reset
+reply confirms: the analysis keeps that episode's states and drops any other's), ``seed`` (the
+episode's), ``steps``, ``run``, ``agent_params`` and
 ``plant_params`` (the overrides, JSON), ``agent_params_file``, ``effective_params`` (every
 parameter of the controller with the value it ran with, JSON) and ``commit`` (the checkout's
 HEAD, ``+dirty`` with uncommitted changes). ``ros2 run kac_tools analyze`` prints them.
@@ -602,7 +604,7 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                         sent = time.monotonic()
                 reply = next(f for f in futures if f.done()).result()
                 if reply.success:
-                    return
+                    return reply
                 if not retry or time.monotonic() > deadline or reply.message.startswith("foreign"):
                     raise RunFailed(f"{what} refused the reset: {reply.message}")
                 time.sleep(0.1)  # e.g. the agent is not matched with the plant yet
@@ -676,7 +678,10 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             bag_dir = out / f"episode_{episode:03d}"
             if bag_dir.exists():
                 shutil.rmtree(bag_dir)
+            # the plant counts its episodes from 1, one per reset, and only this run resets it:
+            # the bag says which episode is the plant's (the analysis needs no vote)
             meta = {"task": spec.task, "controller": spec.controller, "episode": episode,
+                    "plant_episode": episode + 1,
                     "seed": seed, "steps": spec.steps, "run": label,
                     "agent_params": json.dumps(spec.agent_params, sort_keys=True),
                     "plant_params": json.dumps(spec.plant_params, sort_keys=True),
@@ -689,7 +694,10 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
             call(agent_reset, seed, "agent", retry=True)
             if episode == 0:
                 time.sleep(0.3)  # matched on one side may precede the other side by a moment
-            call(plant_reset, seed, "plant")
+            started = call(plant_reset, seed, "plant").episode
+            if started != episode + 1:
+                raise RunFailed(f"the plant started its episode {started}, not {episode + 1}: "
+                                "something else reset it (another run on this domain?)")
             want = spec.steps + 1
             last_progress, last_states, last_total, counts = time.monotonic(), -1, -1, {}
             while True:
