@@ -66,6 +66,10 @@ def test_crawler_profile():
     for bad in ([0.5], [0.5, math.nan]):
         with pytest.raises(InvalidState):
             p.observe(SimpleNamespace(**{**vars(msg), "joint_angle_normalized": bad}))
+    # the measured angles are read too (signals): a NaN there is refused like one in the state
+    for bad in ([0.1], [0.1, math.nan]):
+        with pytest.raises(InvalidState, match="joint_angle"):
+            p.observe(SimpleNamespace(**{**vars(msg), "joint_angle": bad}))
 
 
 @pytest.mark.parametrize("task", factory.TASKS)

@@ -163,6 +163,20 @@ def test_bag_with_another_episodes_states_is_refused(tmp_path):
                                                             [_tstate(t).co_peak for t in range(STEPS + 1)])
 
 
+@pytest.mark.parametrize("size", [0, 100])
+def test_recover_refuses_a_bag_with_nothing_recoverable_and_leaves_it_as_it_was(tmp_path, size,
+                                                                              capsys):
+    from kac_tools import bag
+    bag_dir = _bag(tmp_path / "ep")
+    f = bag_dir / "ep_0.mcap"
+    f.write_bytes(f.read_bytes()[:size])
+    before = {p.name: p.read_bytes() for p in bag_dir.iterdir()}
+    assert bag.main(["recover", str(bag_dir)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nothing recoverable" in err[0] and f"{size} bytes" in err[0]
+    assert {p.name: p.read_bytes() for p in bag_dir.iterdir()} == before
+
+
 def test_a_rogue_cannot_outvote_the_plant_whose_episode_the_bag_records(tmp_path):
     """177 step-0 states (and statuses) of episode 999 beside the plant's complete episode 1:
     with the plant's episode in the metadata the plant's states are analysed and the rogue's

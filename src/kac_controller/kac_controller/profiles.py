@@ -193,6 +193,8 @@ class CrawlerProfile:
             raise InvalidState("joint_angle_normalized holds NaN/inf")
         displacement = _finite("displacement", msg.displacement)
         angles = np.asarray(msg.joint_angle, dtype=float)
+        if angles.size != 2 or not np.all(np.isfinite(angles)):
+            raise InvalidState(f"joint_angle {angles.tolist()} is not two finite angles")
         signals = {"displacement_m": displacement, "body_position_m": _finite("body_position", msg.body_position),
                    "tip_contact": float(bool(msg.tip_contact))}
         signals.update({f"joint_angle_{i}_rad": float(a) for i, a in enumerate(angles)})

@@ -598,7 +598,9 @@ def recover_bag(bag_dir: str | Path) -> dict:
     """Rebuild a crashed or damaged bag in place, like ``ros2 bag reindex``: every readable
     message (``iter_raw``) goes into a new, finished MCAP file (summary and indexes included),
     and metadata.yaml is rewritten to count what it holds (custom_data kept). The original
-    file is kept beside it as ``NAME.mcap.orig``. An intact bag is left alone.
+    file is kept beside it as ``NAME.mcap.orig``. An intact bag is left alone, and so is a
+    bag with no readable message at all (ValueError: nothing is recoverable, and rewriting its
+    metadata to 0 messages would erase the evidence of what it held).
 
     Returns a report: ``intact``, ``messages`` (now in the bag), ``metadata_messages`` (what
     the old metadata.yaml said), ``per_topic``, ``truncated``, ``damaged`` (byte ranges), and
@@ -658,9 +660,14 @@ def recover_bag(bag_dir: str | Path) -> dict:
     report["intact"] = (not report["truncated"] and not report["damaged"]
                         and not report["orphaned"] and len(files) == 1 and files[0].name == name
                         and old_count == count)
-    if report["intact"]:
+    if report["intact"] or count == 0:
         (tmp_dir / name).unlink()
         tmp_dir.rmdir()
+        if count == 0 and not report["intact"]:
+            size = sum(f.stat().st_size for f in files)
+            raise ValueError(f"nothing recoverable: no readable message in {size} bytes of "
+                             f"MCAP (metadata.yaml says {old_count}); the bag and its "
+                             "metadata.yaml are left as they were")
         return report
     for f in files:
         os.replace(f, f.with_name(f.name + ".orig"))
