@@ -24,14 +24,43 @@ ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).resolve().parent / "ros_nodes"
 
 # Domain IDs 101..199 for tests (0..99 are left to shells, see scripts/env.sh, 200.. to
-# experiments). Each is held with the orchestrator's domain lock for the rest of its test, so
-# concurrent test runs (other worktrees, a soak) never share one.
+# experiments). Each is held with the orchestrator's domain lock (an flock per domain, so
+# exclusive between processes) for the rest of its test, so concurrent test runs (other
+# worktrees, a soak, pytest-xdist workers) never share one.
 TEST_DOMAINS = range(101, 200)
 _leases: list = []
+
+# The test being run, (node id, names of its markers), set by tests/conftest.py around each
+# test; None outside a test (collection, session teardown).
+running: tuple[str, set[str]] | None = None
+
+
+def needs_marker(marker: str, what: str) -> None:
+    """Fail the running test if it does ``what`` without the ``marker`` that pytest.ini
+    defines for it: ``scripts/test.sh --fast`` (-m "not ros and not ray") relies on every test
+    that needs ROS or Ray saying so."""
+    if running is not None and marker not in running[1]:
+        pytest.fail(f"{running[0]} {what} but is not marked `{marker}`: add "
+                    f"`pytestmark = pytest.mark.{marker}` to its module or "
+                    f"`@pytest.mark.{marker}` to the test (markers: pytest.ini)", pytrace=False)
+
+
+def _test_domains() -> range:
+    """The domains this process scans. Under pytest-xdist worker i of n takes every n-th one
+    from 101 + i, so the workers never scan into each other's domains: a domain lent with
+    ``hold=False`` (released for a child that reserves it itself a moment later) is never
+    picked up by the other worker in that moment. The locks alone keep held domains apart."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")            # gw0, gw1, ...
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if worker[:2] == "gw" and worker[2:].isdigit() and count > 1:
+        index = int(worker[2:]) % count
+        return range(TEST_DOMAINS.start + index, TEST_DOMAINS.stop, count)
+    return TEST_DOMAINS
 
 
 def require_ros():
     """Skip-free guard: a missing ROS environment is a setup failure, never a silent skip."""
+    needs_marker("ros", "needs ROS 2 (require_ros)")
     try:
         import rclpy  # noqa: F401
         import kac_msgs  # noqa: F401
@@ -44,7 +73,8 @@ def new_domain_id(hold: bool = True) -> int:
     ``hold=False``: released at once, for a child process that reserves it itself (a run of
     scripts/run_experiment.py given ``--domain-id``)."""
     from kac_tools.orchestrate import reserve_domain
-    lease = reserve_domain(domains=TEST_DOMAINS)
+    needs_marker("ros", "takes a ROS domain (new_domain_id)")
+    lease = reserve_domain(domains=_test_domains())
     if hold:
         _leases.append(lease)
     else:
@@ -58,6 +88,7 @@ def release_domains() -> None:
 
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    needs_marker("ros", "starts a process on a ROS domain (ros_env)")
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -68,6 +99,7 @@ def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
 
 def ros2_command() -> list[str]:
     """The `ros2` on PATH (a real ros2cli or the project's stand-in from scripts/env.sh)."""
+    needs_marker("ros", "runs `ros2`")
     exe = shutil.which("ros2")
     if exe is None:
         pytest.fail("no `ros2` on PATH: run the tests via scripts/test.sh")
@@ -75,7 +107,9 @@ def ros2_command() -> list[str]:
 
 
 class _DdsFiles:
-    """The Fast DDS shared-memory files of the test process and every process it starts.
+    """The Fast DDS shared-memory files of the test process and every process it starts, and
+    which of them were new in the running test (and which Ray processes were: the markers'
+    check in tests/conftest.py).
 
     Fast DDS leaves some of a participant's files in /dev/shm when its process ends (all of
     them after a SIGKILL; port files and their semaphores even after a clean exit). A thread
@@ -85,12 +119,17 @@ class _DdsFiles:
     participant are the only ones it can miss."""
 
     POLL_S = 0.2
+    RAY_PROCESSES = ("raylet", "gcs_server")      # /proc/PID/comm of a running local Ray
 
     def __init__(self):
         self._lock = threading.Lock()
         self.names: set[str] = set()
         self.pids: set[int] = set()
         self._thread = None
+        self._before: tuple[set[str], set[int]] = (set(), set())
+        self._test_names: set[str] = set()
+        self._test_ray: set[int] = set()
+        self._test_no = 0
 
     def start(self) -> None:
         if self._thread is None:
@@ -98,14 +137,37 @@ class _DdsFiles:
             self._thread.start()
 
     def _poll(self) -> None:
-        root = os.getpid()
         while True:
-            pids = shm.descendants(root)
-            owned = shm.owned_shm(pids)
-            with self._lock:
-                self.pids.update(p for p in pids if p != root)
-                self.names |= owned
+            self._look()
             time.sleep(self.POLL_S)
+
+    def _look(self) -> tuple[set[str], set[int]]:
+        with self._lock:
+            test_no = self._test_no
+        root = os.getpid()
+        pids = _descendants(root)
+        owned = shm.owned_shm(pids)
+        ray = {p for p in pids if p != root and _comm(p) in self.RAY_PROCESSES}
+        with self._lock:
+            self.pids.update(p for p in pids if p != root)
+            self.names |= owned
+            if test_no == self._test_no:      # not a look begun before this test began
+                self._test_names |= owned
+                self._test_ray |= ray
+        return owned, ray
+
+    def begin_test(self) -> None:
+        with self._lock:
+            self._test_no += 1
+            self._test_names, self._test_ray = set(), set()
+        self._before = self._look()
+
+    def end_test(self) -> tuple[set[str], set[int]]:
+        """What the test's processes started since :meth:`begin_test`: Fast DDS files (a ROS
+        participant) and Ray processes (pids), besides those that ran already before."""
+        self._look()
+        with self._lock:
+            return self._test_names - self._before[0], self._test_ray - self._before[1]
 
     def clean(self) -> list[str]:
         with self._lock:
@@ -118,6 +180,35 @@ class _DdsFiles:
             self.names -= set(removed)
             self.pids = {p for p in self.pids if Path(f"/proc/{p}").exists()}
         return removed
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and its live descendants, as kac_tools.shm.descendants, from the kernel's
+    per-thread child lists: a fraction of a millisecond instead of a read of every process's
+    stat (the look runs around every test)."""
+    if not Path(f"/proc/{pid}/task/{pid}/children").exists():
+        return shm.descendants(pid)        # a kernel without CONFIG_PROC_CHILDREN
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            tasks = os.listdir(f"/proc/{p}/task")
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                todo.extend(int(c) for c in Path(f"/proc/{p}/task/{task}/children").read_text().split())
+            except (OSError, ValueError):
+                pass
+    return out
+
+
+def _comm(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
 
 
 dds_files = _DdsFiles()
