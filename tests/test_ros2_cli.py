@@ -328,6 +328,13 @@ def test_bag_record_then_info_counts_like_the_projects_tools(graph, tmp_path):
     own = graph.ros2("run", "kac_tools", "bag", "info", str(bag)).stdout
     assert dict((t, int(n)) for t, n in re.findall(r"(/\S+)=(\d+)", own)) == counts
     assert graph.ros2("bag", "info", str(bag), "-t").stdout.splitlines() == sorted(counts)
+    sizes = re.findall(r"Count: \d+ \| Size Contribution: (\d+(?:\.\d)?) (B|KiB|MiB) \|",
+                       graph.ros2("bag", "info", str(bag), "-v").stdout)
+    assert len(sizes) == 3 and all(float(n) > 0 for n, _ in sizes), sizes
+    # and back onto the graph with the project's player, under another name (rosbag2's -m)
+    played = graph.ros2("bag", "play", str(bag), "--rate", "100", "--topics", "/agent/status",
+                        "-m", "/agent/status:=/kac_cli/replayed_status").stdout
+    assert f"played {counts['/agent/status']} messages" in played, played
     missing = graph.ros2("bag", "info", str(tmp_path / "nope"), check=False)
     assert missing.returncode == 1 and missing.stderr.strip() == \
         f"Bag path {tmp_path / 'nope'} does not exist."
