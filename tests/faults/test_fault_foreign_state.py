@@ -125,3 +125,30 @@ def test_valid_states_of_another_episode_are_rejected_counted_and_never_acted_on
     wait_for(lambda: any(c.step == 2 for c in peer.commands), 20, spin=peer.spin,
              what="the step-2 command")
     assert sum(c.step == 1 for c in peer.commands) == 1     # the real step's command only
+
+
+def test_a_foreign_nan_state_ahead_of_the_plant_costs_no_step_and_the_plants_own_is_answered(agent):
+    """A NaN state stamped with the awaited step, followed by the plant's valid one, gets no
+    command of its own: the plant's step 1 runs on the fresh decision, not on a repeat. A bad
+    state with no valid one after it (the plant's own) is answered with the last command once
+    bad_state_grace has passed, so the plant keeps going."""
+    peer = agent
+    peer.reset()
+    peer.pub.publish(_state(0))
+    wait_for(lambda: len(peer.statuses) == 1, 20, spin=peer.spin, what="status 0")
+    rogue = _state(1)
+    rogue.co_peak = math.nan
+    peer.pub.publish(rogue)
+    peer.pub.publish(_state(1, co_peak=30.0))
+    wait_for(lambda: len(peer.statuses) == 2, 20, spin=peer.spin, what="status of real step 1")
+    wait_for(lambda: any(c.step == 1 for c in peer.commands), 20, spin=peer.spin,
+             what="the step-1 command")
+    bad = _state(2)
+    bad.co_peak = math.nan
+    peer.pub.publish(bad)                      # the plant's own bad state: nothing follows it
+    wait_for(lambda: any(c.step == 2 for c in peer.commands), 30, spin=peer.spin,
+             what="the repeated command for the plant's bad step 2")
+    step1 = [c for c in peer.commands if c.step == 1]
+    assert len(step1) == 1 and step1[0].fan_count == peer.statuses[1].action_applied[0]
+    assert [c for c in peer.commands if c.step == 2][0].fan_count == step1[0].fan_count
+    assert len(peer.statuses) == 2              # the repeat is no decision: no status

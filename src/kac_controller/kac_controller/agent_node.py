@@ -9,8 +9,10 @@ command carrying the state's step number (lockstep) and publishes a LearnerStatu
 plant's: ``use_sim_time`` is on by default and every outgoing stamp is the state's sim stamp.
 
 Robust input: a state the profile refuses (NaN/inf, wrong sizes) is counted, logged and never
-learned from; the last command is repeated so the plant keeps going, and the next transition
-is not learned either (it would span two steps). A step that is not the successor of the last
+learned from. If it carries the awaited step and no valid state of that step follows within
+``bad_state_grace`` (the plant's own bad state), the last command is repeated so the plant
+keeps going, and the next transition is not learned either (it would span two steps); a
+foreign bad state followed by the plant's valid one costs nothing. A step that is not the successor of the last
 one (a lost message, a new episode) starts a new chain instead of faking a transition. A failed
 critic solve keeps the last good solution (the core does this) and is counted.
 
@@ -37,8 +39,10 @@ import math
 import os
 import sys
 import time
+from types import SimpleNamespace
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -145,6 +149,11 @@ class AgentNode(Node):
 
         self.states_rejected = 0
         self.solve_failures = 0
+        self.bad_state_grace = own["bad_state_grace"]
+        # (last key, since [s], stamp sec, stamp nanosec, step) of a refused awaited state
+        self._bad_awaited = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._on_grace_timer, clock=self._steady)
         self._last = None          # (episode, step) of the last state acted on
         self._chain = False        # the last state was valid and acted on: a transition can follow
         self._last_action: Action | None = None
@@ -172,6 +181,8 @@ class AgentNode(Node):
             elif p.name == "explore":
                 self.explore = bool(p.value)
                 self._set_learning(self.learning)
+            elif p.name == "bad_state_grace":
+                self.bad_state_grace = float(p.value)
             elif p.name in self.specs:
                 value = self.specs[p.name].coerce(p.value)
                 apply_runtime_value(self.controller, p.name, value)
@@ -214,6 +225,7 @@ class AgentNode(Node):
         self._last_action = None
         self._wait_for_episode_start = True
         self._episode = None
+        self._bad_awaited = None
         self._episode_geometry = self.plant_geometry
         response.success = True
         response.message = f"{self.kind} reset with seed {request.seed}; waiting for step 0"
@@ -241,6 +253,27 @@ class AgentNode(Node):
             save_controller_state(self.controller, self.state_file)
             self.get_logger().info(f"saved learner state to {self.state_file}")
 
+    def _steady_s(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
+
+    def _on_grace_timer(self) -> None:
+        """Repeat the last command for a refused awaited state once its grace is over and no
+        valid state of that step came (``bad_state_grace``)."""
+        pending = self._bad_awaited
+        if pending is None:
+            return
+        last, since, sec, nanosec, step = pending
+        if self._last != last or self._last_action is None:
+            self._bad_awaited = None          # a valid state was acted on meanwhile, or a reset
+            return
+        if self._steady_s() - since < self.bad_state_grace:
+            return
+        self._bad_awaited = None
+        stamp = SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=sec,
+                                                                             nanosec=nanosec)),
+                                step=step)
+        self._publish_command(stamp, self._last_action)
+
     # ------------------------------------------------------------------ the control step
     def _on_state(self, msg) -> None:
         # Validate first, then do bookkeeping: a bad or foreign state carrying the next step
@@ -253,12 +286,15 @@ class AgentNode(Node):
             self.get_logger().warning(f"rejected state episode {msg.episode} step {msg.step}: {exc} "
                                       f"({self.states_rejected} rejected so far)",
                                       throttle_duration_sec=5.0)
-            # the plant's own bad state for the awaited step: repeat the last command so the
-            # plant keeps going (the next transition is not learned: it would span two steps)
+            # a bad state of the awaited step: if no valid state of that step follows within
+            # bad_state_grace, it was the plant's own, and the last command is repeated so the
+            # plant keeps going (the next transition is not learned: it would span two
+            # steps); a foreign one is followed by the plant's valid state and costs nothing
             if (self._last_action is not None and self._last is not None
-                    and not self._wait_for_episode_start
+                    and not self._wait_for_episode_start and self._bad_awaited is None
                     and msg.episode == self._last[0] and msg.step == self._last[1] + 1):
-                self._publish_command(msg, self._last_action)
+                self._bad_awaited = (self._last, self._steady_s(), msg.header.stamp.sec,
+                                     msg.header.stamp.nanosec, int(msg.step))
             return
         key = (msg.episode, msg.step)
         if self._wait_for_episode_start:
@@ -296,6 +332,7 @@ class AgentNode(Node):
         action = self.controller.act(obs)
         elapsed = time.perf_counter() - t0
         self._last, self._chain, self._last_action = key, True, action
+        self._bad_awaited = None
         self._publish_command(msg, action)
         self._publish_status(msg, obs, reward if successor else math.nan, info, action, elapsed)
 

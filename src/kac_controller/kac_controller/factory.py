@@ -90,6 +90,10 @@ def node_specs(task: str) -> list[Spec]:
         Spec("explore", True, "sample actions from the policy (false: its mean or most "
              "probable action, to evaluate it; DQN acts greedily when learning is off)",
              runtime=True),
+        Spec("bad_state_grace", 1.0, "wall time a refused state of the awaited step waits for "
+             "a valid state of that step before the last command is repeated for it (the "
+             "plant's own bad state keeps the plant going; a foreign one, followed by the "
+             "plant's valid state, costs nothing)", unit="s", min=0.0, max=60.0, runtime=True),
     ]
     own += task_profile(task).node_specs
     return [dataclasses.replace(s, owner="agent") for s in own]

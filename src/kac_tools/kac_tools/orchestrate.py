@@ -314,6 +314,27 @@ def coupled_params(spec: RunSpec, params_file) -> tuple[dict, dict]:
     return plant, out
 
 
+def silent_node(counts: dict, plant: dict, want: int) -> str:
+    """Who a stalled episode waits for, from the recorder's counts of the per-step topics:
+    the plant publishes a state and /clock per step, the agent a command and a status per
+    state it acts on."""
+    states = counts.get(plant["state_topic"], 0)
+    commands = counts.get(plant["command_topic"], 0)
+    statuses = counts.get(STATUS_TOPIC, 0)
+    clock = counts.get("/clock", 0)
+    if states < want and commands >= states:
+        return (f"the plant was silent: its last state (step {states - 1}) was answered, no "
+                "next state came")
+    if commands < states:
+        return f"the agent was silent: state {commands} got no command"
+    if statuses < states:
+        return (f"the agent sent commands but {states - statuses} status(es) fewer than "
+                "states (commands repeated for refused states, which carry no decision)")
+    if clock < states:
+        return f"the plant's /clock is behind its states ({clock} of {states})"
+    return "every node published each step: the recorder did not record them all"
+
+
 def node_env(domain: int) -> dict[str, str]:
     """The environment of a node process on ``domain`` (DDS stays on this machine)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -725,8 +746,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                     recorded = ", ".join(f"{t} {counts.get(t, 0)}" for t in must)
                     raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
                                     f"(recorded {last_states} of {want} states; of each per-step "
-                                    f"topic: {recorded}; if the plant reached its last step, the "
-                                    f"recorder lost messages); logs in {out / 'logs'}")
+                                    f"topic: {recorded}; "
+                                    f"{silent_node(counts, plant, want)}); logs in {out / 'logs'}")
                 executor.spin_once(timeout_sec=0)
             recorder.send("close")
             closed = recorder.expect("closed", 60)
