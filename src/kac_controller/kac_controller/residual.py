@@ -147,7 +147,8 @@ class ResidualKernelAC:
             self._prev_co, self._prev_src = co, src
         extra = [min(1.0, max(0.0, 0.5 + 0.5 * dco / rc.co_trend_scale_ppm)),
                  min(1.0, max(0.0, 0.5 + 0.5 * dsrc / rc.source_trend_scale))]
-        return Observation(np.concatenate([np.asarray(obs.state, float), extra]), obs.signals)
+        return Observation(np.concatenate([np.asarray(obs.state, float), extra]), obs.signals,
+                           terminated=obs.terminated, episode_start=obs.episode_start)
 
     # ------------------------------------------------------------------ interface
     def act(self, observation: Observation) -> Action:
