@@ -7,6 +7,15 @@ step's time goes: our own code per call, and each process's CPU per step while s
     python scripts/bench_system.py [--steps 5000] [--repeats 3] [--executor events single_threaded]
     python scripts/bench_system.py --task gym --params-file src/kac_controller/config/gym_cartpole.yaml \
         --no-breakdown      # any task of kac_tools.tasks, with its agent parameter file
+
+The tunnel runs also time a bare rclpy ping-pong of the same messages between two processes
+(``--pingpong``, on by default for the tunnel): one sends a kac_msgs/JetFanCommand, the other
+answers with a kac_msgs/TunnelState filled from a real plant step, with the nodes' QoS
+(reliable, keep-all publishers, keep-last-10 reliable subscriptions) and executor, and nothing
+else: no plant, no learner, no recorder. It runs interleaved with the lockstep runs, and the
+table gives each executor's lockstep rate as a fraction of the ping-pong's. Every process that
+starts ROS nodes runs on a ROS_DOMAIN_ID of its own (kac_tools.orchestrate.reserve_domain) with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
 """
 from __future__ import annotations
 
@@ -146,6 +155,118 @@ def _spread(values, fmt: str = ",.0f") -> str:
             else f"{v[0]:{fmt}}")
 
 
+PP_STATE_TOPIC, PP_COMMAND_TOPIC = "/kac_pingpong/state", "/kac_pingpong/command"
+
+
+def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
+    """One side of the ping-pong (a child process; see the module docstring).
+
+    ping (the agent's side): waits until both topics are matched, sends command 0, and answers
+    every TunnelState k with the JetFanCommand for step k until it has ``steps`` answers; it
+    prints the round trips per second between the first and the last answer. pong (the
+    plant's side): answers every command k with the TunnelState of step k + 1."""
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from kac_msgs.msg import JetFanCommand, TunnelState
+    from kac_ros_common.runtime import make_executor
+    from tunnel_sim.plant import TunnelPlant
+    from tunnel_sim.ros_conversions import fill_state
+
+    sub_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    rclpy.init()
+    node = rclpy.create_node(f"kac_pingpong_{role}")
+    executor = make_executor(executor_kind)
+    executor.add_node(node)
+    done = {"n": 0, "t0": None, "t1": None, "stop": False}
+    if role == "pong":
+        plant = TunnelPlant(seed=1)
+        result = plant.reset(1)
+        for _ in range(50):
+            result = plant.step(15)
+        state = fill_state(TunnelState(), result, episode=1, stamp_ns=0, frame_id="tunnel",
+                           fail_safe=False, commands_rejected=0)
+        pub = node.create_publisher(TunnelState, PP_STATE_TOPIC, pub_qos)
+
+        def on_command(msg):             # the plant's answer: the next state
+            state.step = msg.step + 1
+            state.header.stamp.nanosec = int(msg.step % 1_000_000_000)
+            pub.publish(state)
+            if msg.step + 1 >= steps:
+                done["stop"] = True
+        node.create_subscription(JetFanCommand, PP_COMMAND_TOPIC, on_command, sub_qos)
+    else:
+        command = JetFanCommand()
+        pub = node.create_publisher(JetFanCommand, PP_COMMAND_TOPIC, pub_qos)
+
+        def on_state(msg):               # the agent's answer: the command for this step
+            done["n"] += 1
+            now = time.perf_counter()
+            if done["t0"] is None:
+                done["t0"] = now
+            done["t1"] = now
+            command.step = msg.step
+            command.header.stamp = msg.header.stamp
+            command.fan_count = float(msg.step % 33)
+            pub.publish(command)
+            if msg.step >= steps:
+                done["stop"] = True
+        node.create_subscription(TunnelState, PP_STATE_TOPIC, on_state, sub_qos)
+        deadline = time.monotonic() + 60.0
+        while (pub.get_subscription_count() < 1 or node.count_publishers(PP_STATE_TOPIC) < 1):
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                print("nan", flush=True)
+                return 1
+        pub.publish(command)             # step 0 starts the exchange
+    deadline = time.monotonic() + 600.0
+    while not done["stop"] and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.5)
+    if role == "ping":
+        rate = (done["n"] - 1) / (done["t1"] - done["t0"]) if done["n"] > 1 else math.nan
+        print(f"{rate:.3f}", flush=True)
+    else:                                # let the last sample reach the reader before leaving
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.05)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+def run_pingpong(steps: int, executor_kind: str) -> float:
+    """Round trips per second of the bare ping-pong, both sides in child processes on a
+    ROS_DOMAIN_ID held by this process for the duration."""
+    import subprocess
+
+    from kac_tools.orchestrate import reserve_domain
+    lease = reserve_domain()
+    try:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--pingpong-role"]
+        args = ["--steps", str(steps), "--executor", executor_kind]
+        pong = subprocess.Popen(cmd + ["pong"] + args, env=env, stdout=subprocess.DEVNULL)
+        try:
+            out = subprocess.run(cmd + ["ping"] + args, env=env, capture_output=True,
+                                 text=True, timeout=900)
+        finally:
+            try:
+                pong.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                pong.terminate()
+                pong.wait(timeout=10)
+        try:
+            return float(out.stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            print(f"ping-pong failed: {out.stderr.strip()[-500:]}", file=sys.stderr)
+            return math.nan
+    finally:
+        lease.release()
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=5000)
@@ -160,7 +281,13 @@ def main() -> int:
                    help="rclpy executor(s) of the plant and agent nodes (their `executor` parameter)")
     p.add_argument("--repeats", type=int, default=3,
                    help="runs per executor, interleaved (this VM's speed drifts by 10-30 %%)")
+    p.add_argument("--no-pingpong", action="store_true",
+                   help="skip the bare rclpy ping-pong (it is the tunnel's messages)")
+    p.add_argument("--pingpong-role", choices=("ping", "pong"), help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.pingpong_role:
+        return pingpong_role(args.pingpong_role, args.steps, args.executor[0])
+    pingpong = args.task == "tunnel" and not args.no_pingpong
 
     from kac_tools import analysis
     from kac_tools.inprocess import params_file_values, run_episode
@@ -177,6 +304,7 @@ def main() -> int:
     values.pop("task", None), values.pop("controller", None)
     inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
     cpu_ms = {e: {name: [] for name in PROCESSES} for e in args.executor}
+    pp_rate = {e: [] for e in args.executor}
     same = True
     # the first episode in a process pays for imports and first calls (about 0.7 s): not a rate
     run_episode(args.task, args.controller, 10, seed=1, values=values)
@@ -208,6 +336,10 @@ def main() -> int:
                                     for k in ("reward", "action_applied", "td_error"))
                 print(f"run {rep + 1}/{args.repeats} {executor}: {stepping[executor][-1]:,.0f} steps/s",
                       file=sys.stderr, flush=True)
+                if pingpong:
+                    pp_rate[executor].append(run_pingpong(args.steps, executor))
+                    print(f"run {rep + 1}/{args.repeats} {executor} ping-pong: "
+                          f"{pp_rate[executor][-1]:,.0f} round trips/s", file=sys.stderr, flush=True)
     print(f"\n## Throughput ({args.steps}-step lockstep {args.task} episode, {args.controller}; "
           f"median [min-max] of {args.repeats} runs)\n")
     print("| loop | steps/s |\n|---|---|")
@@ -217,6 +349,14 @@ def main() -> int:
               f"recording, stepping only | {_spread(stepping[executor])} |")
         print(f"| the same, start-up and shutdown of the three processes included | "
               f"{_spread(whole[executor])} |")
+    if pingpong:
+        for executor in args.executor:
+            ratio = [a / b for a, b in zip(stepping[executor], pp_rate[executor])]
+            print(f"| bare rclpy ping-pong, {executor} executor: TunnelState out, JetFanCommand "
+                  f"back, two processes, same QoS, no plant, learner or recorder | "
+                  f"{_spread(pp_rate[executor])} |")
+            print(f"| lockstep loop / ping-pong, {executor} (run by run) | "
+                  f"{_spread(ratio, '.2f')} |")
     print(f"\nstart-up + shutdown of a run: {np.nanmedian(overhead):.1f} s (median)")
     print("\n## CPU per step of each process while stepping (ms; median [min-max]; from /proc)\n")
     print("| executor | " + " | ".join(PROCESSES) + " | plant + agent | wall time per step |")

@@ -21,6 +21,7 @@ from kac_ros_common import topics as _interface
 from kac_ros_common.schema import Validated, setting, validate  # noqa: F401  (validate: re-export)
 
 CRITIC_METHODS = ("main", "alternative", "lstd")
+CRITIC_SOLVERS = ("direct", "incremental")
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,18 @@ class CriticConfig(Validated):
     rebuild_every: int = setting(5000, "recompute the incrementally maintained matrices from "
                                  "the window states every this many slides (0 = never)",
                                  unit="steps", min=0)
+    solver: str = setting("direct", "how the main critic solves Eq. 27 each step: 'direct' "
+                          "(one Cholesky factorisation, O(N^3)) or 'incremental' (preconditioned "
+                          "conjugate gradient on the updated last factor, O(N^2) per step, "
+                          "refactorised every refactor_every steps; docs/learning_core.md); "
+                          "only the main method uses it", choices=CRITIC_SOLVERS)
+    solver_tol: float = setting(1e-11, "incremental solver: bound on the relative error "
+                                "||A - A*|| / ||A*|| of Eq. 27's solution, checked every step",
+                                min=0.0, max=1e-3, min_exclusive=True)
+    refactor_every: int = setting(8, "incremental solver: refactorise (Cholesky) at least every "
+                                  "this many solves", unit="steps", min=1, max=1000)
+    solver_max_iter: int = setting(12, "incremental solver: conjugate-gradient iterations after "
+                                   "which a step refactorises instead", min=1, max=1000)
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,8 @@ from .kernels import gaussian_kernel_matrix, gaussian_kernel_vector
 
 _f64 = np.zeros((1, 1))
 _ger = get_blas_funcs("ger", (_f64,))
+_trsv, _trsm, _gemv, _symv, _axpy = get_blas_funcs(("trsv", "trsm", "gemv", "symv", "axpy"),
+                                                  (_f64,))
 _potrf, _potrs = get_lapack_funcs(("potrf", "potrs"), (_f64,))
 _getrf, _getrs = get_lapack_funcs(("getrf", "getrs"), (_f64,))
 _ptsv, = get_lapack_funcs(("ptsv",), (_f64,))
@@ -156,7 +158,7 @@ def masked_bellman_solution(R: np.ndarray, g: np.ndarray, m: np.ndarray) -> np.n
 INVERSE_TOL = 1e-6
 
 _SCRATCH = ("_xw", "_work", "_work_diag", "_tmpS", "_tmpS2", "_tmpN", "_tmpN2", "_rhs",
-            "_W2", "_P2", "_bS", "_A_buf", "_A_buf2")
+            "_W2", "_P2", "_bS", "_A_buf", "_A_buf2", "_ix", "_ir", "_iz", "_ip", "_iq")
 
 
 class SlidingWindowCritic:
@@ -202,6 +204,11 @@ class SlidingWindowCritic:
         self._half_c = 0.5 * float(c.inverse_reg)
         self._c = float(c.inverse_reg)
         self._check_inverse = self._alt
+        # incremental Eq. 27 solver (main only): PCG on the updated last Cholesky factor
+        self._inc = self.method == "main" and c.solver == "incremental"
+        self._inc_tol = float(c.solver_tol)
+        self._inc_every = int(c.refactor_every)
+        self._inc_max_iter = int(c.solver_max_iter)
         self._scale = self.beta != 1.0
         # W2[k] = beta^(2((N-1-k) mod N)); the row weights beta^(2 age) are a view of it.
         k = np.arange(2 * N)
@@ -246,6 +253,8 @@ class SlidingWindowCritic:
             self._Ut = np.zeros((S, N))     # U^T, U = H K in slot/row order
             if self.method == "main":
                 self._G = np.zeros((S, S))
+                if self._inc:
+                    self._alloc_incremental()
             else:
                 self._Phit = np.zeros((S, N))  # Phi^T: column i = k(s_i, .)
                 self._L = np.zeros((S, S))
@@ -264,6 +273,15 @@ class SlidingWindowCritic:
         self.recoveries_ = 0    # alternative: direct re-inversions (breakdown or drift)
         self.drift_recoveries_ = 0  # ... of them, those the accuracy check of A triggered
         self._gscale = 1.0      # main/LSTD: the true G (L) is _gscale * _G (_L)
+        # incremental solver (main, solver='incremental'): see _solve_incremental
+        self._inc_have = 0      # 1: _ichol + the low-rank record represent c0 I + G/sc
+        self._inc_rank = 0      # columns of _iV/_iZ in use
+        self._inc_pending = 0   # ... of them, those whose _iZ column is not computed yet
+        self._inc_since = 0     # solves since the last factorisation
+        self._inc_c0 = 0.0      # ridge of the factorised matrix (scaled frame)
+        self.solver_iterations_ = 0   # CG iterations of the last incremental solve
+        self.refactorizations_ = 0    # incremental: Cholesky factorisations so far
+        self.solver_bound_ = 0.0      # incremental: the last solve's error bound / ||A||
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -570,11 +588,14 @@ class SlidingWindowCritic:
                 u = self._tmpS
                 np.copyto(u, Ut[:, q])
                 _ger(-self._w_oldest / sc, u, u, a=M.T, overwrite_a=1)
+                if self._inc_have and self._m[q] != 0.0:     # (a bridge row is u = 0)
+                    self._inc_record1(u, -self._w_oldest / sc)
         if self._scale:
             sc *= self.beta2
             if sc < 1e-150:
                 M *= sc
                 sc = 1.0
+                self._inc_have = 0      # new scale frame: the incremental solver refactorises
             self._gscale = sc
         inv = 1.0 / sc
         self._admit_common(s_next, r, o, q, full_states, g_new, 0.0 if bridge else 1.0)
@@ -629,8 +650,12 @@ class SlidingWindowCritic:
         else:
             if not bridge:
                 _ger(inv, unew, unew, a=M.T, overwrite_a=1)
+                if self._inc_have:
+                    self._inc_record1(unew, inv)
             col = Ut.dot(wu, out=self._tmpS)
             col *= inv
+            if self._inc_have:
+                self._inc_record_slot(col, M[o], o)
             M[o] = col
             M[:, o] = col
         if self._rebuild_every and self._slides >= self._rebuild_every:
@@ -644,6 +669,9 @@ class SlidingWindowCritic:
         if sc != 1.0:
             wr *= 1.0 / sc
         rhs = (self._Phit if lstd else Ut).dot(wr, out=self._rhs)
+        if self._inc:
+            self._solve_incremental(M, sc, rhs)
+            return
         work = self._work
         np.copyto(work, M)
         self._work_diag += self._eps / sc
@@ -659,6 +687,188 @@ class SlidingWindowCritic:
             self.solve_failed_ = True
             return
         self._A = x
+
+    # ------------------------------------------------------------------ incremental Eq. 27
+    # solver='incremental' (main only). In the scaled frame of _G (true G = sc * _G) Eq. 27 is
+    # M x = rhs with M = c I + _G, c = eps / sc (and A = x). c grows by beta^-2 per step (the
+    # ageing of G against the fixed ridge eps I), so no exact low-rank update of a factor of M
+    # exists for beta < 1. Instead: at a refactorisation, P0 = c0 I + _G = L L^T (potrf). Every
+    # later change of _G is low rank (the oldest transition's removal, the newest's addition, the
+    # replaced slot's row/column: rank <= 4 per step) and is recorded exactly, _G - _G0 = V C V^T,
+    # so that P = c0 I + _G = P0 + V C V^T is applied by Woodbury,
+    #     P^-1 y = P0^-1 y - Z Cap^-1 Z^T y,   Z = P0^-1 V,   Cap = C^-1 + V^T Z,
+    # and differs from M only by the ridge: M = P + delta I, delta = c - c0 >= 0. P and M
+    # commute and P <= M, so for any x with residual r = rhs - M x the error obeys
+    #     ||x - x*|| = ||M^-1 r|| <= ||P^-1 r||                      (exact arithmetic)
+    # and P^-1 M = I + delta P^-1 has its spectrum in [1, 1 + delta / c0]: conjugate gradients
+    # preconditioned by P converge in a few iterations. Each iteration is O(N^2) (two triangular
+    # solves, one symmetric mat-vec, two N x rank mat-vecs). The solve stops when the bound
+    # ||P^-1 r|| proves ||A - A*|| <= solver_tol ||A*||; it refactorises (O(N^3)) after
+    # refactor_every solves, when the iterations exceed solver_max_iter, and when _G changes
+    # scale frame or is rebuilt.
+    def _alloc_incremental(self) -> None:
+        S = self.S
+        rmax = 4 * self._inc_every + 4
+        self._ichol = np.zeros((S, S))          # L of P0 (lower triangle of _ichol.T)
+        self._iV = np.zeros((S, rmax), order="F")
+        self._iZ = np.zeros((S, rmax), order="F")
+        self._icap = np.zeros((rmax, rmax))     # Cap = C^-1 + V^T Z
+        self._icap_lu = np.zeros(rmax * rmax)   # LU (getrf) of Cap[:r, :r], r x r F-order
+        self._ipiv = np.zeros(rmax, dtype=np.int32)
+        self._ix = np.zeros(S)
+        self._ir = np.zeros(S)
+        self._iz = np.zeros(S)
+        self._ip = np.zeros(S)
+        self._iq = np.zeros(S)
+
+    def _inc_room(self, m: int) -> bool:
+        if self._inc_rank + m > self._iV.shape[1]:
+            self._inc_have = 0                  # no room: refactorise at the next solve
+            return False
+        return True
+
+    def _inc_record1(self, v: np.ndarray, a: float) -> None:
+        """_G changed by a v v^T: V gets v, C^-1 gets 1/a."""
+        if not self._inc_room(1):
+            return
+        r = self._inc_rank
+        self._iV[:, r] = v
+        cap = self._icap
+        base = r - self._inc_pending          # C^-1 is block diagonal: clear the new block
+        cap[r, base: r] = 0.0
+        cap[base: r, r] = 0.0
+        cap[r, r] = 1.0 / a
+        self._inc_rank = r + 1
+        self._inc_pending += 1
+
+    def _inc_record_slot(self, col: np.ndarray, old: np.ndarray, o: int) -> None:
+        """Row/column o of _G replaced by col (old: the previous row o): the change
+        e_o d^T + d e_o^T - d_o e_o e_o^T, d = col - old, is V = [e_o, d],
+        C = [[-d_o, 1], [1, 0]], C^-1 = [[0, 1], [1, d_o]]."""
+        if not self._inc_room(2):
+            return
+        r = self._inc_rank
+        V = self._iV
+        V[:, r] = 0.0
+        V[o, r] = 1.0
+        d = V[:, r + 1]
+        np.subtract(col, old, out=d)
+        cap = self._icap
+        base = r - self._inc_pending
+        cap[r: r + 2, base: r] = 0.0
+        cap[base: r, r: r + 2] = 0.0
+        cap[r, r] = 0.0
+        cap[r, r + 1] = cap[r + 1, r] = 1.0
+        cap[r + 1, r + 1] = d[o]
+        self._inc_rank = r + 2
+        self._inc_pending += 2
+
+    def _inc_pinv(self, y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """out = P^-1 y (Woodbury on the factor of P0)."""
+        L = self._ichol.T
+        np.copyto(out, y)
+        _trsv(L, out, lower=1, trans=0, overwrite_x=1)
+        _trsv(L, out, lower=1, trans=1, overwrite_x=1)
+        r = self._inc_rank
+        if r:
+            Z = self._iZ[:, :r]
+            w = _gemv(1.0, Z, y, trans=1)
+            w, _ = _getrs(self._icap_lu[: r * r].reshape((r, r), order="F"), self._ipiv[:r],
+                          w, overwrite_b=1)
+            _gemv(-1.0, Z, w, beta=1.0, y=out, overwrite_y=1)
+        return out
+
+    def _inc_refactor(self, M: np.ndarray, c: float, rhs: np.ndarray) -> None:
+        """P0 = c I + _G = L L^T, A = P0^-1 rhs (the direct solution; the record is emptied)."""
+        ch = self._ichol
+        np.copyto(ch, M)
+        ch.reshape(-1)[:: self.S + 1] += c
+        _, info = _potrf(ch.T, lower=1, overwrite_a=1, clean=0)
+        self.refactorizations_ += 1
+        self._inc_rank = self._inc_pending = self._inc_since = 0
+        self.solver_iterations_ = 0
+        self.solver_bound_ = 0.0
+        if info != 0:
+            self._inc_have = 0
+            self.solve_failed_ = True
+            return
+        self._inc_have = 1
+        self._inc_c0 = c
+        x = self._A_buf if self._A is not self._A_buf else self._A_buf2
+        self._A = self._inc_pinv(rhs, x)
+
+    def _solve_incremental(self, M: np.ndarray, sc: float, rhs: np.ndarray) -> None:
+        """Eq. 27, (c I + _G) A = rhs with c = eps / sc, by preconditioned CG (see above)."""
+        c = self._eps / sc
+        if not self._inc_have or self._inc_since >= self._inc_every:
+            self._inc_refactor(M, c, rhs)
+            return
+        r = self._inc_rank
+        pend = self._inc_pending
+        if pend:
+            # Z for the new columns of V (two triangular solves), then Cap's new rows/columns
+            Lt = self._ichol.T
+            Zn = self._iZ[:, r - pend: r]
+            Zn[...] = self._iV[:, r - pend: r]
+            _trsm(1.0, Lt, Zn, side=0, lower=1, trans_a=0, overwrite_b=1)
+            _trsm(1.0, Lt, Zn, side=0, lower=1, trans_a=1, overwrite_b=1)
+            cap = self._icap
+            blk = self._iV[:, :r].T.dot(Zn)             # (r x pend): V^T Z_new
+            blk[r - pend:] += cap[r - pend: r, r - pend: r]   # C^-1 of the new block
+            cap[:r, r - pend: r] = blk
+            cap[r - pend: r, :r - pend] = blk[:r - pend].T
+            self._inc_pending = 0
+        if r:
+            lu = self._icap_lu[: r * r].reshape((r, r), order="F")
+            np.copyto(lu, self._icap[:r, :r])
+            _, piv, info = _getrf(lu, overwrite_a=1)
+            if info != 0:
+                self._inc_refactor(M, c, rhs)
+                return
+            self._ipiv[:r] = piv
+        self._inc_since += 1
+        delta = c - self._inc_c0            # >= 0: the ridge only grows between factorisations
+        tol = self._inc_tol / (1.0 + self._inc_tol)
+        tol2 = tol * tol
+        # preconditioned conjugate gradients on M x = rhs from x0 = P^-1 rhs (exact when
+        # delta = 0, e.g. beta = 1), the first residual computed explicitly
+        x = self._inc_pinv(rhs, self._ix)
+        Mt = M.T
+        rr = self._ir
+        np.copyto(rr, x)
+        _symv(-1.0, Mt, x, beta=-c, y=rr, lower=1, overwrite_y=1)   # -(G x + c x)
+        rr += rhs
+        z = self._inc_pinv(rr, self._iz)
+        zz = float(z.dot(z))
+        it = 0
+        if zz > tol2 * float(x.dot(x)):
+            p, q = self._ip, self._iq
+            np.copyto(p, z)
+            rz = float(rr.dot(z))
+            while True:
+                it += 1
+                if it > self._inc_max_iter:
+                    self._inc_refactor(M, c, rhs)
+                    return
+                np.copyto(q, p)
+                _symv(1.0, Mt, p, beta=c, y=q, lower=1, overwrite_y=1)   # q = M p
+                alpha = rz / float(p.dot(q))
+                _axpy(p, x, a=alpha)
+                _axpy(q, rr, a=-alpha)
+                self._inc_pinv(rr, z)
+                zz = float(z.dot(z))
+                if zz <= tol2 * float(x.dot(x)):
+                    break
+                rz_new = float(rr.dot(z))
+                p *= rz_new / rz
+                p += z
+                rz = rz_new
+        xx = float(x.dot(x))
+        self.solver_iterations_ = it
+        self.solver_bound_ = (zz / xx) ** 0.5 if xx > 0.0 else 0.0
+        A = self._A_buf if self._A is not self._A_buf else self._A_buf2
+        np.copyto(A, x)
+        self._A = A
 
     def _push_alternative(self, s_next, r, o, q, full_states, g_new, m_new) -> None:
         Kinv = self._Kinv
@@ -740,6 +950,7 @@ class SlidingWindowCritic:
     def rebuild(self) -> None:
         """Recompute K, U, G/L and (K + cI)^-1 from the stored states (removes drift)."""
         self._slides = 0
+        self._inc_have = 0      # G is recomputed: the incremental solver refactorises
         S, N = self.S, self.N
         sl = self._time_slots()
         K = np.zeros((S, S))
@@ -771,6 +982,11 @@ class SlidingWindowCritic:
     _SCALARS = ("n_states", "n_transitions", "_j", "_slides", "steps_", "recoveries_",
                 "drift_recoveries_", "_nspecial")
     _FLOATS = ("_gscale",)
+    # the incremental solver's state (its factor and record are arrays, saved with the rest)
+    _INC_SCALARS = ("_inc_have", "_inc_rank", "_inc_pending", "_inc_since",
+                    "refactorizations_")
+    _INC_FLOATS = ("_inc_c0",)
+    _INC_ARRAYS = ("_ichol", "_iV", "_iZ", "_icap", "_icap_lu", "_ipiv")
 
     def state_dict(self) -> Dict[str, object]:
         d: Dict[str, object] = {}
@@ -781,6 +997,11 @@ class SlidingWindowCritic:
             d[name] = int(getattr(self, name))
         for name in self._FLOATS:
             d[name] = float(getattr(self, name))
+        if self._inc:
+            for name in self._INC_SCALARS:
+                d[name] = int(getattr(self, name))
+            for name in self._INC_FLOATS:
+                d[name] = float(getattr(self, name))
         d["method"] = self.method
         return d
 
@@ -793,13 +1014,19 @@ class SlidingWindowCritic:
         self._g[:] = self.gamma
         self._m[:] = 1.0
         self._nspecial = 0
+        # a state without the incremental solver's record (saved with solver 'direct', or
+        # before the option existed): the next solve refactorises
+        self._inc_have = self._inc_rank = self._inc_pending = self._inc_since = 0
         for name, val in d.items():
             if name == "method":
                 continue
-            if name in self._SCALARS:
+            if not self._inc and (name in self._INC_ARRAYS or name in self._INC_SCALARS
+                                  or name in self._INC_FLOATS):
+                continue        # saved by an incremental critic, loaded into a direct one
+            if name in self._SCALARS or name in self._INC_SCALARS:
                 setattr(self, name, int(val))
                 continue
-            if name in self._FLOATS:
+            if name in self._FLOATS or name in self._INC_FLOATS:
                 setattr(self, name, float(val))
                 continue
             cur = getattr(self, name)
