@@ -116,3 +116,33 @@ def test_a_ros_run_is_the_in_process_run_step_for_step_and_is_analysed(tmp_path)
     assert "## Gym" in done.stdout and f"| {m['env_episodes']:.0f} | {m['return_mean']:.1f} |" \
         in done.stdout
     assert (out / "gym_returns.png").stat().st_size > 0
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_an_env_raising_inside_step_fails_the_run_naming_it_and_the_bag_is_readable(
+        tmp_path, monkeypatch):
+    """The plant logs the env, the step and the exception in one line and exits 1; the run
+    fails naming the plant and that line; the bag is closed and holds the steps before."""
+    import warnings
+
+    from kac_tools.orchestrate import RunFailed, RunSpec, run
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(ROOT / "tests" / "gym_sim"), os.environ.get("PYTHONPATH", "")]))
+    env_id = "gym_sim_test_envs:GymSimRaising-v0"
+    spec = RunSpec(task="gym", controller="kernel_ac_main", episodes=1, steps=200, seed=1,
+                   out_dir=tmp_path / "run", domain_id=new_domain_id(),
+                   agent_params={"profile.env_id": env_id,
+                                 "profile.env_kwargs": '{"raise_at": 40}'})
+    with pytest.raises(RunFailed) as failed:
+        run(spec, progress=False)
+    text = str(failed.value)
+    assert "plant exited with code 1" in text, text
+    assert "GymSimRaising-v0" in text and "boom at env step 40" in text, text
+    assert "Traceback" not in text
+    bag = tmp_path / "run" / "episode_000"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ep = analysis.load_episode(bag, with_profiles=False)
+    assert list(ep["step"]) == list(range(40))          # every state before the failure
+    assert ep["partial"]
