@@ -112,6 +112,13 @@ def pytest_runtest_protocol(item, nextitem):
         ros_helpers.running = None
 
 
+def pytest_sessionfinish(session):
+    """The Fast DDS files of processes that outlived their test (a module fixture's nodes)."""
+    import ros_helpers
+    if ros_helpers.dds_files.names:
+        ros_helpers.dds_files.clean(wait_live_s=5.0)
+
+
 @pytest.fixture(autouse=True)
 def _clean_up_after_nodes(request):
     """After each test: the Fast DDS shared-memory files its processes left (by pid), and the

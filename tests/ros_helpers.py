@@ -169,12 +169,19 @@ class _DdsFiles:
         with self._lock:
             return self._test_names - self._before[0], self._test_ray - self._before[1]
 
-    def clean(self) -> list[str]:
+    def clean(self, wait_live_s: float = 0.0) -> list[str]:
+        """Remove the files of ended processes. Waits (5 s at most) for the processes that hold
+        Fast DDS files and are on their way out (exiting, or a SIGKILL/SIGTERM/SIGINT pending),
+        and ``wait_live_s`` for those that run on (a module fixture's nodes hold theirs on
+        purpose: their files go in a later clean, the one at the session's end at the latest).
+        Only Fast DDS holders count: a local Ray's object store keeps its own /dev/shm file
+        open for as long as Ray runs."""
         with self._lock:
             pids, names = set(self.pids), set(self.names)
-        # wait only for processes that hold Fast DDS files (a local Ray's object store keeps
-        # its own /dev/shm file open for as long as Ray runs)
-        shm.wait_released({p for p in pids if shm.owned_shm([p])}, 5.0)
+        holders = {p for p in pids if shm.owned_shm([p])}
+        shm.wait_released({p for p in holders if _exiting(p)}, 5.0)
+        if wait_live_s > 0:
+            shm.wait_released(holders, wait_live_s)
         removed = shm.remove_unused(names)
         with self._lock:
             self.names -= set(removed)
@@ -202,6 +209,26 @@ def _descendants(pid: int) -> list[int]:
             except (OSError, ValueError):
                 pass
     return out
+
+
+_STOPPING = (1 << (signal.SIGKILL - 1)) | (1 << (signal.SIGTERM - 1)) | (1 << (signal.SIGINT - 1))
+
+
+def _exiting(pid: int) -> bool:
+    """The process is exiting (PF_EXITING, a zombie) or has a stopping signal pending."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False                                   # gone: nothing to wait for
+    fields = stat[stat.rfind(")") + 2:].split()
+    if fields[0] in ("Z", "X", "x") or int(fields[6]) & 0x4:      # state; flags & PF_EXITING
+        return True
+    pending = 0
+    for line in status.splitlines():
+        if line.startswith(("SigPnd:", "ShdPnd:")):
+            pending |= int(line.split()[1], 16)
+    return bool(pending & _STOPPING)
 
 
 def _comm(pid: int) -> str:
