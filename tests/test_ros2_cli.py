@@ -11,14 +11,12 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 import yaml
 
-from ros_helpers import ROOT, TEST_DOMAINS, read_until, require_ros, ros_env
+from ros_helpers import ROOT, TEST_DOMAINS, dds_files, read_until, require_ros, ros_env
 
 pytestmark = pytest.mark.ros
 if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -28,57 +26,30 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 
 require_ros()
 
-from kac_tools import shm  # noqa: E402
-
 ROS2 = str(ROOT / "scripts" / "bin" / "ros2")
 RATE_HZ = 20.0
 SIGMA_SCHEDULE = {"decision_period.sigma_start": "2.5", "decision_period.sigma_end": "0.5",
                   "decision_period.sigma_steps": "1000000"}
 
 
-# Starts a command in a session of its own and exits at once, printing its pid: the graph's
-# processes are then no descendants of the test process, so the per-test clean-up of Fast DDS
-# files (tests/conftest.py) does not wait for them while they run on purpose; the fixture
-# removes their files itself at the end.
-LAUNCH = """import subprocess, sys
-with open(sys.argv[1], "w") as log:
-    child = subprocess.Popen(sys.argv[2:], stdin=subprocess.DEVNULL, stdout=log,
-                             stderr=subprocess.STDOUT, start_new_session=True)
-print(child.pid)
-"""
-
-
-def _running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
-
-
 class Graph:
     def __init__(self, domain: int, logs):
         self.domain, self.logs = domain, logs
         self.env = ros_env(domain)
-        self.groups: dict[str, int] = {}     # name -> process group (= the `ros2 run` pid)
-        self.dds: set[str] = set()           # their Fast DDS files, removed at the end
+        self.procs = {}
 
     def start(self, name: str, args: list[str]) -> None:
-        out = subprocess.run([sys.executable, "-c", LAUNCH, str(self.logs / f"{name}.log"), ROS2,
-                              "run", *args], env=self.env, capture_output=True, text=True,
-                             timeout=60, check=True)
-        self.groups[name] = int(out.stdout)
+        log = open(self.logs / f"{name}.log", "w")
+        self.procs[name] = subprocess.Popen([ROS2, "run", *args], env=self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
 
     def log(self, name: str) -> str:
         return (self.logs / f"{name}.log").read_text(errors="replace")
 
-    def note_dds_files(self) -> None:
-        for pgid in self.groups.values():
-            self.dds |= shm.owned_shm(shm.group_pids(pgid))
-
     def ros2(self, *args, timeout: float = 120.0, check: bool = True) -> subprocess.CompletedProcess:
         """One `ros2 ...` on the graph's domain; ``check``: it must exit 0."""
-        for name, pgid in self.groups.items():
-            assert _running(pgid), f"{name} exited:\n{self.log(name)[-2000:]}"
+        for name, proc in self.procs.items():
+            assert proc.poll() is None, f"{name} exited ({proc.returncode}):\n{self.log(name)[-2000:]}"
         result = subprocess.run([ROS2, *args], env=self.env, capture_output=True, text=True,
                                 timeout=timeout)
         assert "Traceback" not in result.stderr + result.stdout, result.stderr
@@ -100,23 +71,15 @@ class Graph:
                             f"{result.stderr}")
 
     def stop(self) -> None:
-        """Ctrl-C every process group, SIGKILL what still runs after 30 s; then their Fast
-        DDS files."""
-        self.note_dds_files()
-        pids = [pid for pgid in self.groups.values() for pid in shm.group_pids(pgid)]
-        for pgid in self.groups.values():
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        for proc in self.procs.values():
             try:
-                os.killpg(pgid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + 30
-        while any(_running(pid) for pid in pids) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        for pgid in self.groups.values():
-            if any(_running(pid) for pid in shm.group_pids(pgid)):
-                self.dds |= shm.kill_group(pgid)
-        shm.wait_released(pids, 10.0)
-        shm.remove_unused(self.dds)
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -140,10 +103,10 @@ def graph(tmp_path_factory):
         g.until(["topic", "echo", "/agent/status", "--once", "--field", "step", "--timeout", "30"],
                 lambda r: r.returncode == 0 and "---" in r.stdout,
                 "a LearnerStatus of the agent acting on the plant's states")
-        g.note_dds_files()
         yield g
     finally:
         g.stop()
+        dds_files.clean()
         lease.release()
 
 
