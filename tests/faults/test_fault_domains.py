@@ -77,6 +77,12 @@ def test_foreign_participants_are_named():
     assert any("foreign node rogue" in p for p in rogue)
     assert any("['rogue'] besides" in p for p in rogue)
     assert any("foreign subscriber(s) ['rogue']" in p for p in rogue)
+    # a `ros2 topic echo` (the command line's hidden node) only reads: not foreign
+    watched = foreign_participants(["kac_agent", "tunnel_sim", "_ros2cli_4711"],
+                                   {"/tunnel/state": ["tunnel_sim"],
+                                    "/tunnel/jet_fan_command": ["kac_agent"]},
+                                   {"/tunnel/state": ["kac_agent", "_ros2cli_4711"]}, own, expected)
+    assert watched == []
 
 
 # ------------------------------------------------------------------ orchestrated runs

@@ -221,6 +221,12 @@ def pick_domain_id() -> int:
     return lease.domain
 
 
+#: node-name prefix of the ros2 command line's hidden nodes (ros2cli's and the stand-in's)
+OBSERVER = "_ros2cli"
+#: the node name rmw gives an endpoint whose participant's node info has not arrived yet
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
 def foreign_participants(nodes: list[str], publishers: dict[str, list[str]],
                          subscribers: dict[str, list[str]], own: dict[str, set[str]],
                          expected_publishers: dict[str, list[str]]) -> list[str]:
@@ -248,7 +254,8 @@ def foreign_participants(nodes: list[str], publishers: dict[str, list[str]],
         if extra:
             out.append(f"{topic} has publisher(s) {sorted(extra)} besides the expected {want}")
     for topic, subs in subscribers.items():
-        extra = sorted({s for s in subs if s not in own})
+        # a `ros2 topic echo|hz` or `ros2 bag record` watching the run only reads: allowed
+        extra = sorted({s for s in subs if s not in own and not s.lstrip("/").startswith(OBSERVER)})
         if extra:
             out.append(f"{topic} has foreign subscriber(s) {extra}")
     return out
@@ -667,7 +674,8 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
                 executor.spin_once(timeout_sec=0.05)
                 pubs = {t: [i.node_name for i in node.get_publishers_info_by_topic(t)] for t in expected}
                 subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)] for t in expected}
-                named = not any(n.startswith("_") for v in (*pubs.values(), *subs.values()) for n in v)
+                named = not any(n.startswith(UNKNOWN_NODE)
+                                for v in (*pubs.values(), *subs.values()) for n in v)
                 if named and all(all(w in pubs[t] for w in want) for t, want in expected.items()):
                     break
                 if time.monotonic() > deadline:
