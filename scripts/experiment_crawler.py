@@ -489,7 +489,6 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         + by_steps + "\n")
 
     # figures
-    from kac_tools import figures
     results = {}
     for r in rows:
         if r["window"] is not None:

@@ -1,8 +1,6 @@
 """MCAP bags in the rosbag2 layout: written from raw CDR bytes, read back by an independent
 reader (mcap_ros2), metadata consistent, readable after the writer was killed, and recorded by
 the recorder process from real DDS traffic."""
-import math
-import shutil
 import time
 
 import pytest

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import ROOT, new_domain_id, require_ros, ros2_command, ros_env
+from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
 
 pytestmark = pytest.mark.ros
 

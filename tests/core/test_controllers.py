@@ -191,7 +191,7 @@ def test_presets_run(method):
     for ctl, d in ((tun, 2), (cra, 2)):
         obs = Observation(state=rng.random(d))
         for _ in range(5):
-            a = ctl.act(obs)
+            assert np.all(np.isfinite(ctl.act(obs).applied))
             obs = Observation(state=rng.random(d))
             info = ctl.observe(-1.0, obs)
             assert np.isfinite(info.td_error)

@@ -1,6 +1,5 @@
 """Jet-fan allocator: even use, minimum on/off times, conflict policy."""
 import numpy as np
-import pytest
 
 from tunnel_sim import JetFanAllocator
 

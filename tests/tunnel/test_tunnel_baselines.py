@@ -60,11 +60,9 @@ def test_pi_does_not_integrate_when_allocator_holds_count():
 def test_pi_quantised_integers_in_range():
     rng = np.random.default_rng(0)
     pi = PIController(setpoint=23.5, kp=2.0, ki=0.3, k_ff=10.0, n_min=2, n_max=30)
-    prev = pi.n
     for co in rng.uniform(0, 60, 3000):
         n = pi.act(obs(co, src=rng.uniform(0, 8))).applied[0]
         assert n == int(n) and 2 <= n <= 30
-        prev = n
 
 
 def test_pi_quantisation_hysteresis():

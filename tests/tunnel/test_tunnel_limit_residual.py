@@ -93,7 +93,6 @@ def test_all_fans_is_pointwise_lowest_co():
 
 def _pi_commands(cfg, seed, steps, setpoint=24.75):
     """The PI's own commands on the plant (an independent feasible controller)."""
-    from kac_controller.profiles import TunnelProfile
     from tunnel_sim.plant import result_signals
     pi = PIController(setpoint=setpoint)
     plant = TunnelPlant(cfg, seed=seed)

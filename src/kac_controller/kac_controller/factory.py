@@ -282,7 +282,7 @@ def build_profile(run: RunConfig):
 
 def build_controller(run: RunConfig):
     """The controller a :class:`RunConfig` describes."""
-    kind, task, seed = run.kind, run.task, run.seed
+    kind, seed = run.kind, run.seed
     profile = build_profile(run)
     if kind in BASELINES:
         return BASELINES[kind][0](run["baseline"])

@@ -77,7 +77,7 @@ from kac_ros_common.runtime import StartFailure, publish_waiting, run_node
 from kac_ros_common.plant import (LockstepSettings, PlantAdapter, node_defaults,  # noqa: F401
                                   parameter_specs)
 from kac_ros_common.schema import Spec, build
-from kac_ros_common.topics import CLOCK_TOPIC, PlantTopics, message_class
+from kac_ros_common.topics import CLOCK_TOPIC, message_class
 
 WATCHDOG_PERIOD_S = 0.02     # wall seconds between lockstep timeout / republish checks
 

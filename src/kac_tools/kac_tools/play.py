@@ -245,7 +245,7 @@ class Player:
         logger = self.node.get_logger()
         sent = 0
         while True:
-            anchor_wall = anchor_bag = None
+            anchor_wall = anchor_bag = position = None
             for m in messages:
                 while True:
                     if self.paused:
