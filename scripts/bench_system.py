@@ -156,20 +156,32 @@ def _spread(values, fmt: str = ",.0f") -> str:
 
 
 PP_STATE_TOPIC, PP_COMMAND_TOPIC = "/kac_pingpong/state", "/kac_pingpong/command"
+PP_CLOCK_TOPIC, PP_STATUS_TOPIC = "/kac_pingpong/clock", "/kac_pingpong/status"
+# --pingpong-profile: the ping-pong with what the lockstep loop adds, one thing at a time
+PP_VARIANTS = {
+    "bare": (False, False),
+    "+ /clock and LearnerStatus publications": (True, False),
+    "+ a recorder-like reader of all four topics (raw takes, nothing written)": (True, True),
+}
 
 
-def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
+def pingpong_role(role: str, steps: int, executor_kind: str, extra: bool = False) -> int:
     """One side of the ping-pong (a child process; see the module docstring).
 
     ping (the agent's side): waits until both topics are matched, sends command 0, and answers
     every TunnelState k with the JetFanCommand for step k until it has ``steps`` answers; it
     prints the round trips per second between the first and the last answer. pong (the
-    plant's side): answers every command k with the TunnelState of step k + 1."""
+    plant's side): answers every command k with the TunnelState of step k + 1. ``extra``: pong
+    also publishes a rosgraph_msgs/Clock after each state and ping a kac_msgs/LearnerStatus
+    after each command, as the plant and the agent do. sink: a reader of all four topics
+    with the recorder's QoS (keep-all, reliable, raw messages), until it has seen ``steps``
+    states."""
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock as ClockMsg
 
-    from kac_msgs.msg import JetFanCommand, TunnelState
-    from kac_ros_common.runtime import make_executor
+    from kac_msgs.msg import JetFanCommand, LearnerStatus, TunnelState
+    from kac_ros_common.runtime import make_executor, publish_waiting
     from tunnel_sim.plant import TunnelPlant
     from tunnel_sim.ros_conversions import fill_state
 
@@ -177,10 +189,25 @@ def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
     pub_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     rclpy.init()
     node = rclpy.create_node(f"kac_pingpong_{role}")
+    log = node.get_logger()
     executor = make_executor(executor_kind)
     executor.add_node(node)
     done = {"n": 0, "t0": None, "t1": None, "stop": False}
-    if role == "pong":
+    if role == "sink":
+        rec_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+
+        def on_raw(data, topic=None):
+            if topic == PP_STATE_TOPIC:
+                done["n"] += 1
+                if done["n"] >= steps:
+                    done["stop"] = True
+        for topic, cls in ((PP_STATE_TOPIC, TunnelState), (PP_COMMAND_TOPIC, JetFanCommand),
+                           (PP_CLOCK_TOPIC, ClockMsg), (PP_STATUS_TOPIC, LearnerStatus)):
+            node.create_subscription(cls, topic, lambda d, t=topic: on_raw(d, t), rec_qos,
+                                     raw=True)
+        print("ready", flush=True)
+    elif role == "pong":
         plant = TunnelPlant(seed=1)
         result = plant.reset(1)
         for _ in range(50):
@@ -188,19 +215,34 @@ def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
         state = fill_state(TunnelState(), result, episode=1, stamp_ns=0, frame_id="tunnel",
                            fail_safe=False, commands_rejected=0)
         pub = node.create_publisher(TunnelState, PP_STATE_TOPIC, pub_qos)
+        clock_pub = node.create_publisher(ClockMsg, PP_CLOCK_TOPIC, pub_qos) if extra else None
+        clock = ClockMsg()
 
         def on_command(msg):             # the plant's answer: the next state
             state.step = msg.step + 1
             state.header.stamp.nanosec = int(msg.step % 1_000_000_000)
-            pub.publish(state)
+            publish_waiting(pub, state, log)
+            if clock_pub is not None:
+                clock.clock.sec = int(msg.step)
+                publish_waiting(clock_pub, clock, log)
             if msg.step + 1 >= steps:
                 done["stop"] = True
+        # answer only once the state writer has matched the reader: a state published
+        # earlier could be lost and stall the exchange
+        deadline = time.monotonic() + 60.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
         node.create_subscription(JetFanCommand, PP_COMMAND_TOPIC, on_command, sub_qos)
     else:
         command = JetFanCommand()
         pub = node.create_publisher(JetFanCommand, PP_COMMAND_TOPIC, pub_qos)
+        status_pub = (node.create_publisher(LearnerStatus, PP_STATUS_TOPIC, pub_qos)
+                      if extra else None)
+        status = LearnerStatus()
 
         def on_state(msg):               # the agent's answer: the command for this step
+            if msg.step != command.step + 1:
+                return                   # a repeated answer to a re-sent command
             done["n"] += 1
             now = time.perf_counter()
             if done["t0"] is None:
@@ -209,7 +251,11 @@ def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
             command.step = msg.step
             command.header.stamp = msg.header.stamp
             command.fan_count = float(msg.step % 33)
-            pub.publish(command)
+            done["last"] = time.monotonic()
+            publish_waiting(pub, command, log)
+            if status_pub is not None:
+                status.step = msg.step
+                publish_waiting(status_pub, status, log)
             if msg.step >= steps:
                 done["stop"] = True
         node.create_subscription(TunnelState, PP_STATE_TOPIC, on_state, sub_qos)
@@ -219,10 +265,21 @@ def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
             if time.monotonic() > deadline:
                 print("nan", flush=True)
                 return 1
+        done["last"] = time.monotonic()
+        done["resent"] = 0
         pub.publish(command)             # step 0 starts the exchange
     deadline = time.monotonic() + 600.0
     while not done["stop"] and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.5)
+        try:
+            executor.spin_once(timeout_sec=0.5)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            return 0                     # the sink, stopped by run_pingpong
+        if role == "ping" and time.monotonic() - done["last"] > 1.0:
+            done["last"] = time.monotonic()      # unanswered for 1 s: send it again
+            done["resent"] += 1
+            publish_waiting(pub, command, log)
+    if role == "ping" and done["resent"]:
+        print(f"ping-pong: {done['resent']} command(s) re-sent", file=sys.stderr)
     if role == "ping":
         rate = (done["n"] - 1) / (done["t1"] - done["t0"]) if done["n"] > 1 else math.nan
         print(f"{rate:.3f}", flush=True)
@@ -236,9 +293,10 @@ def pingpong_role(role: str, steps: int, executor_kind: str) -> int:
     return 0
 
 
-def run_pingpong(steps: int, executor_kind: str) -> float:
-    """Round trips per second of the bare ping-pong, both sides in child processes on a
-    ROS_DOMAIN_ID held by this process for the duration."""
+def run_pingpong(steps: int, executor_kind: str, extra: bool = False,
+                 sink: bool = False) -> float:
+    """Round trips per second of the ping-pong, both sides (and the sink) in child processes
+    on a ROS_DOMAIN_ID held by this process for the duration."""
     import subprocess
 
     from kac_tools.orchestrate import reserve_domain
@@ -247,7 +305,13 @@ def run_pingpong(steps: int, executor_kind: str) -> float:
         env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain),
                    ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         cmd = [sys.executable, str(Path(__file__).resolve()), "--pingpong-role"]
-        args = ["--steps", str(steps), "--executor", executor_kind]
+        args = ["--steps", str(steps), "--executor", executor_kind] + (
+            ["--pingpong-extra"] if extra else [])
+        sink_proc = None
+        if sink:                         # started first and ready, so it reads every message
+            sink_proc = subprocess.Popen(cmd + ["sink"] + args, env=env, stdout=subprocess.PIPE,
+                                         text=True)
+            sink_proc.stdout.readline()
         pong = subprocess.Popen(cmd + ["pong"] + args, env=env, stdout=subprocess.DEVNULL)
         try:
             out = subprocess.run(cmd + ["ping"] + args, env=env, capture_output=True,
@@ -258,6 +322,12 @@ def run_pingpong(steps: int, executor_kind: str) -> float:
             except subprocess.TimeoutExpired:
                 pong.terminate()
                 pong.wait(timeout=10)
+            if sink_proc is not None:        # it may have missed a message before matching
+                try:
+                    sink_proc.wait(timeout=3)
+                except subprocess.TimeoutExpired:
+                    sink_proc.terminate()
+                    sink_proc.wait(timeout=10)
         try:
             return float(out.stdout.strip().splitlines()[-1])
         except (ValueError, IndexError):
@@ -283,10 +353,15 @@ def main() -> int:
                    help="runs per executor, interleaved (this VM's speed drifts by 10-30 %%)")
     p.add_argument("--no-pingpong", action="store_true",
                    help="skip the bare rclpy ping-pong (it is the tunnel's messages)")
-    p.add_argument("--pingpong-role", choices=("ping", "pong"), help=argparse.SUPPRESS)
+    p.add_argument("--pingpong-profile", action="store_true",
+                   help="also run the ping-pong with what the loop adds, one thing at a time "
+                        "(extra publications, a recorder-like reader), interleaved")
+    p.add_argument("--pingpong-role", choices=("ping", "pong", "sink"), help=argparse.SUPPRESS)
+    p.add_argument("--pingpong-extra", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.pingpong_role:
-        return pingpong_role(args.pingpong_role, args.steps, args.executor[0])
+        return pingpong_role(args.pingpong_role, args.steps, args.executor[0],
+                             args.pingpong_extra)
     pingpong = args.task == "tunnel" and not args.no_pingpong
 
     from kac_tools import analysis
@@ -305,6 +380,7 @@ def main() -> int:
     inproc, stepping, whole, overhead = [], {e: [] for e in args.executor}, {e: [] for e in args.executor}, []
     cpu_ms = {e: {name: [] for name in PROCESSES} for e in args.executor}
     pp_rate = {e: [] for e in args.executor}
+    pp_profile = {(e, v): [] for e in args.executor for v in PP_VARIANTS}
     same = True
     # the first episode in a process pays for imports and first calls (about 0.7 s): not a rate
     run_episode(args.task, args.controller, 10, seed=1, values=values)
@@ -340,6 +416,14 @@ def main() -> int:
                     pp_rate[executor].append(run_pingpong(args.steps, executor))
                     print(f"run {rep + 1}/{args.repeats} {executor} ping-pong: "
                           f"{pp_rate[executor][-1]:,.0f} round trips/s", file=sys.stderr, flush=True)
+                if pingpong and args.pingpong_profile:
+                    pp_profile[executor, "bare"].append(pp_rate[executor][-1])
+                    for variant, (extra, sink) in list(PP_VARIANTS.items())[1:]:
+                        pp_profile[executor, variant].append(
+                            run_pingpong(args.steps, executor, extra, sink))
+                        print(f"run {rep + 1}/{args.repeats} {executor} ping-pong {variant}: "
+                              f"{pp_profile[executor, variant][-1]:,.0f} round trips/s",
+                              file=sys.stderr, flush=True)
     print(f"\n## Throughput ({args.steps}-step lockstep {args.task} episode, {args.controller}; "
           f"median [min-max] of {args.repeats} runs)\n")
     print("| loop | steps/s |\n|---|---|")
@@ -357,6 +441,20 @@ def main() -> int:
                   f"{_spread(pp_rate[executor])} |")
             print(f"| lockstep loop / ping-pong, {executor} (run by run) | "
                   f"{_spread(ratio, '.2f')} |")
+    if pingpong and args.pingpong_profile:
+        print("\n## Where the loop's step goes beyond the ping-pong (us per step, median of "
+              "the interleaved runs; each line adds one thing)\n")
+        print("| executor | variant | us per round trip / step | added |\n|---|---|---|---|")
+        for executor in args.executor:
+            prev = None
+            rows = [(v, pp_profile[executor, v]) for v in PP_VARIANTS]
+            rows.append(("the lockstep loop: + plant, learner, recorder writing MCAP",
+                         stepping[executor]))
+            for variant, rates in rows:
+                us = 1e6 / np.nanmedian(rates) if rates else math.nan
+                added = "" if prev is None else f"{us - prev:+.0f}"
+                print(f"| {executor} | {variant} | {us:.0f} | {added} |")
+                prev = us
     print(f"\nstart-up + shutdown of a run: {np.nanmedian(overhead):.1f} s (median)")
     print("\n## CPU per step of each process while stepping (ms; median [min-max]; from /proc)\n")
     print("| executor | " + " | ".join(PROCESSES) + " | plant + agent | wall time per step |")

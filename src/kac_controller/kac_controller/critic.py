@@ -33,6 +33,10 @@ U = H K (rows u_i = k(s_i, .) - gamma k(s_{i+1}, .)), G = (HK)^T D^2 (HK) (main)
 L = Phi^T D^2 (HK) (LSTD) are updated incrementally: rank-one removal of the oldest transition,
 scaling by beta^2, rank-one addition of the newest, and recomputation of the row/column of the
 replaced slot. They are recomputed from the stored states every ``rebuild_every`` slides.
+The main critic's Eq. 27 solve is by default that Cholesky factorisation (``solver =
+'direct'``); ``solver = 'incremental'`` solves it in O(N^2) per step by conjugate gradients
+preconditioned by the last factor plus a Woodbury record of the low-rank changes since, with
+an error bound checked at every step (see ``_solve_incremental``).
 
 Window filling (t < N): with ``fill = 'grow'`` the critic solves the same problems on the n < N
 transitions it has (D = diag(beta^(n-1)..beta^0), H n x (n+1)); empty slots get alpha = 0.
@@ -703,9 +707,11 @@ class SlidingWindowCritic:
     # and P^-1 M = I + delta P^-1 has its spectrum in [1, 1 + delta / c0]: conjugate gradients
     # preconditioned by P converge in a few iterations. Each iteration is O(N^2) (two triangular
     # solves, one symmetric mat-vec, two N x rank mat-vecs). The solve stops when the bound
-    # ||P^-1 r|| proves ||A - A*|| <= solver_tol ||A*||; it refactorises (O(N^3)) after
-    # refactor_every solves, when the iterations exceed solver_max_iter, and when _G changes
-    # scale frame or is rebuilt.
+    # ||P^-1 r|| (r the CG residual: explicit at the start, then recursive) proves
+    # ||A - A*|| <= solver_tol ||A*||; it refactorises (O(N^3)) after refactor_every solves,
+    # when the iterations exceed solver_max_iter, and when _G changes scale frame or is rebuilt.
+    # In floating point the Woodbury P is accurate to about 1e-9..1e-8 (Cap holds downdates):
+    # that slows the iteration, whose fixed point stays the solution for the maintained M.
     def _alloc_incremental(self) -> None:
         S = self.S
         rmax = 4 * self._inc_every + 4
@@ -827,11 +833,12 @@ class SlidingWindowCritic:
                 return
             self._ipiv[:r] = piv
         self._inc_since += 1
-        delta = c - self._inc_c0            # >= 0: the ridge only grows between factorisations
+        # M = P + (c - c0) I with c >= c0 (the ridge only grows between factorisations)
         tol = self._inc_tol / (1.0 + self._inc_tol)
         tol2 = tol * tol
         # preconditioned conjugate gradients on M x = rhs from x0 = P^-1 rhs (exact when
-        # delta = 0, e.g. beta = 1), the first residual computed explicitly
+        # c = c0, e.g. beta = 1), the first residual computed explicitly; the stopping test
+        # ||P^-1 r|| <= tol ||x|| with tol' = tol / (1 + tol) gives ||x - x*|| <= tol ||x*||
         x = self._inc_pinv(rhs, self._ix)
         Mt = M.T
         rr = self._ir
