@@ -74,7 +74,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, get_blas_funcs, get_lapack_funcs, solveh_banded
 
 from .config import CriticConfig, validate
-from .kernels import gaussian_kernel_matrix, gaussian_kernel_vector
+from .kernels import gaussian_kernel_matrix
 
 _f64 = np.zeros((1, 1))
 _ger = get_blas_funcs("ger", (_f64,))
@@ -188,7 +188,7 @@ class SlidingWindowCritic:
         c = config
         self.method = c.method
         self.N = N = c.window
-        self.S = S = N + 1
+        self.S = N + 1
         self.gamma = float(c.gamma)
         self.beta = float(c.beta)
         self.beta2 = self.beta * self.beta
@@ -958,7 +958,7 @@ class SlidingWindowCritic:
         """Recompute K, U, G/L and (K + cI)^-1 from the stored states (removes drift)."""
         self._slides = 0
         self._inc_have = 0      # G is recomputed: the incremental solver refactorises
-        S, N = self.S, self.N
+        S = self.S
         sl = self._time_slots()
         K = np.zeros((S, S))
         K[np.ix_(sl, sl)] = gaussian_kernel_matrix(self._X[sl], sigma=self.config.sigma)
