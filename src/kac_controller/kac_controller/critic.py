@@ -811,13 +811,21 @@ class SlidingWindowCritic:
             return
         r = self._inc_rank
         pend = self._inc_pending
+        y0 = None                       # P0^-1 rhs, if solved with the new columns of V
         if pend:
-            # Z for the new columns of V (two triangular solves), then Cap's new rows/columns
+            # Z for the new columns of V (two triangular solves; P0^-1 rhs rides along in the
+            # spare column r when there is one), then Cap's new rows/columns
             Lt = self._ichol.T
-            Zn = self._iZ[:, r - pend: r]
-            Zn[...] = self._iV[:, r - pend: r]
-            _trsm(1.0, Lt, Zn, side=0, lower=1, trans_a=0, overwrite_b=1)
-            _trsm(1.0, Lt, Zn, side=0, lower=1, trans_a=1, overwrite_b=1)
+            ride = r < self._iZ.shape[1]
+            Zb = self._iZ[:, r - pend: r + 1] if ride else self._iZ[:, r - pend: r]
+            Zb[:, :pend] = self._iV[:, r - pend: r]
+            if ride:
+                Zb[:, pend] = rhs
+            _trsm(1.0, Lt, Zb, side=0, lower=1, trans_a=0, overwrite_b=1)
+            _trsm(1.0, Lt, Zb, side=0, lower=1, trans_a=1, overwrite_b=1)
+            if ride:
+                y0 = Zb[:, pend]
+            Zn = Zb[:, :pend]
             cap = self._icap
             blk = self._iV[:, :r].T.dot(Zn)             # (r x pend): V^T Z_new
             blk[r - pend:] += cap[r - pend: r, r - pend: r]   # C^-1 of the new block
@@ -839,7 +847,17 @@ class SlidingWindowCritic:
         # preconditioned conjugate gradients on M x = rhs from x0 = P^-1 rhs (exact when
         # c = c0, e.g. beta = 1), the first residual computed explicitly; the stopping test
         # ||P^-1 r|| <= tol ||x|| with tol' = tol / (1 + tol) gives ||x - x*|| <= tol ||x*||
-        x = self._inc_pinv(rhs, self._ix)
+        if y0 is None:
+            x = self._inc_pinv(rhs, self._ix)
+        else:                           # the Woodbury correction of P0^-1 rhs
+            x = self._ix
+            np.copyto(x, y0)
+            if r:
+                Z = self._iZ[:, :r]
+                w = _gemv(1.0, Z, rhs, trans=1)
+                w, _ = _getrs(self._icap_lu[: r * r].reshape((r, r), order="F"),
+                              self._ipiv[:r], w, overwrite_b=1)
+                _gemv(-1.0, Z, w, beta=1.0, y=x, overwrite_y=1)
         Mt = M.T
         rr = self._ir
         np.copyto(rr, x)
