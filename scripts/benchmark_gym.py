@@ -147,37 +147,48 @@ def task_table(env_id: str, rows: dict, checkpoints) -> str:
     return "\n".join(lines)
 
 
+def _fewer(k_steps, others: list) -> bool:
+    """k_steps (not None) is fewer than each other row's: it reached later, or not at all
+    within a budget of at least k_steps."""
+    return bool(others) and all((o is None and budget >= k_steps) or
+                                (o is not None and o > k_steps) for o, budget in others)
+
+
 def targets(summary: dict) -> str:
     """The issue's targets, per kernel AC row, computed from the rows."""
     out = []
     for name in KERNEL_ROWS:
-        reached, zoo, fewer, cpu = [], [], [], []
+        got = {k: [] for k in ("reached", "best", "any", "fewer", "online", "cpu")}
         for env_id, rows in summary.items():
             if name not in rows:
                 continue
             k, task = rows[name], bm.TASKS[env_id]
             if k["mean_first"] is not None:
-                reached.append(env_id)
-            algo, score, _, zoo_budget = task.zoo_score
-            at = [e["mean"] for st, e in k["eval"].items() if 0 < st <= zoo_budget]
-            if at and max(at) >= score:
-                zoo.append(env_id)
-            sb3 = {r: s for r, s in rows.items() if r.startswith("SB3")}
-            if sb3 and k["mean_first"] is not None and all(
-                    (s["mean_first"] is None and s["budget"] >= k["mean_first"]) or
-                    (s["mean_first"] is not None and s["mean_first"] > k["mean_first"])
-                    for s in sb3.values()):
-                fewer.append(env_id)
-            solved = [s["cpu_s_per_1k"] for s in sb3.values() if s["mean_first"] is not None]
+                got["reached"].append(env_id)
+            for key, scores in (("best", [task.zoo_score[1:]]),
+                                ("any", bm.ZOO_SCORES[env_id].values())):
+                if any(max([e["mean"] for st, e in k["eval"].items() if 0 < st <= steps] or
+                           [-np.inf]) >= score for score, _, steps in scores):
+                    got[key].append(env_id)
+            sb3 = [s for r, s in rows.items() if r.startswith("SB3")]
+            if k["mean_first"] is not None and _fewer(
+                    k["mean_first"], [(s["mean_first"], s["budget"]) for s in sb3]):
+                got["fewer"].append(env_id)
+            mine = [h for h in k["online_steps_to_threshold"] if h is not None]
+            if len(mine) == k["seeds"] and _fewer(float(np.median(mine)), [
+                    (float(np.median(h)) if None not in h else None, s["budget"])
+                    for s in sb3 for h in [s["online_steps_to_threshold"]]]):
+                got["online"].append(env_id)
+            solved = [s["cpu_s_per_1k"] for s in sb3 if s["mean_first"] is not None]
             if solved and k["mean_first"] is not None:
-                cpu.append(f"{env_id} {min(solved) / k['cpu_s_per_1k']:.1f}x")
-        if not reached and not zoo and not cpu:
-            continue
-        out.append(f"- {name}: threshold reached on {len(reached)} tasks ({', '.join(reached)}); "
-                   f"RL Zoo's score within its budget on {len(zoo)} ({', '.join(zoo)}); fewer "
-                   f"steps to threshold than every SB3 row on {len(fewer)} ({', '.join(fewer)}); "
-                   f"CPU of the cheapest SB3 row at threshold / kernel AC: "
-                   f"{', '.join(cpu) or 'no task where both reach it'}")
+                got["cpu"].append(f"{env_id} {min(solved) / k['cpu_s_per_1k']:.2f}x")
+        n = {key: f"{len(v)} ({', '.join(v)})" for key, v in got.items()}
+        out.append(f"- {name}: threshold reached within 100k on {n['reached']}; RL Zoo's "
+                   f"best published score within its budget on {n['best']}, any published "
+                   f"zoo score within that row's budget on {n['any']}; fewer env steps to "
+                   f"threshold than every SB3 row run: first checkpoint {n['fewer']}, online "
+                   f"(median) {n['online']}; CPU per 1k steps of the cheapest SB3 row that "
+                   f"reaches the threshold / kernel AC's: {', '.join(got['cpu']) or 'none'}")
     return "\n".join(out)
 
 # 3. Main -------------------------------------------------------------------------------------
