@@ -362,7 +362,10 @@ def main() -> int:
     if args.pingpong_role:
         return pingpong_role(args.pingpong_role, args.steps, args.executor[0],
                              args.pingpong_extra)
-    pingpong = args.task == "tunnel" and not args.no_pingpong
+    # the ping-pong exchanges the tunnel's messages: a reference for runs of that plant only
+    from kac_tools import tasks
+    pingpong = (tasks.get(args.task).state_type == "kac_msgs/msg/TunnelState"
+                and not args.no_pingpong)
 
     from kac_tools import analysis
     from kac_tools.inprocess import params_file_values, run_episode
