@@ -108,6 +108,7 @@ def test_truncated_bag_loads_what_was_recorded(tmp_path):
     assert np.array_equal(ep["co_peak"], CO_PEAK[: len(ep["step"])])
 
 
+@pytest.mark.ray      # experiment_tunnel.py runs its cases on a local Ray
 def test_tunnel_experiment_command_end_to_end(tmp_path):
     out = tmp_path / "tunnel"
     cmd = [sys.executable, str(ROOT / "scripts" / "experiment_tunnel.py"), "--episodes", "2", "--steps", "120",

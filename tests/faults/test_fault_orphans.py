@@ -34,6 +34,14 @@ def _processes_on(domain: int) -> list[tuple[int, str]]:
     return out
 
 
+def _free(domain: int, lock) -> bool:
+    try:
+        reserve_domain(domain, lock_dir=lock).release()
+        return True
+    except RunFailed:
+        return False
+
+
 def test_a_killed_orchestrator_leaves_no_node_behind_and_frees_the_domain_last(tmp_path):
     DOMAIN = new_domain_id()
     lock = tmp_path / "locks"
@@ -59,7 +67,9 @@ def test_a_killed_orchestrator_leaves_no_node_behind_and_frees_the_domain_last(t
         os.kill(agent[0], signal.SIGCONT)
         # every node ends by itself, bounded, and then the domain is free
         wait_for(lambda: not _processes_on(DOMAIN), 60, what="the run's nodes to end")
-        reserve_domain(DOMAIN, lock_dir=lock).release()     # then it is free
+        # the last holder's exit releases the lock (it may still be on its way out when its
+        # environment can no longer be read): then the domain is free
+        wait_for(lambda: _free(DOMAIN, lock), 30, what="the domain's lock to be released")
     finally:
         if run.poll() is None:
             run.kill()

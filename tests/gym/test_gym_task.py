@@ -85,14 +85,18 @@ def test_an_unknown_env_id_and_a_typo_are_refused_in_one_line_before_anything_st
 @pytest.mark.ros
 @pytest.mark.slow
 def test_a_ros_run_is_the_in_process_run_step_for_step_and_is_analysed(tmp_path):
+    from kac_tools.inprocess import params_file_values
     from kac_tools.orchestrate import RunSpec, run
     steps, seed = 300, 4
+    shipped = ROOT / "src" / "kac_controller" / "config" / "gym_cartpole.yaml"
     spec = RunSpec(task="gym", controller="kernel_ac_main", episodes=1, steps=steps, seed=seed,
                    out_dir=tmp_path / "run", domain_id=new_domain_id(),
-                   agent_params=dict(CARTPOLE), command_timeout_s=RunSpec.step_timeout_s)
+                   agent_params_file=shipped, command_timeout_s=RunSpec.step_timeout_s)
     bag = run(spec, progress=False)[0]
     ros = analysis.load_episode(bag, with_profiles=False)
-    local = run_episode("gym", "kernel_ac_main", steps, seed=seed, values=CARTPOLE, episode=1)
+    values = {k: v for k, v in params_file_values(shipped).items()
+              if k not in ("task", "controller")}
+    local = run_episode("gym", "kernel_ac_main", steps, seed=seed, values=values, episode=1)
     for key in ("env_reward", "env_step", "env_return", "env_terminated", "td_error", "value",
                 "action_sample", "action_applied", "reward"):
         np.testing.assert_array_equal(ros[key], local[key], err_msg=key)
