@@ -280,7 +280,9 @@ def main(argv=None) -> int:
     else:
         text += ["## Targets", "", targets(summary), ""]
     (out / "tables.md").write_text("\n".join(text))
-    diag = {env_id: {name: [r.get("diagnostics", [])[-1:] + [r.get("theta_abs_max")]
+    diag = {env_id: {name: [{"last_1k": r.get("diagnostics", [])[-1:], "theta_abs_max":
+                             r.get("theta_abs_max"), "value_check": [
+                                 e.get("value_check") for e in r["evals"][-1:]]}
                             for r in rs] for name, rs in rows.items()
                      if name.startswith("kernel") or name.startswith("candidate")}
             for env_id, rows in results.items()}
@@ -289,7 +291,7 @@ def main(argv=None) -> int:
          "critic_seeds": args.critic_seeds, "not_run": not_run,
          "budgets": [args.budget, args.sb3_budget, args.offpolicy_budget],
          "eval_episodes": bm.EVAL_EPISODES, "eval_env_seed": bm.EVAL_ENV_SEED,
-         "rows": summary, "kernel_diagnostics_last_1k": diag}, indent=1, default=str))
+         "rows": summary, "kernel_diagnostics": diag}, indent=1, default=str))
     if not args.tune:
         bm.figures(results, summary, out, max(args.budget, args.sb3_budget))
     print("\n".join(text))

@@ -510,16 +510,23 @@ def steps_to_threshold_online(episodes: list, threshold: float,
     return None
 
 
+def nominal(steps: int) -> int:
+    """The checkpoint an evaluation at ``steps`` stands for: the largest of CHECKPOINTS at or
+    below it (a vectorised SB3 run is evaluated at the first update boundary at or after a
+    checkpoint, e.g. 8,192 for 16 envs x 256 steps); 0 stays 0 (the random policy)."""
+    return max([c for c in CHECKPOINTS if c <= steps] or [int(steps)])
+
+
 def summarize(results: list[dict], threshold: float) -> dict:
     """One row over its seeds: mean/sd of the evaluation mean at each checkpoint, steps to
     threshold, CPU seconds per 1,000 training steps."""
     by_step: dict = {}
     for r in results:
         for e in r["evals"]:
-            by_step.setdefault(e["steps"], []).append(e["mean"])
+            by_step.setdefault(nominal(e["steps"]), []).append(e["mean"])
     first_ckpt, online = [], []
     for r in results:
-        hit = [e["steps"] for e in r["evals"] if e["mean"] >= threshold]
+        hit = [nominal(e["steps"]) for e in r["evals"] if e["mean"] >= threshold]
         first_ckpt.append(hit[0] if hit else None)
         online.append(steps_to_threshold_online(r["episodes"], threshold))
     steps = [r["steps"] for r in results]
@@ -569,13 +576,15 @@ def figures(results: dict, summary: dict, out: Path, budget: int) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     envs = list(summary)
+    names = list(dict.fromkeys(n for e in envs for n in results[e]))   # one colour per row
     paths = []
     for kind in ("learning_curves", "eval_checkpoints"):
         fig, axes = plt.subplots(1, len(envs), figsize=(5.0 * len(envs), 4.2), squeeze=False)
         for ax, env_id in zip(axes[0], envs):
             task = TASKS[env_id]
-            for j, (name, rs) in enumerate(results[env_id].items()):
-                color, ls = f"C{j % 10}", "-" if name.startswith("kernel") else "--"
+            for name, rs in results[env_id].items():
+                color = plt.cm.tab20(names.index(name) % 20)
+                ls = "-" if name.startswith("kernel") else "--"
                 if kind == "learning_curves":
                     if name == "random":
                         continue
@@ -605,11 +614,11 @@ def figures(results: dict, summary: dict, out: Path, budget: int) -> list[Path]:
             ax.set_title(env_id, fontsize=10)
             ax.set_xlabel("env steps")
             ax.grid(alpha=0.3)
+            ax.legend(fontsize=6, loc="lower right")
         axes[0][0].set_ylabel("training return, mean of last 10 episodes (band: min-max "
                               "over seeds)" if kind == "learning_curves" else
                               "deterministic return, 10 eval episodes (mean ± sd over seeds)",
                               fontsize=8)
-        axes[0][-1].legend(fontsize=7, loc="lower right")
         fig.tight_layout()
         path = out / f"{kind}.png"
         fig.savefig(path, dpi=100)
