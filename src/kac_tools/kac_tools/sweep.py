@@ -30,7 +30,8 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 from kac_tools.paths import ROOT
 
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
-                                            "kac_ros_common", "kac_tools")] + [ROOT / "scripts"]
+                                            "gym_sim", "kac_ros_common", "kac_tools")] + \
+    [ROOT / "scripts"]
 START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see _init_ray)
 
 
