@@ -110,6 +110,7 @@ def graph(tmp_path_factory):
         lease.release()
 
 
+@pytest.mark.slow
 def test_lists_and_infos_show_the_running_graph(graph):
     nodes = graph.until(["node", "list", "--spin-time", "1"],
                         lambda r: {"/kac_agent", "/tunnel_sim"} <= set(r.stdout.split()),
@@ -199,6 +200,7 @@ def test_hz_prints_the_rate_until_ctrl_c(graph):
     assert "Traceback" not in out + rest
 
 
+@pytest.mark.slow
 def test_param_set_goes_through_the_nodes_validation(graph):
     agent = "/kac_agent"
     names = graph.ros2("param", "list", agent).stdout.splitlines()
@@ -285,6 +287,7 @@ def _bag_info_counts(text: str) -> dict:
     return {topic: int(n) for topic, _, n in found}
 
 
+@pytest.mark.slow
 def test_bag_record_then_info_counts_like_the_projects_tools(graph, tmp_path):
     bag = tmp_path / "recorded"
     rec = subprocess.Popen([ROS2, "bag", "record", "/tunnel/state", "/clock", "/agent/status",
@@ -352,6 +355,7 @@ def test_interface_show_prints_the_definition(graph):
                                           "\t\tuint32 nanosec", "\tstring frame_id"]
 
 
+@pytest.mark.slow
 def test_unknown_and_missing_names_are_one_line(graph):
     def one_line(result, code, text):
         assert result.returncode == code, (result.stdout, result.stderr)

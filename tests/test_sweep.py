@@ -36,6 +36,7 @@ def serial_and_ray(fn, arg_tuples, drop=()):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_four_trials_on_local_ray_equal_the_serial_run():
     serial, on_ray = serial_and_ray(sweep.episode_metrics, TRIALS)
     import ray
@@ -46,6 +47,7 @@ def test_four_trials_on_local_ray_equal_the_serial_run():
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_the_local_ray_is_our_own(tmp_path):
     """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
     ``ray start`` runs on this machine) says."""
@@ -139,6 +141,7 @@ def test_diagnose_crawler_trials():
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_experiment_tunnel_inprocess_and_settling_trials():
     import experiment_tunnel as et
     jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
@@ -170,6 +173,7 @@ def test_experiment_tunnel_ros_case_runner(tmp_path):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_path):
     """A driver started in the background by a shell (a CI runner) has SIGINT ignored, and its
     Ray inherits that; the stop must still reach the case's child as SIGINT."""
@@ -183,6 +187,7 @@ def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_pa
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_tunnel_limit_trials():
     import tunnel_limit as tlim
     trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),

@@ -111,6 +111,7 @@ def test_crawler_episode_through_dds(tmp_path, executor):
         assert r.body_position == s.body_position and list(r.joint_angle) == list(s.joint_angle)
 
 
+@pytest.mark.slow
 def test_same_seed_same_bag_contents(tmp_path):
     def contents(bag):
         out = []
@@ -223,6 +224,7 @@ def _assert_every_step_once(bag, steps: int = 4000):
     assert clock == list(range(steps + 1))          # one /clock per step, 1 s of sim time each
 
 
+@pytest.mark.slow
 def test_stalled_recorder_loses_nothing(tmp_path):
     """The recorder is frozen for STALL_S mid-episode (about 1,000 steps of backlog):
     afterwards every topic still has every step exactly once (reliable keep-all publishers
@@ -249,6 +251,7 @@ SMALL_WRITER_HISTORY = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
+@pytest.mark.slow
 def test_full_writer_history_makes_publishers_wait_not_fail(tmp_path, monkeypatch):
     """Writers' histories capped at 100 samples (a Fast DDS XML profile). The recorder stays
     frozen until a node has logged that its write was refused and it waits (so the full

@@ -109,6 +109,7 @@ def test_truncated_bag_loads_what_was_recorded(tmp_path):
 
 
 @pytest.mark.ray      # experiment_tunnel.py runs its cases on a local Ray
+@pytest.mark.slow
 def test_tunnel_experiment_command_end_to_end(tmp_path):
     out = tmp_path / "tunnel"
     cmd = [sys.executable, str(ROOT / "scripts" / "experiment_tunnel.py"), "--episodes", "2", "--steps", "120",

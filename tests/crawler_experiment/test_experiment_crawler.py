@@ -47,6 +47,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_inprocess_tiny_configuration_end_to_end(tmp_path):
     out = tmp_path / "crawler"
     args = ["--trials", "2", "--windows", "5", "15", "--steps", "300", "--out", str(out),
@@ -88,6 +89,7 @@ def test_inprocess_tiny_configuration_end_to_end(tmp_path):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_tuned_methods_take_their_own_yaml_and_sit_beside_the_paper_rows(tmp_path):
     import yaml
     out = tmp_path / "crawler"

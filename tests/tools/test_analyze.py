@@ -52,6 +52,7 @@ def _expected_commit():
     return head
 
 
+@pytest.mark.slow
 def test_a_run_sh_bag_is_analysed_and_compared_with_a_second_run(recorded_runs, tmp_path):
     bag = recorded_runs["main"] / "episode_000"
     one = analyze(bag)

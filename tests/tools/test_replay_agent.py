@@ -31,6 +31,7 @@ def replay(bag, out, *args):
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_a_pi_run_replayed_into_pi_gives_back_every_command(recorded_runs, tmp_path):
     bag = recorded_runs["pi"] / "episode_000"
     r = replay(bag, tmp_path / "replay")
@@ -44,6 +45,7 @@ def test_a_pi_run_replayed_into_pi_gives_back_every_command(recorded_runs, tmp_p
     assert (tmp_path / "replay" / "replay_commands.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_the_restored_learner_in_evaluation_mode_decides_as_in_process(recorded_runs, tmp_path):
     from kac_controller import factory
     from kac_controller.checks import restore_learner
