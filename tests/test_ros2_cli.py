@@ -265,7 +265,12 @@ def test_topic_pub_reaches_an_echo(graph):
                              "--once"], env=graph.env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        # publishes once the echo's subscription has matched, then 5 times a second for 10 s
+        # the echo's subscription first (its process starts slowly on a loaded machine), then
+        # the publisher: 5 times a second for 10 s
+        deadline = time.monotonic() + 90
+        while "Subscription count: 1" not in graph.ros2("topic", "info", "/kac_cli/chatter",
+                                                        check=False).stdout:
+            assert echo.poll() is None and time.monotonic() < deadline, "no echo subscription"
         pub = graph.ros2("topic", "pub", "/kac_cli/chatter", "std_msgs/msg/String",
                          "{data: hello}", "-r", "5", "-t", "50")
         out, _ = echo.communicate(timeout=90)
