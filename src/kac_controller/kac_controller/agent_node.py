@@ -2,7 +2,8 @@
 
     ros2 run kac_controller agent --ros-args --params-file src/kac_controller/config/tunnel.yaml
 
-Each plant state (kac_msgs/TunnelState or CrawlerState) is one control step: the task profile
+Each plant state (the task's state message: kac_msgs/TunnelState, CrawlerState or GymState,
+``profiles.PROFILES``) is one control step: the task profile
 turns it into an observation and the reward of the previous action, the controller learns from
 that transition (``observe``) and picks the next action (``act``), and the node answers with a
 command carrying the state's step number (lockstep) and publishes a LearnerStatus. Time is the

@@ -13,6 +13,10 @@ names, e.g. a plant core's step result) into
 and refuses states that are malformed (NaN/inf, wrong sizes) with :class:`InvalidState`, so
 they never reach a learner. A user with a real plant that speaks the same messages only changes
 these parameters (and topic remaps).
+
+:data:`PROFILES` declares the agent's side of every task (tunnel and crawler here, the gym
+task's profile in ``gym_profile.py``): one :class:`TaskProfile` entry each, looked up by the
+``task`` parameter; ``kac_tools.tasks`` joins it with the plant's side.
 """
 from __future__ import annotations
 
