@@ -153,20 +153,20 @@ def test_exploration_off_and_learning_off():
     obs = Observation(state=np.array([0.2, 0.4]))
     a = ctl.act(obs)
     assert a.sample[0] == 15.0 and a.applied[0] == 15.0     # offset, theta_0 = 0
-    ctl.learning_enabled = False
+    ctl.learning = False
     theta = ctl.theta_.copy()
     info = ctl.observe(-1.0, obs)
     assert not info.learning and np.array_equal(ctl.theta_, theta)
     assert ctl.critic.n_transitions == 0
     # the window did not advance while learning was off: re-enabling starts a new chain
-    ctl.learning_enabled = True
+    ctl.learning = True
     ctl.act(Observation(state=np.array([0.3, 0.3])))
     ctl.observe(-1.0, Observation(state=np.array([0.35, 0.3])))
     ctl.act(Observation(state=np.array([0.5, 0.5])))     # a jump while learning is off ...
-    ctl.learning_enabled = False
+    ctl.learning = False
     nxt = Observation(state=np.array([0.6, 0.5]))
     ctl.observe(-1.0, nxt)
-    ctl.learning_enabled = True
+    ctl.learning = True
     ctl.act(nxt)                                         # ... is not taken as consecutive
     ctl.observe(-1.0, Observation(state=np.array([0.7, 0.5])))
     assert np.array_equal(ctl.window_, [[0.6, 0.5], [0.7, 0.5]])

@@ -193,12 +193,8 @@ class AgentNode(Node):
 
     def _set_learning(self, on: bool) -> None:
         self.learning = on
-        if hasattr(self.controller, "learning_enabled"):
-            self.controller.learning_enabled = on
-        elif hasattr(self.controller, "training"):
-            self.controller.training = on
-        if hasattr(self.controller, "explore"):
-            self.controller.explore = self.explore
+        self.controller.learning = on
+        self.controller.explore = self.explore
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):

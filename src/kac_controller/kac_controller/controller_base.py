@@ -58,14 +58,28 @@ def set_rng_state(rng: np.random.Generator, s) -> None:
     rng.bit_generator.state = json.loads(str(s))
 
 
+def renamed(new: str) -> property:
+    """The deprecated name of the attribute ``new``: reads and writes it."""
+    return property(lambda self: getattr(self, new),
+                    lambda self, value: setattr(self, new, value),
+                    doc=f"deprecated name of ``{new}``")
+
+
+def saved_learning(d: Dict[str, object], old: str = "learning_enabled"):
+    """The ``learning`` switch of a state dict (the key ``old`` in files saved before the
+    switch had that name)."""
+    return d["learning"] if "learning" in d else d[old]
+
+
 class PolicyControllerBase:
     """act() for an actor over features; subclasses implement ``_learn``.
 
     Attributes: ``explore`` (sample from the policy; False = act with the mean / argmax),
-    ``learning_enabled`` (False = observe() does not change any learned state except the RNG).
+    ``learning`` (False = observe() does not change any learned state except the RNG).
     """
 
     name = "policy"
+    learning_enabled = renamed("learning")
 
     def _init_policy(self, actor, features, seed: Optional[int]) -> None:
         self.actor = actor
@@ -75,7 +89,7 @@ class PolicyControllerBase:
         self.seed = seed
         self.rng = make_rng(seed)
         self.explore = True
-        self.learning_enabled = True
+        self.learning = True
         self._phi_t = np.zeros(features.n_features)
         self._s_t: Optional[np.ndarray] = None
         self._a_t = 0.0
@@ -147,7 +161,7 @@ class PolicyControllerBase:
             "pending_a": np.array(self._a_t, dtype=float),      # 0-d, or (d,) for a vector
             "pending_mu": np.array(self._mu_t, dtype=float),
             "explore": bool(self.explore),
-            "learning_enabled": bool(self.learning_enabled),
+            "learning": bool(self.learning),
         }
         d["pending_s"] = (np.zeros(0) if self._s_t is None else self._s_t.copy())
         for k, v in self.actor.state_dict().items():
@@ -173,6 +187,6 @@ class PolicyControllerBase:
         ps = np.asarray(d["pending_s"], dtype=float)
         self._s_t = ps.copy() if ps.size else None
         self.explore = bool(d["explore"])
-        self.learning_enabled = bool(d["learning_enabled"])
+        self.learning = bool(saved_learning(d))
         self.actor.load_state_dict({k[len("actor."):]: v for k, v in d.items()
                                     if k.startswith("actor.")})

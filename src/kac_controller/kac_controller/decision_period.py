@@ -31,7 +31,7 @@ Three small wrappers, each implementing the Controller interface (interface.py) 
     sample is more than 0.5 + h away from the count applied last (the PI's quantisation
     hysteresis); the learner's gradient still uses its raw sample.
 
-Each wrapper forwards ``name``, ``explore``, ``learning_enabled`` / ``training`` and any other
+Each wrapper forwards ``name``, ``explore``, ``learning`` and any other public
 attribute to the inner controller, and its ``state_dict`` is the inner's plus its own counters
 under ``"<wrapper>."`` keys, so save -> load -> continue is exact.
 """
@@ -48,6 +48,7 @@ import numpy as np
 from kac_ros_common import schema
 from kac_ros_common.schema import Validated, setting
 
+from .controller_base import renamed
 from .interface import Action, Observation, StepInfo
 from .runtime_params import apply_runtime_value
 
@@ -82,20 +83,14 @@ class _Wrapper:
         self.inner.explore = v
 
     @property
-    def learning_enabled(self):
-        return self.inner.learning_enabled
+    def learning(self):
+        return self.inner.learning
 
-    @learning_enabled.setter
-    def learning_enabled(self, v) -> None:
-        self.inner.learning_enabled = v
+    @learning.setter
+    def learning(self, v) -> None:
+        self.inner.learning = v
 
-    @property
-    def training(self):
-        return self.inner.training
-
-    @training.setter
-    def training(self, v) -> None:
-        self.inner.training = v
+    learning_enabled = renamed("learning")
 
     def __getattr__(self, item):
         # only called for attributes not found on the wrapper itself
@@ -313,8 +308,7 @@ class ExplorationSchedule(_Wrapper):
                     apply_runtime_value(ctl, "actor.sigma_a", sigma)
                 if ctl.actor.config.alpha != alpha:
                     apply_runtime_value(ctl, "actor.alpha", alpha)
-            if hasattr(ctl, "explore"):
-                ctl.explore = not off
+            ctl.explore = not off
         elif "eps_end" in self._base:
             eps_end = 0.0 if off else self._base["eps_end"]
             eps_start = 0.0 if off else self._base["eps_start"]

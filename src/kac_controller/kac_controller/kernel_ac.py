@@ -67,7 +67,7 @@ class KernelActorCritic(PolicyControllerBase):
         if c.n_states and getattr(observation, "episode_start", False):
             # a new environment episode: link the window across the boundary (no transition
             # leads into this state); in evaluation (learning off) the critic is left alone
-            if self.learning_enabled:
+            if self.learning:
                 c.bridge(self._s_t)
         # the chain continues if this is the state observe() received (same object or equal)
         elif c.n_states == 0 or (observation.state is not self._next_state_ref
@@ -85,7 +85,7 @@ class KernelActorCritic(PolicyControllerBase):
         self._pending = False
         self.steps_ += 1
         terminated = getattr(next_observation, "terminated", False)
-        if not self.learning_enabled:
+        if not self.learning:
             self._next_state_ref = None     # the window did not advance: next act() re-checks
             if terminated:                  # no bootstrap from a terminal state
                 v = 0.0

@@ -95,7 +95,7 @@ class RLSNaturalActorCritic(PolicyControllerBase):
         v_next = float(phc1 @ self.v_)
         td = r + cfg.gamma * v_next - float(ph[:nv] @ self.v_)
         self.steps_ += 1
-        if not self.learning_enabled:
+        if not self.learning:
             return StepInfo(td_error=td, value=v_next, learning=False)
         np.copyto(d, ph)
         d[:nv] -= cfg.gamma * phc1

@@ -115,12 +115,14 @@ class ResidualKernelAC:
         self.over_steps_ = 0
 
     @property
-    def learning_enabled(self) -> bool:
-        return self.inner.learning_enabled
+    def learning(self) -> bool:
+        """The inner learner's switch: False = observe() changes no learned state (theta, the
+        critic's window, the Lagrange multiplier)."""
+        return self.inner.learning
 
-    @learning_enabled.setter
-    def learning_enabled(self, v: bool) -> None:
-        self.inner.learning_enabled = bool(v)
+    @learning.setter
+    def learning(self, v: bool) -> None:
+        self.inner.learning = bool(v)
 
     @property
     def actor(self):
@@ -173,7 +175,7 @@ class ResidualKernelAC:
         self.over_steps_ += int(over)
         if rc.lagrange_target >= 0.0:
             r -= self.lagrange_ * over
-            if self.inner.learning_enabled:
+            if self.inner.learning:
                 self.lagrange_ = max(0.0, self.lagrange_ + rc.lagrange_lr * (over - rc.lagrange_target))
         # the trend state of s_{t+1} is computed once and reused by the next act()
         obs = self._state(next_observation, advance=True)

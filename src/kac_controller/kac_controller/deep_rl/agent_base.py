@@ -9,6 +9,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..controller_base import saved_learning
 from ..interface import Action, Observation, StepInfo
 from .arrays import _plain
 from .replay import ReplayBuffer
@@ -46,7 +47,7 @@ class _ReplayAgent:
         self.actions = acts
         self.actions.setflags(write=False)
         self.n_actions = acts.shape[0]
-        self.training = True
+        self.learning = True       # False: evaluation mode (the evaluation policy, no updates)
         self._seed = int(self.config.seed)
         self._build(np.random.default_rng(self._seed))
 
@@ -113,7 +114,7 @@ class _ReplayAgent:
         self._store(s, a, r, s2, terminal)
         self.steps += 1
         self._pending_s, self._pending_a = None, -1
-        if (self.training and self.steps >= c.learning_starts
+        if (self.learning and self.steps >= c.learning_starts
                 and len(self.replay) >= c.batch_size):
             for _ in range(c.updates_per_step):
                 self._update()
@@ -122,7 +123,7 @@ class _ReplayAgent:
         return StepInfo(td_error=td, value=self._value(s2),
                         critic_solve_time_s=time.perf_counter() - t0,
                         window_fill=len(self.replay), window_size=self.replay.capacity,
-                        learning=self.training)
+                        learning=self.learning)
 
     def _store(self, s: np.ndarray, a: int, r: float, s2: np.ndarray, terminal: bool) -> None:
         """Push into replay via the n-step queue: once n steps are queued, store
@@ -148,7 +149,7 @@ class _ReplayAgent:
     def train(self, mode: bool = True):
         """Training mode (exploration, updates) or, with ``mode=False``, evaluation mode
         (evaluation policy, no updates; transitions are still stored)."""
-        self.training = bool(mode)
+        self.learning = bool(mode)
         return self
 
     def eval(self):
@@ -168,7 +169,7 @@ class _ReplayAgent:
             "seed": self._seed,
             "steps": self.steps,
             "updates": self.updates,
-            "training": self.training,
+            "learning": self.learning,
             "pending_s": None if self._pending_s is None else self._pending_s.copy(),
             "pending_a": self._pending_a,
             # the n-step queue as plain arrays (no object arrays: savez without pickle works)
@@ -211,7 +212,7 @@ class _ReplayAgent:
         self.rng = np.random.Generator(bg)
         self._seed = int(d["seed"])
         self.steps, self.updates = int(d["steps"]), int(d["updates"])
-        self.training = bool(d["training"])
+        self.learning = bool(saved_learning(d, "training"))
         ps = d["pending_s"]
         self._pending_s = None if ps is None else np.asarray(ps, dtype=float).copy()
         self._pending_a = int(d["pending_a"])

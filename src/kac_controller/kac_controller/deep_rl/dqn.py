@@ -31,7 +31,7 @@ class DQNAgent(_ReplayAgent):
     Double-DQN ``Q_target(s', argmax Q(s', .))``, or ``max_a' Q_target(s', a')`` with
     ``double=False``), in scaled reward units, whatever ``n_step`` is; ``value`` =
     ``max_a Q(s', a)`` under the online network after this step's updates (what the next
-    ``act`` uses); ``learning`` = the agent is in training mode.
+    ``act`` uses); ``learning`` = the agent's ``learning`` switch (training mode).
 
     ``observe(..., terminal=True)`` marks ``s'`` as terminal (no bootstrap); the plants here are
     continuing tasks and never need it.
@@ -61,7 +61,7 @@ class DQNAgent(_ReplayAgent):
     def epsilon(self) -> float:
         """Current exploration rate (linear decay over ``eps_decay_steps`` online steps)."""
         c = self.config
-        if not self.training:
+        if not self.learning:
             return c.eps_eval
         if c.eps_decay_steps == 0:
             return c.eps_end
