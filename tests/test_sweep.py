@@ -98,12 +98,12 @@ def test_tick_runs_while_no_trial_completes(jobs):
 
 @pytest.mark.ray
 def test_experiment_crawler_inprocess_trials():
-    import experiment_crawler as ec
-    base = ec.yaml_params()
-    opt = ec.references()["optimum_m_per_step"]
-    jobs = [((m, 15, s, 300, ec.agent_values(m, 15, {}, base), opt),)
+    from kac_tools import crawler_trials as ct
+    base = ct.yaml_params()
+    opt = ct.references()["optimum_m_per_step"]
+    jobs = [((m, 15, s, 300, ct.agent_values(m, 15, {}, base), opt),)
             for m in ("main", "alternative") for s in (3, 4)]
-    serial, on_ray = serial_and_ray(ec._inprocess_job, jobs, drop=("seconds",))
+    serial, on_ray = serial_and_ray(ct.inprocess_trial, jobs, drop=("seconds",))
     assert on_ray == serial
     assert [(r["method"], r["seed"]) for r in serial] == [(m, s) for m in ("main", "alternative")
                                                           for s in (3, 4)]
@@ -131,8 +131,8 @@ def test_experiment_pareto_trials():
 
 @pytest.mark.ray
 def test_diagnose_crawler_trials():
-    import diagnose_crawler as dc
     from crawler_sim.gait import optimal_gait
+    from kac_tools import crawler_diagnosis as dc
     opt = float(optimal_gait().speed)
     jobs = [((m, 15, s, 600, 200, opt),) for m in ("main", "alternative") for s in (101, 102)]
     serial, on_ray = serial_and_ray(dc.run_trial, jobs)

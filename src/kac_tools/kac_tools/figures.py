@@ -5,6 +5,8 @@ in-process runner). Every function writes one PNG and returns its path. matplotl
 - fig_co_surface:     CO along the tube over the last 50 steps, heatmaps side by side (Figs. 2, 4)
 - fig_block_std:      std of peak CO per 500-step block, mean over episodes, per controller (Fig. 5)
 - fig_crawler_window: crawler speed vs window size, main vs alternative, optimum and random (Fig. 1)
+- fig_crawler_tuned:  Fig. 1 with the paper-setting and the tuned crawler rows, beside the DQN peer
+- fig_crawler_learning: crawler speed over training per setting, mean over trials with IQR band
 - fig_learning:       reward and TD error over an episode (moving averages)
 - fig_settling:       where the learned peak CO settles under different E_JF units
 - fig_replay:         commands sent vs a replayed policy's, over the step
@@ -125,6 +127,83 @@ def fig_crawler_window(results: Mapping[str, Mapping[int, Sequence[float]]], pat
     ax.set_title("Crawler: average speed vs window size (paper Fig. 1)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_crawler_tuned(results: Mapping[str, Mapping[int, Sequence[float]]], path,
+                      optimum: float, peer_fraction: float | None, steps: int) -> Path:
+    """Fig. 1 with the paper-setting and the tuned rows: ``results[label][N]`` = the trials'
+    speeds [m/step]; mean fraction of the optimum vs N (markers), interquartile range (bars),
+    every trial (dots), the DQN peer's mean fraction (dashed, if given)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    styles = {"main": ("C0", "o", ":"), "alternative": ("C1", "s", ":"),
+              "main, tuned": ("C0", "o", "-"), "alternative, tuned": ("C1", "s", "-"),
+              "main, tuned + skip_repeats": ("C2", "o", "--"),
+              "alternative, tuned + skip_repeats": ("C4", "s", "--")}
+    for k, (label, by_n) in enumerate(results.items()):
+        color, marker, ls = styles.get(label, (f"C{k + 2}", "^", "-"))
+        ns = sorted(by_n)
+        fr = [np.asarray(by_n[n]) / optimum for n in ns]
+        mean = np.array([f.mean() for f in fr])
+        q1 = np.array([np.percentile(f, 25) for f in fr])
+        q3 = np.array([np.percentile(f, 75) for f in fr])
+        off = (k - (len(results) - 1) / 2) * 0.5
+        x = np.array(ns, float) + off
+        ax.errorbar(x, mean, yerr=[np.clip(mean - q1, 0, None), np.clip(q3 - mean, 0, None)],
+                    color=color, marker=marker, ls=ls, lw=1.4, capsize=3,
+                    label=f"{label} (mean, IQR; {len(fr[0])} trials)")
+        for xi, f in zip(x, fr):
+            ax.plot(np.full(len(f), xi), f, ".", color=color, alpha=0.25, ms=3)
+    if peer_fraction is not None:
+        ax.axhline(peer_fraction, color="C3", ls="--", lw=1.2,
+                   label=f"DQN (numpy, peer): {peer_fraction:.2f}")
+    ax.axhline(1.0, color="k", ls="--", lw=0.8, label="exact optimum")
+    ax.axhline(0.0, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("window size N [transitions]")
+    ax.set_ylabel(f"speed / optimum, last 1,000 of {steps:,} steps")
+    ax.set_title("Crawler, Fig. 1: paper setting (dotted), tuned (solid), tuned + skip_repeats (dashed)",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center right")
+    return _save(fig, path)
+
+
+def fig_crawler_learning(recs: Mapping[tuple, Sequence[Mapping]], path, optimum: float,
+                         labels: Mapping[str, str], windows: Sequence[int] = (15, 25, 60),
+                         smooth: int = 10) -> Path:
+    """Moving-average speed over training (fraction of the optimum), mean over trials with the
+    interquartile band. ``recs[(method, N)]`` = the trials' records (``block_speed``: mean
+    speed per ``block`` steps [m/step]; N None for a method without a window); one panel per
+    method, in the order of ``labels`` (method -> panel title); the settings at ``windows``
+    (all settings when none is there)."""
+    chosen = [(m, n) for (m, n) in recs if n is None or n in windows]
+    if not chosen:  # small configurations: show whatever exists
+        chosen = list(recs)
+    methods = [m for m in labels if any(c[0] == m for c in chosen)]
+    fig, axes = plt.subplots(1, len(methods), figsize=(5.2 * len(methods), 4.2), squeeze=False,
+                             sharey=True)
+    block = 1
+    for ax, m in zip(axes[0], methods):
+        for (mm, n) in sorted((c for c in chosen if c[0] == m), key=lambda c: c[1] or 0):
+            rs = recs[(mm, n)]
+            curves = np.array([moving_average(np.asarray(r["block_speed"]) / optimum, smooth)
+                               for r in rs])
+            block = rs[0]["block"]
+            x = (np.arange(curves.shape[1]) + 1) * block
+            label = f"N = {n}" if n is not None else "all"
+            ax.plot(x, np.nanmean(curves, axis=0), lw=1.3, label=f"{label} (mean of {len(rs)})")
+            if len(rs) > 1:
+                with np.errstate(all="ignore"):
+                    lo, hi = np.nanpercentile(curves, 25, axis=0), np.nanpercentile(curves, 75, axis=0)
+                ax.fill_between(x, lo, hi, alpha=0.15)
+        ax.axhline(1.0, color="k", ls="--", lw=1, label="exact optimum")
+        ax.axhline(0.0, color="gray", ls=":", lw=1, label="random policy")
+        ax.set_title(labels[m], fontsize=10)
+        ax.set_xlabel("control step")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0][0].set_ylabel(f"speed / optimum ({smooth * block}-step moving mean; IQR band)")
+    fig.suptitle("Crawler learning curves (mean over trials)", fontsize=11)
     return _save(fig, path)
 
 
