@@ -7,6 +7,10 @@ service. Every plant node publishes rosgraph_msgs/Clock on :data:`CLOCK_TOPIC`. 
 nodes take their default topics from here (``state_topic`` / ``command_topic`` parameters
 override them); the agent, the orchestrator and the Gymnasium ROS env can do the same.
 
+``step_topics(plant)`` declares the per-step topics of a lockstep run with that plant (one
+message of each per step, and which node publishes it): the orchestrator records them, waits
+for them and checks their publishers from that one declaration.
+
     >>> PLANTS["tunnel"].state_topic, PLANTS["tunnel"].command_type
     ('/tunnel/state', 'kac_msgs/msg/JetFanCommand')
 """
@@ -47,6 +51,28 @@ class PlantTopics:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class StepTopic:
+    """A topic with one message per lockstep step (T+1 in an episode of T steps)."""
+    key: str             # what it carries: "state", "command", "status" or "clock"
+    topic: str
+    type: str            # "kac_msgs/msg/TunnelState"
+    publisher: str       # the role of the node that publishes it: "plant" or "agent"
+
+
+#: StepTopic.key of the agent's learner status (a run without a learning agent has none)
+STATUS_KEY = "status"
+
+
+def step_topics(plant: PlantTopics) -> tuple[StepTopic, ...]:
+    """The per-step topics of a run with ``plant``, in the recorder's order: the plant's state,
+    the agent's command and learner status, the plant's /clock."""
+    return (StepTopic("state", plant.state_topic, plant.state_type, "plant"),
+            StepTopic("command", plant.command_topic, plant.command_type, "agent"),
+            StepTopic(STATUS_KEY, STATUS_TOPIC, STATUS_TYPE, "agent"),
+            StepTopic("clock", CLOCK_TOPIC, CLOCK_TYPE, "plant"))
 
 
 PLANTS: dict[str, PlantTopics] = {
