@@ -134,7 +134,7 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
 def test_progress_rate_leaves_out_the_start_up():
     """The progress line's steps/s and ETA count from its first update, so the seconds the
     processes take to start (before any step) do not drag the rate down."""
-    from kac_tools.orchestrate import Progress
+    from kac_tools.progress import Progress
     out = io.StringIO()
     bar = Progress("t", 5000, stream=out)
     assert bar.rate(0, now=100.0) == 0.0           # first point: no rate yet

@@ -4,8 +4,16 @@ One run = one plant node + one agent node + one recorder on a ROS_DOMAIN_ID of i
 E episodes of T lockstep steps. Per episode the orchestrator opens a new bag (one directory per
 episode, rosbag2 layout), resets the agent (a fresh learner, seeded) and then the plant (same
 seed: traffic / noise), waits until the recorder has T+1 messages of every per-step topic
-(plant state, /clock, command, learner status), and closes the bag. Nodes stay up across
+(plant state, /clock, command, learner status: declared once, with the node that publishes
+each, in ``kac_ros_common.topics.step_topics``), and closes the bag. Nodes stay up across
 episodes, so start-up and discovery are paid once.
+
+``run`` drives a :class:`Run` through its phases: ``start`` (domain, processes),
+``await_matched`` (the recorder's subscriptions matched with every per-step publisher), per
+episode ``audit_graph`` and ``episode``, and ``close`` (teardown). What the phases decide from
+what they see (which publishers belong to the run, whether the graph can be judged, whether an
+episode is complete or stalled, who went silent, the recorder's replies) are plain functions
+of plain data, tested without DDS (tests/tools/test_run_phases.py).
 
 Every child's output goes to ``OUT/logs/``. If a node dies the run stops, every other process
 is stopped cleanly, and :class:`RunFailed` says which node, with what exit code, at which step,
@@ -47,13 +55,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kac_ros_common import topics as _topics
-from kac_ros_common.topics import STATUS_TOPIC, STATUS_TYPE
+from kac_ros_common.topics import STATUS_KEY, StepTopic
 from kac_tools import shm
 from kac_tools.paths import ROOT
+from kac_tools.progress import Progress
 
 # the plants' nodes and interfaces (kac_ros_common.topics), as dicts
 PLANTS = {task: plant.as_dict() for task, plant in _topics.PLANTS.items()}
 AGENT_NODE = "kac_agent"
+RECORDER_NODE = "kac_recorder"
+ORCHESTRATOR_NODE = "kac_orchestrator"
 
 
 RESET_RESEND_S = 10.0   # a reset request unanswered this long is sent again [s]
@@ -321,14 +332,36 @@ def coupled_params(spec: RunSpec, params_file) -> tuple[dict, dict]:
     return plant, out
 
 
+def step_topics(plant: dict) -> tuple[StepTopic, ...]:
+    """The per-step topics of a run with ``plant`` (one of PLANTS), declared once in
+    ``kac_ros_common.topics.step_topics``: what the recorder records, what its subscriptions
+    must be matched with, who may publish each, and when an episode is complete."""
+    return _topics.step_topics(_topics.PlantTopics(**plant))
+
+
+def node_names(plant: dict) -> dict[str, str]:
+    """The run's nodes: role -> node name."""
+    return {"agent": AGENT_NODE, "plant": plant["node"], "recorder": RECORDER_NODE,
+            "orchestrator": ORCHESTRATOR_NODE}
+
+
+def expected_publishers(steps: tuple[StepTopic, ...], names: dict[str, str]) -> dict[str, list[str]]:
+    """Per step topic, the node names that must publish it (its publisher role's node), and
+    no other: ``foreign_participants``' ``expected_publishers``."""
+    return {t.topic: [names[t.publisher]] for t in steps}
+
+
+def all_matched(counts: dict[str, int], topics: tuple[str, ...]) -> bool:
+    """Whether the recorder's 'matched' reply shows a matched publisher on every topic."""
+    return all(counts.get(t, 0) >= 1 for t in topics)
+
+
 def silent_node(counts: dict, plant: dict, want: int) -> str:
     """Who a stalled episode waits for, from the recorder's counts of the per-step topics:
     the plant publishes a state and /clock per step, the agent a command and a status per
     state it acts on."""
-    states = counts.get(plant["state_topic"], 0)
-    commands = counts.get(plant["command_topic"], 0)
-    statuses = counts.get(STATUS_TOPIC, 0)
-    clock = counts.get("/clock", 0)
+    n = {t.key: counts.get(t.topic, 0) for t in step_topics(plant)}
+    states, commands, statuses, clock = n["state"], n["command"], n[STATUS_KEY], n["clock"]
     if states < want and commands >= states:
         return (f"the plant was silent: its last state (step {states - 1}) was answered, no "
                 "next state came")
@@ -351,16 +384,18 @@ def node_env(domain: int) -> dict[str, str]:
     return env
 
 
+def recorder_topics(plant: dict, with_status: bool) -> list[str]:
+    """The recorder's ``--topic TOPIC=TYPE`` values: ``plant``'s per-step topics, without the
+    learner status unless ``with_status`` (a run without a learning agent has none)."""
+    return [f"{t.topic}={t.type}" for t in step_topics(plant)
+            if with_status or t.key != STATUS_KEY]
+
+
 def recorder_command(plant: dict, with_status: bool) -> list[str]:
     """``ros2 run kac_tools recorder`` recording ``plant``'s per-step topics (and the agent's
     status)."""
-    topics = [f"{plant['state_topic']}={plant['state_type']}",
-              f"{plant['command_topic']}={plant['command_type']}"]
-    if with_status:
-        topics.append(f"{STATUS_TOPIC}={STATUS_TYPE}")
-    topics.append("/clock=rosgraph_msgs/msg/Clock")
     cmd = [ros2_executable(), "run", "kac_tools", "recorder", "--discover"]
-    for topic in topics:
+    for topic in recorder_topics(plant, with_status):
         cmd += ["--topic", topic]
     return cmd
 
@@ -371,6 +406,27 @@ def plant_command(plant: dict, params: dict) -> list[str]:
     for k, v in params.items():
         cmd += ["-p", f"{k}:={_ros_value(v)}"]
     return cmd
+
+
+def agent_command(ros2: str, params_file: Path | None, params: dict) -> list[str]:
+    """``ros2 run kac_controller agent`` with ``params_file`` (if it exists) and ``params``
+    as ``-p`` overrides."""
+    cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
+    if params_file and Path(params_file).exists():
+        cmd += ["--params-file", str(params_file)]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+    return cmd
+
+
+def plant_args(spec: RunSpec) -> dict:
+    """The plant node's parameters for ``spec`` before the couplings (``coupled_params``):
+    lockstep, started by the orchestrator's reset, ``spec.steps`` per episode."""
+    args = {"lockstep": True, "autostart": False, "max_steps": spec.steps, "seed": spec.seed}
+    if spec.command_timeout_s is not None:
+        args["command_timeout"] = spec.command_timeout_s
+    args.update(spec.plant_params)
+    return args
 
 
 def ros2_executable() -> str:
@@ -463,41 +519,6 @@ class Child:
         return problem + (f" (log: {self.log_path}):\n{self.tail()}" if problem else "")
 
 
-class Progress:
-    """One status line: carriage-return updates on a terminal, a line every 10 % otherwise."""
-
-    def __init__(self, label: str, total_steps: int, stream=sys.stderr):
-        self.label, self.total, self.stream = label, total_steps, stream
-        self.tty = stream.isatty()
-        self._first = None          # (time, steps) of the first update: start-up is not a rate
-        self._last_decile = -1
-
-    def rate(self, done_steps: int, now: float) -> float:
-        """Steps per second since the first update (0 until there are two points)."""
-        if self._first is None:
-            self._first = (now, done_steps)
-        t0, d0 = self._first
-        return (done_steps - d0) / (now - t0) if now > t0 and done_steps > d0 else 0.0
-
-    def update(self, episode: int, episodes: int, step: int, done_steps: int) -> None:
-        rate = self.rate(done_steps, time.monotonic())
-        eta = f"{(self.total - done_steps) / rate:,.0f} s" if rate > 0 else "?"
-        text = (f"[{self.label}] episode {episode + 1}/{episodes} step {step} | "
-                f"{done_steps}/{self.total} steps, {rate:,.0f} steps/s, ETA {eta}")
-        if self.tty:
-            self.stream.write("\r" + text.ljust(100))
-            self.stream.flush()
-        else:
-            decile = int(10 * done_steps / max(1, self.total))
-            if decile != self._last_decile:
-                self._last_decile = decile
-                self.stream.write(text + "\n")
-                self.stream.flush()
-
-    def finish(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-
 
 def recorded_steps(run_dir: Path, steps: int, state_topic: str) -> int:
     """Control steps done so far by a (possibly still running) run, read from its recorder's
@@ -526,6 +547,401 @@ def _counts(line: str) -> dict[str, int]:
     return out
 
 
+
+def graph_verdict(publishers: dict[str, list[str]], subscribers: dict[str, list[str]],
+                  expected: dict[str, list[str]], timed_out: bool) -> str:
+    """What to do with a ROS graph snapshot of the run's topics (node names per topic):
+
+    ``"judge"``: the run's own publishers show and every endpoint has its node name: look for
+    foreign participants; ``"wait"``: not yet, and there is time left; after the time is up,
+    ``"by count"``: endpoints still without node names (on a saturated machine rmw's discovery
+    info can lag the endpoints by more than a minute) but each topic has as many publishers as
+    expected, which still shows a second run or a rogue publisher: accepted without judging;
+    ``"missing"``: the run's own publishers never showed; else ``"judge"`` (an endpoint that
+    never got a node name is judged foreign)."""
+    named = not any(n.startswith(UNKNOWN_NODE)
+                    for v in (*publishers.values(), *subscribers.values()) for n in v)
+    present = all(all(w in publishers.get(t, []) for w in want) for t, want in expected.items())
+    if named and present:
+        return "judge"
+    if not timed_out:
+        return "wait"
+    if not named and all(len(publishers.get(t, [])) == len(want) for t, want in expected.items()):
+        return "by count"
+    return "judge" if present else "missing"
+
+
+def refusal_is_final(message: str, retry: bool, past_deadline: bool) -> bool:
+    """Whether a refused reset fails the run: always without ``retry``, after the deadline,
+    or when the node refuses because of a foreign participant; else it is asked again (the
+    agent refuses until it is matched with the plant)."""
+    return not retry or past_deadline or message.startswith("foreign")
+
+
+@dataclass
+class EpisodeProgress:
+    """An episode's recording as the recorder reports it ('progress' lines): the latest
+    counts of the per-step ``topics``, and when and at how many states they last grew."""
+    topics: tuple[str, ...]
+    state_topic: str
+    want: int                   # messages per topic of a complete episode (steps + 1)
+    since: float                # time.monotonic() of the last growth (or of the start)
+    counts: dict = field(default_factory=dict)
+    states: int = -1            # states recorded at the last growth (-1: none reported)
+    total: int = -1
+
+    def update(self, counts: dict[str, int], now: float) -> None:
+        self.counts = counts
+        total = sum(counts.get(t, 0) for t in self.topics)
+        if total != self.total:
+            self.states, self.total, self.since = counts.get(self.state_topic, 0), total, now
+
+    def complete(self) -> bool:
+        """Every per-step topic complete, not only the states: the recorder can lag behind on
+        one topic, and closing early would put that topic's last messages into the next
+        episode's bag."""
+        return all(self.counts.get(t, 0) >= self.want for t in self.topics)
+
+    def stalled(self, now: float, timeout_s: float) -> bool:
+        return now - self.since > timeout_s
+
+
+def no_progress_message(progress: EpisodeProgress, episode: int, timeout_s: float,
+                        plant: dict, logs: Path) -> str:
+    """The failure of an episode whose recording stopped growing for ``timeout_s``."""
+    recorded = ", ".join(f"{t} {progress.counts.get(t, 0)}" for t in progress.topics)
+    return (f"no progress for {timeout_s:.0f} s in episode {episode} "
+            f"(recorded {progress.states} of {progress.want} states; of each per-step "
+            f"topic: {recorded}; "
+            f"{silent_node(progress.counts, plant, progress.want)}); logs in {logs}")
+
+
+def episode_meta(spec: RunSpec, episode: int, provenance: dict) -> dict:
+    """An episode bag's custom_data: the run's settings, the episode's seed and the plant's
+    episode number (the plant counts its episodes from 1, one per reset, and only this run
+    resets it: the bag says which episode is the plant's, the analysis needs no vote), and
+    ``provenance``."""
+    return {"task": spec.task, "controller": spec.controller, "episode": episode,
+            "plant_episode": episode + 1,
+            "seed": spec.seed + episode, "steps": spec.steps, "run": spec.run_name(),
+            "agent_params": json.dumps(spec.agent_params, sort_keys=True),
+            "plant_params": json.dumps(spec.plant_params, sort_keys=True),
+            **provenance}
+
+
+def open_line(bag_dir: Path, meta: dict) -> str:
+    """The recorder's 'open BAG KEY=VALUE...' command (it splits the line with shlex: JSON
+    values hold spaces, so every word is quoted)."""
+    return "open " + " ".join([shlex.quote(str(bag_dir))] +
+                              [shlex.quote(f"{k}={v}") for k, v in meta.items()])
+
+
+def closed_fields(line: str) -> dict[str, str]:
+    """The recorder's 'closed KEY=VALUE...' reply as a dict (``span_s``, ``first_s``,
+    ``last_s``: the episode's stepping time and its first and last message's monotonic time)."""
+    return dict(w.split("=", 1) for w in line.split() if "=" in w)
+
+
+class Run:
+    """One orchestrated run, phase by phase (``run`` calls them in this order):
+
+    - ``start()``: the domain lease, the orchestrator's own node, the recorder (until it is
+      ready), the plant and the agent;
+    - ``await_matched()``: the recorder's subscriptions matched (DDS level) with the plant's
+      and the agent's publishers of every per-step topic;
+    - per episode ``audit_graph()`` (nothing foreign on the domain) and ``episode(i)`` (one
+      bag, recorded until every per-step topic is complete);
+    - ``close()``: every process stopped, the domain released; safe after any phase failed.
+
+    Constructing a Run starts nothing: it holds the run's declarations (its plant, per-step
+    topics, nodes and the publishers expected on each topic)."""
+
+    def __init__(self, spec: RunSpec, progress: bool = True, on_started=None,
+                 step_seconds: list | None = None, step_windows: list | None = None):
+        if spec.task not in PLANTS:
+            raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
+        self.spec = spec
+        self.plant = PLANTS[spec.task]
+        self.topics = tuple(t.topic for t in step_topics(self.plant))
+        names = node_names(self.plant)
+        self.own = {name: role for role, name in names.items()}   # node name -> role
+        self.expected = expected_publishers(step_topics(self.plant), names)
+        self.out = Path(spec.out_dir)
+        self.logs = self.out / "logs"
+        self.params_file = spec.agent_params_file or \
+            ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"
+        self.show_progress, self.on_started = progress, on_started
+        self.step_seconds, self.step_windows = step_seconds, step_windows
+        self.bags: list[Path] = []
+        self.lease: DomainLease | None = None
+        self.domain: int | None = None
+        self.children: list[Child] = []
+        self.recorder: Child | None = None
+        self.provenance: dict = {}
+        self.bar: Progress | None = None
+        self.command_timeout_s = 0.0
+        self._dds_files: set[str] = set()
+        self._dds_pids: list[int] = []
+        self._interrupted = threading.Event()
+        self._previous_sigint = None
+        self._ros = None            # (context, node, executor) of the orchestrator's node
+        self._resets: dict = {}     # "plant" / "agent" -> ResetEpisode client
+        self._request = None        # ResetEpisode.Request
+
+    # ------------------------------------------------------------------ phases
+
+    def start(self) -> None:
+        """Hold the domain, start the orchestrator's node, the recorder (until it is ready),
+        the plant and the agent; then ``on_started`` gets their pids."""
+        spec = self.spec
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.lease = reserve_domain(spec.domain_id)   # RunFailed if another run holds it
+        self.domain = self.lease.domain
+        env = node_env(self.domain)
+        recorder_cmd = recorder_command(self.plant, with_status=True)
+        args = plant_args(spec)
+        coupled_plant, coupled_agent = coupled_params(spec, self.params_file)
+        args.update(coupled_plant)
+        plant_cmd = plant_command(self.plant, args)
+        agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
+                      **spec.agent_params, **coupled_agent}
+        agent_cmd = agent_command(plant_cmd[0], self.params_file, agent_args)
+        # where the run comes from, in every bag's metadata beside the run's own settings
+        params_file = self.params_file if Path(self.params_file).exists() else None
+        self.provenance = {
+            "commit": source_commit(),
+            "agent_params_file": str(params_file or ""),
+            "effective_params": json.dumps(effective_agent_params(
+                spec.controller, spec.task, self.params_file, agent_args), sort_keys=True)}
+
+        import rclpy
+        from kac_msgs.srv import ResetEpisode
+        from kac_ros_common.lockstep import LockstepSettings
+        from rclpy.executors import SingleThreadedExecutor
+        self.command_timeout_s = args.get("command_timeout", LockstepSettings().command_timeout)
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=self.domain)
+        node = rclpy.create_node(ORCHESTRATOR_NODE, context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        self._ros = (context, node, executor)
+        self._previous_sigint = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, lambda *_: self._interrupted.set())
+        signal.signal(signal.SIGTERM, lambda *_: self._interrupted.set())
+
+        self.recorder = Child("recorder", recorder_cmd, env, self.logs / "recorder.log",
+                              control=True, lease=self.lease)
+        self.children.append(self.recorder)
+        self.recorder.expect("ready", 60)
+        self.children.append(Child("plant", plant_cmd, env, self.logs / "plant.log",
+                                   lease=self.lease))
+        self.children.append(Child("agent", agent_cmd, env, self.logs / "agent.log",
+                                   lease=self.lease))
+        if self.on_started is not None:
+            self.on_started({c.name: c.proc.pid for c in self.children})
+        self._request = ResetEpisode.Request
+        self._resets = {"plant": node.create_client(ResetEpisode, self.plant_reset_service),
+                        "agent": node.create_client(ResetEpisode, f"/{AGENT_NODE}/reset")}
+        if self.show_progress:
+            self.bar = Progress(spec.run_name(), spec.episodes * spec.steps)
+
+    @property
+    def plant_reset_service(self) -> str:
+        return f"/{self.plant['node']}/reset"
+
+    def await_matched(self, timeout_s: float = 60.0) -> None:
+        """Nothing may be lost: the recorder's subscriptions must be matched (DDS level) with
+        the plant's and the agent's publishers before the first state of an episode is
+        published. (Plant <-> agent need no such wait: the plant republishes an unanswered
+        state.) Then every participant exists: their Fast DDS shared-memory files are noted,
+        so those of a node that dies without cleaning up (SIGKILL, a crash) are removed at
+        the end."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check_children()
+            self.recorder.send("matched")
+            counts = _counts(self.recorder.expect("matched", 30))
+            if all_matched(counts, self.topics):
+                break
+            if time.monotonic() > deadline:
+                raise RunFailed(f"nodes did not discover each other within {timeout_s:.0f} s "
+                                f"(ROS_DOMAIN_ID {self.domain}; recorder matched {counts}); "
+                                f"see {self.logs}")
+            time.sleep(0.1)
+        for c in self.children:
+            self._dds_pids.extend(shm.group_pids(c.proc.pid))
+        self._dds_files.update(shm.owned_shm(self._dds_pids))
+
+    def audit_graph(self, timeout_s: float = 60.0) -> None:
+        """Nothing foreign on the domain: exactly the run's own publishers on its per-step
+        topics, no other subscriber, no second node of a name (a second run on the same
+        domain). Waits until the graph shows the run's own publishers and names every endpoint
+        (a participant's node names arrive a moment after its endpoints), then judges it
+        (``graph_verdict``, ``foreign_participants``)."""
+        _, node, executor = self._ros
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check_children()
+            executor.spin_once(timeout_sec=0.05)
+            pubs = {t: [i.node_name for i in node.get_publishers_info_by_topic(t)]
+                    for t in self.expected}
+            subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)]
+                    for t in self.expected}
+            verdict = graph_verdict(pubs, subs, self.expected, time.monotonic() > deadline)
+            if verdict == "wait":
+                continue
+            if verdict == "by count":
+                return
+            if verdict == "missing":
+                raise RunFailed(f"the run's own publishers did not show in the ROS graph "
+                                f"within {timeout_s:.0f} s (ROS_DOMAIN_ID {self.domain}: {pubs})")
+            break
+        nodes = [name for name, _ in node.get_node_names_and_namespaces()]
+        problems = foreign_participants(nodes, pubs, subs, self.own, self.expected)
+        if problems:
+            raise RunFailed(f"refusing to start an episode: foreign participants on "
+                            f"ROS_DOMAIN_ID {self.domain}: " + "; ".join(problems))
+
+    def episode(self, episode: int) -> Path:
+        """Record episode ``episode`` (0-based) into OUT/episode_NNN: open the bag, reset the
+        agent (a fresh learner) and then the plant (same seed), wait until the recorder has
+        T+1 messages of every per-step topic (RunFailed after ``step_timeout_s`` without
+        progress), close the bag. Returns the bag's directory."""
+        spec = self.spec
+        seed = spec.seed + episode
+        bag_dir = self.out / f"episode_{episode:03d}"
+        if bag_dir.exists():
+            shutil.rmtree(bag_dir)
+        self.recorder.send(open_line(bag_dir, episode_meta(spec, episode, self.provenance)))
+        self.recorder.expect("opened", 30)
+        self._reset("agent", seed, retry=True)
+        if episode == 0:
+            time.sleep(0.3)  # matched on one side may precede the other side by a moment
+        started = self._reset("plant", seed).episode
+        if started != episode + 1:
+            raise RunFailed(f"the plant started its episode {started}, not {episode + 1}: "
+                            "something else reset it (another run on this domain?)")
+        state_topic = self.plant["state_topic"]
+        progress = EpisodeProgress(self.topics, state_topic, spec.steps + 1, time.monotonic())
+        executor = self._ros[2]
+        while True:
+            self._check_children()
+            try:
+                line = self.recorder.lines.get(timeout=0.2)
+            except queue.Empty:
+                line = ""
+            if line.startswith("error"):
+                raise RunFailed(f"recorder: {line}")
+            if line.startswith("progress"):
+                progress.update(_counts(line), time.monotonic())
+                if self.bar:
+                    states = progress.counts.get(state_topic, 0)
+                    self.bar.update(episode, spec.episodes, states,
+                                    episode * spec.steps + max(0, states - 1))
+                if progress.complete():
+                    break
+            if progress.stalled(time.monotonic(), spec.step_timeout_s):
+                raise RunFailed(no_progress_message(progress, episode, spec.step_timeout_s,
+                                                    self.plant, self.logs))
+            executor.spin_once(timeout_sec=0)
+        self.recorder.send("close")
+        fields = closed_fields(self.recorder.expect("closed", 60))
+        if self.step_seconds is not None:
+            self.step_seconds.append(float(fields.get("span_s", "nan")))
+        if self.step_windows is not None:
+            self.step_windows.append((float(fields.get("first_s", "nan")),
+                                      float(fields.get("last_s", "nan"))))
+        self.bags.append(bag_dir)
+        return bag_dir
+
+    def failure(self, message: str) -> str:
+        """``message`` of a failed phase, with what the last open bag says about the plant's
+        fail-safe once the recorder runs (``_with_fail_safe_note``)."""
+        if self.recorder is None:
+            return message
+        return _with_fail_safe_note(message, self.recorder, self.out, self.spec.steps)
+
+    def close(self) -> list[str]:
+        """Stop every process (the recorder first: it closes its bag; then agent and plant get
+        Ctrl-C and ``STOP_TIMEOUT_S``), remove the shared-memory files dead nodes left, shut the
+        orchestrator's node down and release the domain. Returns what went wrong while
+        stopping (a node that had to be killed or exited non-zero), empty if nothing."""
+        if self.recorder is not None and self.recorder.alive():
+            try:
+                self.recorder.send("quit")
+                self.recorder.proc.wait(15)
+            except (OSError, subprocess.TimeoutExpired, ValueError):
+                pass
+        problems = [problem for c in reversed(self.children) if (problem := c.stop())]
+        self.children = []
+        shm.wait_released(self._dds_pids, 5.0)
+        shm.remove_unused(self._dds_files)
+        if self._ros is not None:
+            import rclpy
+            context, node, executor = self._ros
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            self._ros = None
+        if self.lease is not None:
+            self.lease.release()
+        if self._previous_sigint is not None:
+            signal.signal(signal.SIGINT, self._previous_sigint)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            self._previous_sigint = None
+        return problems
+
+    # ------------------------------------------------------------------ helpers
+
+    def _check_children(self) -> None:
+        """RunFailed naming the first node that exited (KeyboardInterrupt after Ctrl-C). When
+        the agent died and the plant runs, the plant's fail-safe is recorded first."""
+        if self._interrupted.is_set():
+            raise KeyboardInterrupt
+        by_name = {c.name: c for c in self.children}
+        for c in self.children:
+            if not c.alive():
+                plant = by_name.get("plant")
+                if c.name == "agent" and plant is not None and plant.alive():
+                    # let the plant show what it does without commands (its fail-safe)
+                    # and the recorder record it before everything is stopped
+                    _await_fail_safe_recorded(plant, self.recorder, self.plant["state_topic"],
+                                              self.command_timeout_s + 30.0)
+                raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
+                                f"(log: {c.log_path}):\n{c.tail()}")
+
+    def _reset(self, who: str, seed: int, retry: bool = False, timeout_s: float = 60.0):
+        """Reset ``who`` ("plant" or "agent") with ``seed``; returns the reply. A request (or
+        its reply) sent right after discovery can be lost: it is sent again every
+        RESET_RESEND_S (the plants answer a repeated reset without resetting twice); a
+        refused reset is asked again with ``retry`` (``refusal_is_final``)."""
+        client, executor = self._resets[who], self._ros[2]
+        deadline = time.monotonic() + timeout_s
+        while not client.wait_for_service(timeout_sec=0.2):
+            self._check_children()
+            if time.monotonic() > deadline:
+                raise RunFailed(f"{who} service {client.srv_name} not available after "
+                                f"{timeout_s:.0f} s")
+        while True:
+            futures = [client.call_async(self._request(seed=seed))]
+            sent = time.monotonic()
+            while not any(f.done() for f in futures):
+                self._check_children()
+                executor.spin_once(timeout_sec=0.05)
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{who} reset did not answer within {timeout_s:.0f} s "
+                                    f"({len(futures)} requests)")
+                if time.monotonic() - sent > RESET_RESEND_S:
+                    futures.append(client.call_async(self._request(seed=seed)))
+                    sent = time.monotonic()
+            reply = next(f for f in futures if f.done()).result()
+            if reply.success:
+                return reply
+            if refusal_is_final(reply.message, retry, time.monotonic() > deadline):
+                raise RunFailed(f"{who} refused the reset: {reply.message}")
+            time.sleep(0.1)  # e.g. the agent is not matched with the plant yet
+
+
 def run(spec: RunSpec, progress: bool = True, on_started=None,
         step_seconds: list | None = None, step_windows: list | None = None) -> list[Path]:
     """Run ``spec``; returns the bag directories (one per episode). Raises RunFailed.
@@ -535,260 +951,22 @@ def run(spec: RunSpec, progress: bool = True, on_started=None,
     each episode's stepping time [s]: wall time from its first to its last recorded per-step
     message; ``step_windows`` gets the same as (first, last) ``time.monotonic()`` pairs, which
     other processes on the machine can compare with their own clock readings."""
-    if spec.task not in PLANTS:
-        raise RunFailed(f"task {spec.task!r} is not one of {', '.join(PLANTS)}")
-    plant = PLANTS[spec.task]
-    out = Path(spec.out_dir)
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    lease = reserve_domain(spec.domain_id)   # RunFailed if another run holds it
-    domain = lease.domain
-    env = node_env(domain)
-    params_file = spec.agent_params_file or ROOT / "src" / "kac_controller" / "config" / f"{spec.task}.yaml"
-
-    recorder_cmd = recorder_command(plant, with_status=True)
-    plant_args = {"lockstep": True, "autostart": False, "max_steps": spec.steps, "seed": spec.seed}
-    if spec.command_timeout_s is not None:
-        plant_args["command_timeout"] = spec.command_timeout_s
-    plant_args.update(spec.plant_params)
-    coupled_plant, coupled_agent = coupled_params(spec, params_file)
-    plant_args.update(coupled_plant)
-    plant_cmd = plant_command(plant, plant_args)
-    ros2 = plant_cmd[0]
-    agent_args = {"controller": spec.controller, "task": spec.task, "seed": spec.seed,
-                  **spec.agent_params, **coupled_agent}
-    agent_cmd = [ros2, "run", "kac_controller", "agent", "--ros-args"]
-    if params_file and Path(params_file).exists():
-        agent_cmd += ["--params-file", str(params_file)]
-    for k, v in agent_args.items():
-        agent_cmd += ["-p", f"{k}:={_ros_value(v)}"]
-
-    import rclpy
-    from kac_msgs.srv import ResetEpisode
-    from kac_ros_common.lockstep import LockstepSettings
-    command_timeout_s = plant_args.get("command_timeout", LockstepSettings().command_timeout)
-
-    children: list[Child] = []
-    bags: list[Path] = []
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("kac_orchestrator", context=context)
-    from rclpy.executors import SingleThreadedExecutor
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    previous_sigint = signal.getsignal(signal.SIGINT)
-    interrupted = threading.Event()
-
-    def on_sigint(*_):
-        interrupted.set()
-    signal.signal(signal.SIGINT, on_sigint)
-    signal.signal(signal.SIGTERM, on_sigint)
-    recorder = None
-    dds_files: set[str] = set()
-    dds_pids: list[int] = []
+    the_run = Run(spec, progress, on_started, step_seconds, step_windows)
     try:
-        recorder = Child("recorder", recorder_cmd, env, out / "logs" / "recorder.log", control=True,
-                         lease=lease)
-        children.append(recorder)
-        recorder.expect("ready", 60)
-        children.append(Child("plant", plant_cmd, env, out / "logs" / "plant.log", lease=lease))
-        children.append(Child("agent", agent_cmd, env, out / "logs" / "agent.log", lease=lease))
-        if on_started is not None:
-            on_started({c.name: c.proc.pid for c in children})
-        plant_reset = node.create_client(ResetEpisode, f"/{plant['node']}/reset")
-        agent_reset = node.create_client(ResetEpisode, f"/{AGENT_NODE}/reset")
-
-        def check_children():
-            if interrupted.is_set():
-                raise KeyboardInterrupt
-            for c in children:
-                if not c.alive():
-                    if c.name == "agent" and children[1].alive():
-                        # let the plant show what it does without commands (its fail-safe)
-                        # and the recorder record it before everything is stopped
-                        _await_fail_safe_recorded(children[1], recorder, plant["state_topic"],
-                                                  command_timeout_s + 30.0)
-                    raise RunFailed(f"{c.name} exited with code {c.proc.returncode} "
-                                    f"(log: {c.log_path}):\n{c.tail()}")
-
-        def call(client, seed: int, what: str, retry: bool = False):
-            deadline = time.monotonic() + 60
-            while not client.wait_for_service(timeout_sec=0.2):
-                check_children()
-                if time.monotonic() > deadline:
-                    raise RunFailed(f"{what} service {client.srv_name} not available after 60 s")
-            while True:
-                # a request (or its reply) sent right after discovery can be lost: ask again
-                # every RESET_RESEND_S; the plants answer a repeated reset without resetting twice
-                futures = [client.call_async(ResetEpisode.Request(seed=seed))]
-                sent = time.monotonic()
-                while not any(f.done() for f in futures):
-                    check_children()
-                    executor.spin_once(timeout_sec=0.05)
-                    if time.monotonic() > deadline:
-                        raise RunFailed(f"{what} reset did not answer within 60 s "
-                                        f"({len(futures)} requests)")
-                    if time.monotonic() - sent > RESET_RESEND_S:
-                        futures.append(client.call_async(ResetEpisode.Request(seed=seed)))
-                        sent = time.monotonic()
-                reply = next(f for f in futures if f.done()).result()
-                if reply.success:
-                    return reply
-                if not retry or time.monotonic() > deadline or reply.message.startswith("foreign"):
-                    raise RunFailed(f"{what} refused the reset: {reply.message}")
-                time.sleep(0.1)  # e.g. the agent is not matched with the plant yet
-
-        # Nothing may be lost: the recorder's subscriptions must be matched (DDS level) with the
-        # plant's and the agent's publishers before the first state of an episode is published.
-        # (Plant <-> agent need no such wait: the plant republishes an unanswered state.)
-        deadline = time.monotonic() + 60
-        must = (plant["state_topic"], plant["command_topic"], STATUS_TOPIC, "/clock")
-        while True:
-            check_children()
-            recorder.send("matched")
-            counts = _counts(recorder.expect("matched", 30))
-            if all(counts.get(t, 0) >= 1 for t in must):
-                break
-            if time.monotonic() > deadline:
-                raise RunFailed(f"nodes did not discover each other within 60 s (ROS_DOMAIN_ID "
-                                f"{domain}; recorder matched {counts}); see {out / 'logs'}")
-            time.sleep(0.1)
-        # every participant exists now: note its Fast DDS shared-memory files, so those of a
-        # node that dies without cleaning up (SIGKILL, a crash) are removed at the end
-        for c in children:
-            dds_pids.extend(shm.group_pids(c.proc.pid))
-        dds_files.update(shm.owned_shm(dds_pids))
-
-        # Nothing foreign on the domain: exactly the run's own publishers on its topics, no
-        # other subscriber, no second node of a name (a second run on the same domain).
-        own = {AGENT_NODE: "agent", plant["node"]: "plant", "kac_recorder": "recorder",
-               "kac_orchestrator": "orchestrator"}
-        expected = {plant["state_topic"]: [plant["node"]], "/clock": [plant["node"]],
-                    plant["command_topic"]: [AGENT_NODE], STATUS_TOPIC: [AGENT_NODE]}
-
-        def check_graph():
-            # wait until the graph shows the run's own publishers and names every endpoint (a
-            # participant's node names arrive a moment after its endpoints); then judge it
-            deadline = time.monotonic() + 60
-            while True:
-                check_children()
-                executor.spin_once(timeout_sec=0.05)
-                pubs = {t: [i.node_name for i in node.get_publishers_info_by_topic(t)] for t in expected}
-                subs = {t: [i.node_name for i in node.get_subscriptions_info_by_topic(t)] for t in expected}
-                named = not any(n.startswith(UNKNOWN_NODE)
-                                for v in (*pubs.values(), *subs.values()) for n in v)
-                if named and all(all(w in pubs[t] for w in want) for t, want in expected.items()):
-                    break
-                if time.monotonic() > deadline:
-                    if all(len(pubs[t]) == len(want) for t, want in expected.items()) and not named:
-                        # on a saturated machine the node names (rmw's discovery info) can lag
-                        # the endpoints by more than a minute: judge by count, which still
-                        # shows a second run or a rogue publisher
-                        return
-                    if not all(all(w in pubs[t] for w in want) for t, want in expected.items()):
-                        raise RunFailed(f"the run's own publishers did not show in the ROS graph "
-                                        f"within 60 s (ROS_DOMAIN_ID {domain}: {pubs})")
-                    break   # endpoints that never got a node name: judged foreign below
-            nodes = [name for name, _ in node.get_node_names_and_namespaces()]
-            problems = foreign_participants(nodes, pubs, subs, own, expected)
-            if problems:
-                raise RunFailed(f"refusing to start an episode: foreign participants on "
-                                f"ROS_DOMAIN_ID {domain}: " + "; ".join(problems))
-
-        # where the run comes from, in every bag's metadata beside the run's own settings
-        provenance = {
-            "commit": source_commit(),
-            "agent_params_file": str(params_file) if params_file and Path(params_file).exists() else "",
-            "effective_params": json.dumps(effective_agent_params(
-                spec.controller, spec.task, params_file, agent_args), sort_keys=True)}
-        label = spec.run_name()
-        bar = Progress(label, spec.episodes * spec.steps) if progress else None
+        the_run.start()
+        the_run.await_matched()
         for episode in range(spec.episodes):
-            seed = spec.seed + episode
-            bag_dir = out / f"episode_{episode:03d}"
-            if bag_dir.exists():
-                shutil.rmtree(bag_dir)
-            # the plant counts its episodes from 1, one per reset, and only this run resets it:
-            # the bag says which episode is the plant's (the analysis needs no vote)
-            meta = {"task": spec.task, "controller": spec.controller, "episode": episode,
-                    "plant_episode": episode + 1,
-                    "seed": seed, "steps": spec.steps, "run": label,
-                    "agent_params": json.dumps(spec.agent_params, sort_keys=True),
-                    "plant_params": json.dumps(spec.plant_params, sort_keys=True),
-                    **provenance}
-            # the recorder splits its command line with shlex: quote (JSON values hold spaces)
-            check_graph()
-            recorder.send("open " + " ".join([shlex.quote(str(bag_dir))] +
-                                             [shlex.quote(f"{k}={v}") for k, v in meta.items()]))
-            recorder.expect("opened", 30)
-            call(agent_reset, seed, "agent", retry=True)
-            if episode == 0:
-                time.sleep(0.3)  # matched on one side may precede the other side by a moment
-            started = call(plant_reset, seed, "plant").episode
-            if started != episode + 1:
-                raise RunFailed(f"the plant started its episode {started}, not {episode + 1}: "
-                                "something else reset it (another run on this domain?)")
-            want = spec.steps + 1
-            last_progress, last_states, last_total, counts = time.monotonic(), -1, -1, {}
-            while True:
-                check_children()
-                try:
-                    line = recorder.lines.get(timeout=0.2)
-                except queue.Empty:
-                    line = ""
-                if line.startswith("error"):
-                    raise RunFailed(f"recorder: {line}")
-                if line.startswith("progress"):
-                    counts = _counts(line)
-                    states = counts.get(plant["state_topic"], 0)
-                    total = sum(counts.get(t, 0) for t in must)
-                    if total != last_total:
-                        last_states, last_total, last_progress = states, total, time.monotonic()
-                    if bar:
-                        bar.update(episode, spec.episodes, states, episode * spec.steps + max(0, states - 1))
-                    # every per-step topic complete, not only the states: the recorder can lag
-                    # behind on one topic, and closing early would put that topic's last
-                    # messages into the next episode's bag
-                    if all(counts.get(t, 0) >= want for t in must):
-                        break
-                if time.monotonic() - last_progress > spec.step_timeout_s:
-                    recorded = ", ".join(f"{t} {counts.get(t, 0)}" for t in must)
-                    raise RunFailed(f"no progress for {spec.step_timeout_s:.0f} s in episode {episode} "
-                                    f"(recorded {last_states} of {want} states; of each per-step "
-                                    f"topic: {recorded}; "
-                                    f"{silent_node(counts, plant, want)}); logs in {out / 'logs'}")
-                executor.spin_once(timeout_sec=0)
-            recorder.send("close")
-            closed = recorder.expect("closed", 60)
-            fields = dict(w.split("=", 1) for w in closed.split() if "=" in w)
-            if step_seconds is not None:
-                step_seconds.append(float(fields.get("span_s", "nan")))
-            if step_windows is not None:
-                step_windows.append((float(fields.get("first_s", "nan")),
-                                     float(fields.get("last_s", "nan"))))
-            bags.append(bag_dir)
-        if bar:
-            bar.finish()
+            the_run.audit_graph()
+            the_run.episode(episode)
+        if the_run.bar:
+            the_run.bar.finish()
     except RunFailed as exc:
-        raise RunFailed(_with_fail_safe_note(str(exc), recorder, out, spec.steps)) from None
+        raise RunFailed(the_run.failure(str(exc))) from None
     finally:
-        if recorder is not None and recorder.alive():
-            try:
-                recorder.send("quit")
-                recorder.proc.wait(15)
-            except (OSError, subprocess.TimeoutExpired, ValueError):
-                pass
-        stop_problems = [problem for c in reversed(children) if (problem := c.stop())]
-        shm.wait_released(dds_pids, 5.0)
-        shm.remove_unused(dds_files)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        lease.release()
-        signal.signal(signal.SIGINT, previous_sigint)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        stop_problems = the_run.close()
     if stop_problems:   # the episodes were recorded, but not what the nodes save at the end
         raise RunFailed("; ".join(stop_problems))
-    return bags
+    return the_run.bags
 
 
 FAIL_SAFE_LOGGED = re.compile(r"no valid command for .* s at step (\d+):")
