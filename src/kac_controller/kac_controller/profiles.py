@@ -54,7 +54,12 @@ class TunnelProfileConfig(Validated):
       2. if use_source: the total traffic CO source (sum over cells) over [0, source_high] ppm/s;
          it acts as feed-forward: CO reaches the portal minutes after the traffic emits it;
       3. if use_fans: the fans running over [0, jet_fans_installed] (off by default: with it
-         the policy learned period-2 flip-flops of the fan count).
+         the policy learned period-2 flip-flops of the fan count);
+      4. if use_time_of_day: the plant clock's hour as (1 + sin)/2 and (1 + cos)/2 of
+         2 pi minute_of_day / 1440 (two inputs; the daily traffic pattern's phase);
+      5. if use_weekday: the plant clock's day_of_week / 6 (0 = Monday).
+    The clock (minute_of_day, day_of_week) is in Observation.signals whenever the state carries
+    it (tunnel_sim's always does), for classical controllers.
 
     Reward, Eq. 47 with E_JF = energy / energy_unit_kwh:
       r = -((CO - CO_ref) + K E_JF)  if CO > CO_ref,   r = -E_JF  otherwise.
@@ -76,6 +81,9 @@ class TunnelProfileConfig(Validated):
     source_high: float = setting(5.0, "total CO source (sum over cells) mapped to state 1",
                                  unit="ppm/s", min=0.0, max=1e6, min_exclusive=True)
     use_fans: bool = setting(False, "put the fans running in the state")
+    use_time_of_day: bool = setting(False, "put the plant clock's hour in the state (sine and "
+                                    "cosine, two inputs)")
+    use_weekday: bool = setting(False, "put the plant clock's weekday in the state")
     jet_fans_installed: int = setting(32, "number of jet fans (action upper bound)",
                                       unit="fans", min=1, max=255)
 
@@ -95,7 +103,9 @@ class TunnelProfile:
 
     @property
     def state_dim(self) -> int:
-        return 1 + int(self.config.use_source) + int(self.config.use_fans)
+        c = self.config
+        return (1 + int(c.use_source) + int(c.use_fans) + 2 * int(c.use_time_of_day)
+                + int(c.use_weekday))
 
     def reward(self, co_peak_ppm: float, energy_kwh: float) -> float:
         """Eq. 47."""
@@ -137,7 +147,28 @@ class TunnelProfile:
             state.append(fans / c.jet_fans_installed)
         signals = {"co_peak_ppm": co_peak, "pollutant_source_total_ppm_s": source_total,
                    "fans_running": float(fans), "air_velocity_m_s": air, "energy_kwh": energy}
+        if c.use_time_of_day or c.use_weekday or hasattr(msg, "minute_of_day"):
+            minute, day = self._clock(msg)
+            signals.update(minute_of_day=minute, day_of_week=float(day))
+            if c.use_time_of_day:
+                phase = 2.0 * math.pi * minute / 1440.0
+                state += [0.5 * (1.0 + math.sin(phase)), 0.5 * (1.0 + math.cos(phase))]
+            if c.use_weekday:
+                state.append(day / 6.0)
         return Observation(np.asarray(state), signals), self.reward(co_peak, energy)
+
+    @staticmethod
+    def _clock(msg) -> tuple[float, int]:
+        """The state's plant clock (minute of day, day of week), checked."""
+        if not hasattr(msg, "minute_of_day"):
+            raise InvalidState("the state has no plant clock (minute_of_day, day_of_week), "
+                               "which use_time_of_day / use_weekday need")
+        minute = _finite("minute_of_day", msg.minute_of_day)
+        day = int(msg.day_of_week)
+        if not (0.0 <= minute < 1440.0 and 0 <= day <= 6):
+            raise InvalidState(f"clock minute_of_day = {minute}, day_of_week = {day} outside "
+                               f"[0, 1440) x [0, 6]")
+        return minute, day
 
     def command(self, action: Action) -> float:
         """The fan count to send: a whole number in [0, jet_fans_installed]."""

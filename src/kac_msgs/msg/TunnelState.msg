@@ -6,6 +6,8 @@ std_msgs/Header header              # stamp: sim time of this step; frame_id: "t
 uint64 episode                      # episode counter, incremented by every reset
 uint64 step                         # control step within the episode (0 = state right after reset)
 float64 plant_time                  # tunnel physics time since the episode started [s]
+float64 minute_of_day               # plant clock at the end of the step [min since 00:00, 0-1440)
+uint8 day_of_week                   # plant clock's weekday at the end of the step (0 = Monday)
 
 float64[] cell_position             # centre of each finite-volume cell along the tube [m]
 float64[] co                        # CO concentration in each cell [ppm]

@@ -63,6 +63,8 @@ class TunnelStepResult:
     energy_kwh: float                  # fan energy of the step [kWh]
     natural_pressure_pa: float = 0.0   # natural ventilation pressure during the step [Pa]
     air_velocity_mean_m_s: float = 0.0  # time mean of u over the step [m/s]
+    minute_of_day: float = 0.0         # clock time at the end of the step [min since 00:00]
+    day_of_week: int = 0               # weekday at the end of the step (0 = Monday)
 
     @property
     def pollutant_source_total_ppm_s(self) -> float:
@@ -86,6 +88,8 @@ def result_signals(r: TunnelStepResult) -> dict:
         "air_velocity_m_s": r.air_velocity_m_s,
         "energy_kwh": r.energy_kwh,
         "fans_installed": float(r.fans_installed),
+        "minute_of_day": r.minute_of_day,
+        "day_of_week": float(r.day_of_week),
     }
 
 
@@ -215,8 +219,16 @@ class TunnelPlant:
         self.last_substeps = 0
         return self._result(counts, speeds, cfg.fans_nominal, cfg.fans_nominal, 0, 0.0, self.u)
 
+    def clock(self, plant_time_s: float) -> tuple[float, int]:
+        """(minute of day [min], day of week 0 = Monday) at ``plant_time_s`` after the episode
+        start, which is the config's ``start_weekday`` at ``start_hour``."""
+        t_min = self.cfg.start_weekday * 1440.0 + self.cfg.start_hour * 60.0 + plant_time_s / 60.0
+        day, minute = divmod(t_min, 1440.0)
+        return minute, int(day) % 7
+
     def _result(self, counts, speeds, commanded, running, started, energy, umean):
         c = self._c.copy()
+        minute, day = self.clock(self.plant_time)
         return TunnelStepResult(
             step=self.step_index, plant_time_s=self.plant_time,
             cell_position_m=self.cell_position, co_ppm=c, co_peak_ppm=float(c.max()),
@@ -225,7 +237,7 @@ class TunnelPlant:
             air_velocity_m_s=self.u, fans_installed=self.cfg.fans_installed,
             fans_commanded=int(commanded), fans_running=int(running), fans_started=int(started),
             energy_kwh=float(energy), natural_pressure_pa=self._pnat,
-            air_velocity_mean_m_s=float(umean))
+            air_velocity_mean_m_s=float(umean), minute_of_day=minute, day_of_week=day)
 
     # -------------------------------------------------------------------------------------
     def clone(self) -> "TunnelPlant":

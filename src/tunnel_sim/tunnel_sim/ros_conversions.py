@@ -27,6 +27,8 @@ def fill_state(msg, r: TunnelStepResult, *, episode: int, stamp_ns: int, frame_i
     fill_common(msg, step=r.step, plant_time=r.plant_time_s, episode=episode,
                 stamp_ns=stamp_ns, frame_id=frame_id, fail_safe=fail_safe,
                 commands_rejected=commands_rejected, commands_ignored=commands_ignored)
+    msg.minute_of_day = float(r.minute_of_day)
+    msg.day_of_week = int(r.day_of_week)
     msg.cell_position = _doubles(r.cell_position_m)
     msg.co = _doubles(r.co_ppm)
     msg.co_peak = float(r.co_peak_ppm)
