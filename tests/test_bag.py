@@ -193,14 +193,15 @@ def test_sweep_records_what_waits_in_the_readers_once_quiet(tmp_path):
     assert [m.message.step for m in states] == list(range(31))
 
 
-def test_sweep_between_spins_of_the_events_executor_neither_loses_nor_repeats(tmp_path):
-    """The recorder's loop: EventsExecutor spins, and the sweep runs between spins, here after
-    every spin with no quiet time, so it often takes a message whose notification is still
-    queued. That notification then finds the next message or none: every message is recorded
-    exactly once, in the order sent."""
-    from rclpy.experimental import EventsExecutor
+def test_sweep_between_spins_of_the_executor_neither_loses_nor_repeats(tmp_path):
+    """The recorder's loop: its executor spins, and the sweep runs between spins, here after
+    every spin with no quiet time, so it often takes messages the executor saw ready. The
+    executor then finds the next message or none: every message is recorded exactly once, in
+    the order sent, with its publisher."""
+    from rclpy.executors import SingleThreadedExecutor
     rec, node, pub, clock = _in_process_recorder(tmp_path, new_domain_id())
-    executor = EventsExecutor()
+    sender = node.get_fully_qualified_name()
+    executor = SingleThreadedExecutor()
     executor.add_node(rec)
     try:
         for step in range(300):
@@ -228,6 +229,11 @@ def test_sweep_between_spins_of_the_events_executor_neither_loses_nor_repeats(tm
     bag = read_bag(tmp_path / "rec")
     assert [m.message.step for m in bag.topic("/t/state")] == list(range(300))
     assert [m.message.clock.sec for m in bag.topic("/clock")] == [1000 + s for s in range(300)]
+    # each message's sender is kept: the test node's publishers, one GID per topic
+    for topic in ("/t/state", "/clock"):
+        senders = {(m.publisher_node, m.publisher_gid) for m in bag.topic(topic)}
+        assert len(senders) == 1 and next(iter(senders))[0] == sender
+    assert bag.topic("/t/state")[0].publisher_gid != bag.topic("/clock")[0].publisher_gid
 
 
 def _missing_steps(rec, bag_dir) -> str:

@@ -50,8 +50,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kac_msgs.msg import LearnerStatus
 from kac_msgs.srv import ResetEpisode, SaveState
+from kac_ros_common.identity import PublisherPin, delivers_publisher, endpoint_gid, message_gid
 from kac_ros_common.parameters import declare_all, refuse_undeclared
-from kac_ros_common.runtime import publish_waiting, run_node
+from kac_ros_common.runtime import node_label, publish_waiting, publisher_label, run_node
 from kac_ros_common.topics import PLANTS, message_class
 
 from kac_controller import factory
@@ -63,13 +64,6 @@ from kac_controller.runtime_params import apply_runtime_value, check_runtime_val
 from kac_controller.status import fill_status
 
 _IMAX = 2**63 - 1
-
-
-def _node_label(info) -> str:
-    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
-    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
-        return "a participant whose node name is not known yet"
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 class ConfigError(ValueError):
@@ -144,7 +138,15 @@ class AgentNode(Node):
                              reliability=ReliabilityPolicy.RELIABLE)
         self.command_pub = self.create_publisher(command_type, command_topic, pub_qos)
         self.status_pub = self.create_publisher(LearnerStatus, status_topic, pub_qos)
-        self.state_sub = self.create_subscription(state_type, state_topic, self._on_state, qos)
+        # the plant's states only: the state topic's publisher at the reset (identity.py)
+        self.plant_pin = PublisherPin(lambda: [endpoint_gid(i) for i in
+                                               self.get_publishers_info_by_topic(state_topic)])
+        self.state_sub = self.create_subscription(
+            state_type, state_topic,
+            self._on_state_from if delivers_publisher(self.executor_kind) else self._on_state, qos)
+        if not delivers_publisher(self.executor_kind):
+            self.get_logger().warning(f"executor {self.executor_kind}: states are not checked "
+                                      "for their publisher (it cannot tell it)")
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
         self.create_service(SaveState, "~/save_state", self._on_save)
 
@@ -208,13 +210,14 @@ class AgentNode(Node):
         # on the same domain) would feed us states that are not our plant's
         if self.state_sub.get_publisher_count() > 1:
             topic = self.state_sub.topic_name
-            names = sorted(_node_label(i)
+            names = sorted(node_label(i)
                            for i in self.get_publishers_info_by_topic(topic))
             response.success = False
             response.message = (f"foreign publisher on {topic}: {self.state_sub.get_publisher_count()} "
                                 f"publishers ({', '.join(names)}), expected only the plant")
             self.get_logger().error(response.message)
             return response
+        self.plant_pin.reset()
         self.controller.reset(int(request.seed))
         self._set_learning(self.learning)
         self._chain = False
@@ -272,6 +275,19 @@ class AgentNode(Node):
         self._publish_command(stamp, self._last_action)
 
     # ------------------------------------------------------------------ the control step
+    def _on_state_from(self, msg, info) -> None:
+        gid = message_gid(info)
+        if not self.plant_pin.admits(gid):
+            # another participant's state, however well-formed: never acted on or learned from
+            self.states_rejected += 1
+            self.get_logger().warning(
+                f"rejected state episode {msg.episode} step {msg.step} from "
+                f"{publisher_label(self, self.state_sub.topic_name, gid)}: not the plant this "
+                f"episode's states come from ({self.states_rejected} rejected so far)",
+                throttle_duration_sec=5.0)
+            return
+        self._on_state(msg)
+
     def _on_state(self, msg) -> None:
         # Validate first, then do bookkeeping: a bad or foreign state carrying the next step
         # number must not make the real state of that step look like a duplicate.

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
 from kac_ros_common import schema
+from kac_ros_common.identity import EXECUTOR_CHOICES, EXECUTOR_DEFAULT, EXECUTOR_DESCRIPTION
 from kac_ros_common.schema import Spec
 from kac_ros_common.topics import PLANTS, STATUS_TOPIC
 
@@ -83,8 +84,7 @@ def node_specs(task: str) -> list[Spec]:
         Spec("restore_state", False, "load state_file at start; a missing or unreadable file "
              "is an error"),
         Spec("save_on_shutdown", True, "save the learner to state_file on shutdown"),
-        Spec("executor", "events", "rclpy executor: events (EventsExecutor, faster) or "
-             "single_threaded (SingleThreadedExecutor)", choices=("events", "single_threaded")),
+        Spec("executor", EXECUTOR_DEFAULT, EXECUTOR_DESCRIPTION, choices=EXECUTOR_CHOICES),
         Spec("learning", True, "learn online (false: act only, e.g. to evaluate a policy)",
              runtime=True),
         Spec("explore", True, "sample actions from the policy (false: its mean or most "
@@ -217,7 +217,8 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
     flat = {s.name: s.default for s in specs}
     # defaults the task's settings decide (the tunnel's bounds: its fans), then given values
     flat.update({k: v for k, v in task_profile_obj.parameter_defaults().items() if k in flat})
-    flat.update({s.name: s.coerce(values[s.name]) for s in specs if s.name in values})
+    # given values as they are: schema.build coerces and checks each once, against its spec
+    flat.update({s.name: values[s.name] for s in specs if s.name in values})
     profile = task_profile_obj.config
     state_dim = task_profile_obj.state_dim
     parts: list[tuple[str, Any]] = [("profile", profile)]
@@ -242,8 +243,8 @@ def run_config(kind: str, task: str, values: Mapping[str, Any] | None = None,
                                           features=by["features"],
                                           critic_features=by["critic_features"], seed=seed)))
     if kind in DEEP_KINDS:
-        prefix = DEEP_KINDS[kind][0]
-        parts.append(("action_step", int(flat[f"{prefix}.action_step"])))
+        step = next(s for s in specs if s.name == f"{DEEP_KINDS[kind][0]}.action_step")
+        parts.append(("action_step", step.coerce(flat[step.name])))   # no config holds it
     if "decision_period" in dict(parts):
         _check_wrappers_fit_actions(dict(parts)["decision_period"], task, dict(parts)["actor"])
     return RunConfig(kind, task, seed, tuple(parts))

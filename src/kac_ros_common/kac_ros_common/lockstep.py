@@ -46,7 +46,9 @@ safe command); :class:`LockstepPlantNode` does the rest, the same for every plan
   With ``autostart: false`` the node publishes nothing and stays idle until the first reset.
 - ``max_steps`` > 0: after that many steps in an episode the node stops stepping until a reset.
 - invalid commands are rejected (the adapter's ``parse_command`` says why), counted
-  (``commands_rejected``) and logged, throttled.
+  (``commands_rejected``) and logged, throttled; so are commands from any publisher but the
+  agent's (the command topic's one publisher at the reset, ``kac_ros_common.identity``), on
+  an executor that tells a message's publisher (``executor: single_threaded``, the default).
 - a plant that raises (its core's step or reset fails: a hosted Gymnasium environment's
   error) stops the node: exit 1 with one line naming the exception (``runtime.run_node``),
   at start as while running; the node takes no step after it.
@@ -71,9 +73,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.srv import ResetEpisode
+from kac_ros_common.identity import PublisherPin, delivers_publisher, endpoint_gid, message_gid
 from kac_ros_common.parameters import declare_all, refuse_undeclared
 from kac_ros_common.plant_state import NS_PER_S, InvalidCommand, stamp_from_ns
-from kac_ros_common.runtime import StartFailure, publish_waiting, run_node
+from kac_ros_common.runtime import (StartFailure, node_label, publish_waiting,
+                                    publisher_label, run_node)
 from kac_ros_common.plant import (LockstepSettings, PlantAdapter, node_defaults,  # noqa: F401
                                   parameter_specs)
 from kac_ros_common.schema import Spec, build
@@ -132,8 +136,12 @@ class LockstepPlantNode(Node):
         self.state_pub = self.create_publisher(state_class, s.state_topic, pub_qos)
         self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, pub_qos)
                           if s.publish_clock else None)
+        # the agent's commands only: the command topic's publisher at the reset (identity.py)
+        self.commander = PublisherPin(lambda: [endpoint_gid(i) for i in
+                                               self.get_publishers_info_by_topic(s.command_topic)])
         self.create_subscription(message_class(topics.command_type), s.command_topic,
-                                 self._on_command, qos)
+                                 self._on_command_from if delivers_publisher(s.executor)
+                                 else self._on_command, qos)
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -167,6 +175,9 @@ class LockstepPlantNode(Node):
             self._publish(self.last_result)
         else:
             self.done = True
+        if not delivers_publisher(s.executor):
+            self.get_logger().warning(f"executor {s.executor}: commands are not checked for "
+                                      "their publisher (it cannot tell it)")
         mode = "lockstep" if s.lockstep else f"free-running x{s.real_time_factor}"
         self.get_logger().info(
             f"{self.plant.describe()}, {mode}: {s.command_topic} -> {s.state_topic}"
@@ -304,6 +315,18 @@ class LockstepPlantNode(Node):
                                    "until a reset")
 
     # ------------------------------------------------------------------ callbacks
+    def _on_command_from(self, msg, info) -> None:
+        gid = message_gid(info)
+        if not self.commander.admits(gid):
+            self.commands_rejected += 1
+            self.get_logger().warning(
+                f"rejected command for step {msg.step} from "
+                f"{publisher_label(self, self.settings.command_topic, gid)}: not the agent "
+                f"this episode's commands come from ({self.commands_rejected} rejected so far)",
+                throttle_duration_sec=5.0)
+            return
+        self._on_command(msg)
+
     def _on_command(self, msg) -> None:
         try:
             command = self.plant.parse_command(msg)
@@ -361,7 +384,7 @@ class LockstepPlantNode(Node):
         infos = self.get_publishers_info_by_topic(topic)
         if len(infos) <= 1:
             return ""
-        names = sorted(_node_label(i) for i in infos)
+        names = sorted(node_label(i) for i in infos)
         return (f"foreign publisher on {topic}: {len(infos)} publishers ({', '.join(names)}), "
                 "expected only the agent")
 
@@ -395,6 +418,7 @@ class LockstepPlantNode(Node):
             response.message = f"the plant failed: {type(exc).__name__}: {exc}"
             return response
         self.episode += 1
+        self.commander.reset()
         self.started = True
         self.done = self._episode_over()
         self.fail_safe = False
@@ -414,13 +438,6 @@ class LockstepPlantNode(Node):
 def _changes(old, new) -> dict:
     return {f.name: getattr(new, f.name) for f in dataclasses.fields(new)
             if getattr(new, f.name) != getattr(old, f.name)}
-
-
-def _node_label(info) -> str:
-    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
-    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
-        return "a participant whose node name is not known yet"
-    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 def plant_main(adapter_class, args=None) -> int:

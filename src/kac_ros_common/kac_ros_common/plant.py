@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from kac_ros_common.identity import EXECUTOR_CHOICES, EXECUTOR_DEFAULT, EXECUTOR_DESCRIPTION
 from kac_ros_common.schema import Spec, Validated, setting, specs_of
 from kac_ros_common.topics import PlantTopics
 
@@ -42,9 +43,7 @@ class LockstepSettings(Validated):
                                       max=60.0, runtime=True)
     publish_clock: bool = setting(True, "publish /clock (rosgraph_msgs/Clock), one control "
                                   "step of sim time per step")
-    executor: str = setting("events", "rclpy executor: events (EventsExecutor, faster) or "
-                            "single_threaded (SingleThreadedExecutor)",
-                            choices=("events", "single_threaded"))
+    executor: str = setting(EXECUTOR_DEFAULT, EXECUTOR_DESCRIPTION, choices=EXECUTOR_CHOICES)
     state_topic: str = setting("", "output topic of the plant's state messages")
     command_topic: str = setting("", "input topic of the plant's commands")
     frame_id: str = setting("", "header.frame_id of the published states")

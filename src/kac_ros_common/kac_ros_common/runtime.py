@@ -19,6 +19,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
+from kac_ros_common.identity import endpoint_gid, gid_hex
+
 GIVE_UP_S = 120.0      # publish_waiting: longest wait for a reader before the node fails [s]
 WARN_EVERY_S = 5.0     # publish_waiting: seconds between two "still waiting" warnings [s]
 RETRY_PAUSE_S = 0.01   # publish_waiting: pause after an attempt that failed at once [s]
@@ -126,9 +128,8 @@ def _ignore_stop_signals() -> None:
 
 
 def make_executor(executor_kind: str):
-    """"events" is rclpy's EventsExecutor (about +25 % lockstep rate over the default
-    executor); "single_threaded", or an rclpy without the EventsExecutor, gives the
-    SingleThreadedExecutor."""
+    """"events" is rclpy's EventsExecutor; "single_threaded", or an rclpy without the
+    EventsExecutor, gives the SingleThreadedExecutor (``kac_ros_common.identity.EXECUTOR_DESCRIPTION``)."""
     if executor_kind == "events":
         try:
             from rclpy.experimental import EventsExecutor
@@ -210,3 +211,18 @@ def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
             logger.info(f"published on {publisher.topic_name} after {refused} refused attempts "
                         f"({clock() - started:.1f} s)")
         return refused
+
+
+def publisher_label(node, topic: str, gid) -> str:
+    """'node /ns/name (publisher GID hex)' of a publisher on ``topic``, as the graph names it."""
+    for info in node.get_publishers_info_by_topic(topic):
+        if endpoint_gid(info) == gid:
+            return f"node {node_label(info)} (publisher {gid_hex(gid)})"
+    return f"publisher {gid_hex(gid)} (no longer in the graph)"
+
+
+def node_label(info) -> str:
+    """'/ns/name' of an endpoint's node, or a note that its name has not arrived yet."""
+    if info.node_name.startswith("_"):   # _NODE_NAME_UNKNOWN_: discovered, not yet named
+        return "a participant whose node name is not known yet"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"

@@ -166,6 +166,34 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
     return kept, own_status, notes + problems
 
 
+def from_publisher(messages: list, node: str, what: str, bag: str, notes: list[str]) -> list:
+    """The messages (``bag.BagMessage``) that node ``node`` published, where the bag says who
+    sent each (the recorder keeps a channel per publisher: ``kac_tools.bag``).
+
+    A publisher is its DDS GID; its node is the name the graph gave it (a sender first seen
+    before the graph named it has a channel without one, and later channels with it). The
+    messages of every GID whose node's name is ``node`` are kept (the run's graph check allows
+    one); the others are dropped, counted and said in one line appended to ``notes``. A bag
+    without publishers (older recordings), or in which no publisher is named ``node`` (a
+    remapped node name), is returned as it is: the episode checks of :func:`select_own` then
+    judge it alone."""
+    nodes: dict[str, str] = {}
+    for m in messages:
+        if m.publisher_gid and m.publisher_node:
+            nodes[m.publisher_gid] = m.publisher_node
+    own = {gid for gid, name in nodes.items() if name.rsplit("/", 1)[-1] == node}
+    if not own:
+        return messages
+    kept = [m for m in messages if m.publisher_gid is None or m.publisher_gid in own]
+    dropped = len(messages) - len(kept)
+    if dropped:
+        others = sorted({nodes.get(m.publisher_gid) or f"publisher {m.publisher_gid[:8]}..."
+                         for m in messages if m.publisher_gid not in own and m.publisher_gid})
+        notes.append(f"{bag}: {dropped} {what} message(s) from other publishers than {node} "
+                     f"dropped ({', '.join(others)})")
+    return kept
+
+
 def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool = True) -> dict:
     """One episode bag as arrays. ``with_profiles`` also loads the CO profile (T+1 x cells).
 
@@ -185,11 +213,18 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
     state_topics, state_types = set(), tasks.state_types()
     for m in iter_bag(bag_dir, topics=topics, status=status):
         if m.type in state_types:
-            states.append(m.message)
+            states.append(m)
             state_topics.add(m.topic)
             state_type = m.type
         elif m.type == "kac_msgs/msg/LearnerStatus":
-            statuses.append(m.message)
+            statuses.append(m)
+    publisher_notes: list[str] = []
+    if states:
+        plant_node = tasks.get(task_of(state_type)).topics.node
+        states = from_publisher(states, plant_node, "state", str(bag_dir), publisher_notes)
+        statuses = from_publisher(statuses, tasks.AGENT_NODE, "learner status", str(bag_dir),
+                                  publisher_notes)
+    states, statuses = [m.message for m in states], [m.message for m in statuses]
     said = recorded_counts(metadata)
     said_states = sum(n for t, n in said.items() if t in state_topics) if state_topics else \
         sum(n for t, n in said.items() if t.endswith("/state"))
@@ -205,6 +240,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
                      else None)
     kept, own_status, problems = select_own(states, statuses, planned, str(bag_dir), strict,
                                             plant_episode)
+    problems = publisher_notes + problems
     for p in problems:
         warnings.warn(p, PartialBagWarning, stacklevel=2)
     ep = episode_arrays(kept, own_status, with_profiles, task=task_of(state_type))

@@ -8,6 +8,9 @@ A bag is a directory ``NAME/`` holding ``NAME_0.mcap`` and ``metadata.yaml``
   type's .msg text followed, for each dependency (depth first, each once), by
   ``"\\n" + "=" * 80 + "\\nMSG: pkg/Type\\n"`` and its text; message encoding ``cdr``;
   channel metadata ``offered_qos_profiles`` (YAML) and ``topic_type_hash`` (RIHS01).
+- Where the recorder knows a message's sender, each publisher of a topic has a channel of its
+  own, with ``publisher_gid`` (the DDS GID, hex) and ``publisher_node`` in its metadata (an
+  addition of this project; rosbag2 keeps one channel per topic, and readers merge them).
 - Messages are stored as the serialized CDR bytes received from DDS, never re-encoded.
 
 Crash safety: chunks are written (and flushed) as they fill, and ``metadata.yaml`` is written at
@@ -186,6 +189,9 @@ class _Topic:
     type_hash: str
     channel_id: int
     count: int = 0
+    #: channels of this topic per publisher (GID hex, node), registered at its first message
+    #: (a sender whose node name the graph did not know yet gets a second channel once it does)
+    publisher_channels: dict = field(default_factory=dict)
 
 
 class BagWriter:
@@ -234,15 +240,32 @@ class BagWriter:
         self._topics[topic] = _Topic(topic, full, qos, type_hash, channel)
         self._write_metadata()
 
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+              publisher: tuple[str, str] | None = None) -> None:
+        """One message of an added topic. ``publisher`` = (GID hex, node name) of the sender
+        where it is known: each publisher's messages go to a channel of their own whose
+        metadata says ``publisher_gid`` and ``publisher_node`` (what the analysis separates
+        the plant's states from anyone else's by; stock MCAP readers merge a topic's
+        channels)."""
         entry = self._topics[topic]
         entry.count += 1
-        self._writer.add_message(channel_id=entry.channel_id, log_time=log_time_ns, data=bytes(data),
+        channel_id = entry.channel_id if publisher is None else \
+            self._publisher_channel(entry, *publisher)
+        self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=bytes(data),
                                  publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
                                  sequence=entry.count)
         self._count += 1
         self._start = log_time_ns if self._start is None else min(self._start, log_time_ns)
         self._end = log_time_ns if self._end is None else max(self._end, log_time_ns)
+
+    def _publisher_channel(self, entry: _Topic, gid: str, node: str) -> int:
+        channel = entry.publisher_channels.get((gid, node))
+        if channel is None:
+            channel = entry.publisher_channels[(gid, node)] = self._writer.register_channel(
+                topic=entry.name, message_encoding="cdr", schema_id=self._schemas[entry.type],
+                metadata={"offered_qos_profiles": entry.qos, "topic_type_hash": entry.type_hash,
+                          "publisher_gid": gid, "publisher_node": node})
+        return channel
 
     @property
     def message_count(self) -> int:
@@ -330,6 +353,8 @@ class BagMessage:
     type: str
     log_time_ns: int
     message: object          # decoded by mcap_ros2 (attribute access like the ROS message)
+    publisher_node: str | None = None   # the sender's node, where the recorder knew it
+    publisher_gid: str | None = None    # the sender's DDS publisher GID (hex), likewise
 
 
 @dataclass
@@ -528,7 +553,9 @@ def iter_bag(bag_dir: str | Path, topics: Iterable[str] | None = None,
             except Exception:  # noqa: BLE001 - one bad message, the others still count
                 status["undecodable"] += 1
                 continue
-            yield BagMessage(channel.topic, schema.name, message.log_time, decoded)
+            meta = channel.metadata or {}
+            yield BagMessage(channel.topic, schema.name, message.log_time, decoded,
+                             meta.get("publisher_node"), meta.get("publisher_gid"))
 
 
 def read_metadata(bag_dir: str | Path) -> dict:
@@ -628,6 +655,7 @@ def recover_bag(bag_dir: str | Path) -> dict:
         writer.start(profile="ros2", library="kac_tools.bag recover")
         schema_ids: dict[tuple, int] = {}
         channel_ids: dict[tuple, int] = {}
+        recovered: set[str] = set()       # topics (one per publisher channel or one in all)
         for path in files:
             for schema, channel, message in iter_raw(path, status):
                 skey = (str(path), schema.id)
@@ -639,12 +667,14 @@ def recover_bag(bag_dir: str | Path) -> dict:
                     channel_ids[ckey] = writer.register_channel(
                         channel.topic, channel.message_encoding, schema_ids[skey],
                         dict(channel.metadata or {}))
-                    meta = channel.metadata or {}
-                    old = topics.get(channel.topic)
-                    topics[channel.topic] = _Topic(
-                        channel.topic, schema.name,
-                        meta.get("offered_qos_profiles", old.qos if old else ""),
-                        meta.get("topic_type_hash", old.type_hash if old else ""), 0, 0)
+                    if channel.topic not in recovered:   # a topic's first channel
+                        recovered.add(channel.topic)
+                        meta = channel.metadata or {}
+                        old = topics.get(channel.topic)
+                        topics[channel.topic] = _Topic(
+                            channel.topic, schema.name,
+                            meta.get("offered_qos_profiles", old.qos if old else ""),
+                            meta.get("topic_type_hash", old.type_hash if old else ""), 0, 0)
                 writer.add_message(channel_ids[ckey], message.log_time, message.data,
                                    message.publish_time, message.sequence)
                 topics[channel.topic].count += 1

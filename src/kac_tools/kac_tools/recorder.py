@@ -19,6 +19,9 @@ into one bag at a time, under the orchestrator's control through stdin/stdout, o
 Messages arriving while no bag is open are counted as ``dropped`` and reported at close. Each
 message is stamped with the sim time from its header (its first field; /clock likewise), read
 from the CDR bytes without decoding; messages without one get the node's (sim) clock.
+Each message's sender (its DDS publisher GID, and its node as the graph names it) is kept: a
+publisher's messages go to a channel of their own (``kac_tools.bag``), so a participant that
+published on a run's topic is in the bag, apart from the plant's and the agent's messages.
 ``--discover`` also records any other topic that appears (e.g. /rosout), like `ros2 bag record -a`.
 SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk, and
 its metadata.yaml at most 0.5 s old (it is rewritten with every progress line);
@@ -39,10 +42,12 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 import importlib  # noqa: E402
 
+from kac_ros_common.identity import endpoint_gid, gid_hex, message_gid  # noqa: E402
 from kac_tools.bag import BagWriter, header_stamp_ns, qos_yaml  # noqa: E402
 
 HIDDEN = ("/parameter_events",)
@@ -72,6 +77,7 @@ class Recorder(Node):
         self._first_s = self._last_s = None
         self._last_message_s = time.monotonic()
         self.counts: dict[str, int] = {}
+        self._senders: dict[tuple, tuple[str, str]] = {}   # (topic, GID) -> (hex, node)
         self._timed = frozenset(topics)   # topics whose messages span_s measures
         for topic, type_name in topics.items():
             self._subscribe(topic, type_name)
@@ -84,7 +90,8 @@ class Recorder(Node):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
         self._types[topic] = type_name
         self._subs[topic] = self.create_subscription(
-            _message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            _message_class(type_name), topic,
+            lambda data, info, t=topic: self._on_message(t, data, message_gid(info)), qos, raw=True)
 
     def _discover(self):
         for topic, types in self.get_topic_names_and_types():
@@ -113,13 +120,29 @@ class Recorder(Node):
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     break
-                self._on_message(topic, taken[0])
+                self._on_message(topic, taken[0], message_gid(taken[1]))
                 found += 1
         with self._lock:
             self.swept += found
         return found
 
-    def _on_message(self, topic: str, data: bytes):
+    def _publisher(self, topic: str, gid: bytes | None) -> tuple[str, str] | None:
+        """(GID hex, node name) of a message's sender; the node as the graph names it when
+        the sender's first message arrives ('' if the graph does not show it yet)."""
+        if gid is None:
+            return None
+        key = (topic, gid)
+        known = self._senders.get(key)
+        if known is None:
+            node = next((f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                         for i in self.get_publishers_info_by_topic(topic)
+                         if endpoint_gid(i) == gid and not i.node_name.startswith("_")), "")
+            known = (gid_hex(gid), node)
+            if node:
+                self._senders[key] = known
+        return known
+
+    def _on_message(self, topic: str, data: bytes, gid: bytes | None = None):
         self._last_message_s = time.monotonic()
         stamp = header_stamp_ns(data) if self._has_stamp(topic) else None
         if stamp is None:
@@ -131,7 +154,7 @@ class Recorder(Node):
             if topic not in self.counts:
                 self._bag.add_topic(topic, self._types[topic], self._offered_qos(topic))
                 self.counts[topic] = 0
-            self._bag.write(topic, data, stamp)
+            self._bag.write(topic, data, stamp, publisher=self._publisher(topic, gid))
             self.counts[topic] += 1
             if topic in self._timed:
                 now = time.monotonic()
@@ -278,11 +301,9 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     threading.Thread(target=_control_loop, args=(rec, stop, not args.open), daemon=True).start()
     _say("ready")
-    try:  # the recorder serves no services, so EventsExecutor's service issue (NOTES.md) is moot
-        from rclpy.experimental import EventsExecutor as Executor
-    except ImportError:
-        from rclpy.executors import SingleThreadedExecutor as Executor
-    executor = Executor()
+    # the SingleThreadedExecutor: it tells each message's publisher, which the bag keeps
+    # (rclpy's EventsExecutor cannot: kac_ros_common.identity.delivers_publisher)
+    executor = SingleThreadedExecutor()
     executor.add_node(rec)
     last = time.monotonic()
     try:
