@@ -68,6 +68,33 @@ def test_build_from_flat_values_coerces_and_recurses():
     assert schema.build(Outer, {"critic.hidden": [8, 8]}, "critic").hidden == (8, 8)
 
 
+def test_build_refuses_a_bad_value_naming_the_dotted_parameter():
+    with pytest.raises(ValueError, match=r"parameter 'critic.window' = 1 is out of range"):
+        schema.build(Outer, {"critic.window": 1}, "critic")
+    with pytest.raises(ValueError, match=r"parameter 'critic.inner.width' = -1.0 is out of range"):
+        schema.build(Outer, {"critic.inner.width": -1.0}, "critic")
+
+
+def test_a_nested_config_is_checked_once_when_it_is_built(monkeypatch):
+    """Construction checks the outer config's own fields; a nested Validated config was
+    checked when it was built (its frozen values cannot have changed since), while
+    :func:`schema.validate` called directly still checks everything."""
+    checked = []
+    original = Spec.check
+
+    def spy(self, value, where=""):
+        checked.append(self.name)
+        return original(self, value, where)
+
+    inner = Inner(width=2.0)
+    monkeypatch.setattr(Spec, "check", spy)
+    outer = Outer(inner=inner)
+    assert "Inner.width" not in checked and "Outer.window" in checked
+    checked.clear()
+    schema.validate(outer)
+    assert checked.count("Inner.width") == 1
+
+
 def test_build_refuses_an_unknown_name_naming_the_nearest_one():
     with pytest.raises(ValueError, match=r"unknown parameter 'critic.widow' \(did you mean "
                                          r"'critic.window'\?\)"):

@@ -47,7 +47,7 @@ import math
 import numpy as np
 from scipy.linalg import get_blas_funcs
 
-from .config import GaussianActorConfig, GibbsActorConfig, validate
+from .config import GaussianActorConfig, GibbsActorConfig
 
 
 _axpy = get_blas_funcs("axpy", (np.zeros(1),))
@@ -82,7 +82,6 @@ class GaussianActor:
         return super().__new__(cls)
 
     def __init__(self, config: GaussianActorConfig, n_features: int):
-        validate(config)
         self.config = config
         self.n_features = int(n_features)
         self.theta_ = np.full(self.n_features, float(config.theta0))
@@ -97,7 +96,6 @@ class GaussianActor:
     def set_config(self, config: GaussianActorConfig) -> None:
         """Swap the configuration (e.g. a runtime learning-rate or exploration change) and
         refresh everything cached from it; theta is kept."""
-        validate(config)
         if config.action_dim != self.action_dim:
             raise ValueError(f"GaussianActorConfig.action_dim = {config.action_dim} cannot "
                              f"change on a running actor with action_dim {self.action_dim}")
@@ -112,6 +110,12 @@ class GaussianActor:
     @property
     def n_params(self) -> int:
         return self.theta_.size
+
+    @property
+    def sigma_a(self) -> float:
+        """The exploration std sigma_a of Eq. 45 (``config.sigma_a``; read-only: a change goes
+        through :meth:`set_config`)."""
+        return self._sigma_a
 
     def mean(self, phi: np.ndarray) -> float:
         return self._offset + float(self.theta_.dot(phi))
@@ -178,7 +182,6 @@ class VectorGaussianActor(GaussianActor):
     """
 
     def __init__(self, config: GaussianActorConfig, n_features: int):
-        validate(config)
         self.action_dim = int(config.action_dim)
         self.config = config
         self.n_features = int(n_features)
@@ -196,7 +199,6 @@ class VectorGaussianActor(GaussianActor):
 
     def set_config(self, config: GaussianActorConfig) -> None:
         """Swap the configuration (runtime alpha / sigma_a); theta and action_dim are kept."""
-        validate(config)
         if config.action_dim != self.action_dim:
             raise ValueError(f"GaussianActorConfig.action_dim = {config.action_dim} cannot "
                              f"change on a running actor with action_dim {self.action_dim}")
@@ -271,7 +273,6 @@ class GibbsActor:
     """
 
     def __init__(self, config: GibbsActorConfig, n_features: int):
-        validate(config)
         self.config = config
         self.actions = np.asarray(config.actions, float)
         self.n_actions = len(self.actions)

@@ -73,7 +73,7 @@ from typing import Dict
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, get_blas_funcs, get_lapack_funcs, solveh_banded
 
-from .config import CriticConfig, validate
+from .config import CriticConfig
 from .kernels import gaussian_kernel_matrix
 
 _f64 = np.zeros((1, 1))
@@ -182,7 +182,6 @@ class SlidingWindowCritic:
     """
 
     def __init__(self, config: CriticConfig, state_dim: int):
-        validate(config)
         self.config = config
         self.state_dim = int(state_dim)
         c = config
@@ -288,6 +287,11 @@ class SlidingWindowCritic:
         self.solver_bound_ = 0.0      # incremental: the last solve's error bound / ||A||
 
     # ------------------------------------------------------------------ inspection
+    @property
+    def solve_time_s(self) -> float:
+        """Wall time of the last critic update (the window solve) [s]."""
+        return self._solve_time
+
     @property
     def full(self) -> bool:
         return self.n_transitions == self.N

@@ -27,7 +27,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from .actors import make_actor
-from .config import KernelACConfig, validate
+from .config import KernelACConfig
 from .controller_base import PolicyControllerBase, fast_step_info
 from .critic import SlidingWindowCritic
 from .features import FeatureMap, RBFFeatures
@@ -47,7 +47,6 @@ class KernelActorCritic(PolicyControllerBase):
 
     def __init__(self, config: KernelACConfig = KernelACConfig(),
                  features: Optional[FeatureMap] = None):
-        validate(config)
         self.config = config
         self.name = f"kernel_ac_{config.critic.method}"
         self._features_arg = features
@@ -103,7 +102,7 @@ class KernelActorCritic(PolicyControllerBase):
             else:                                     # same Eq. 43 step, one BLAS call
                 self.actor.step(self._phi_t, self._a_t, self._mu_t, td)
         return fast_step_info(td_error=td, value=c.last_value_,
-                              critic_solve_time_s=c._solve_time, window_fill=c.n_transitions,
+                              critic_solve_time_s=c.solve_time_s, window_fill=c.n_transitions,
                               window_size=c.N, solve_failed=c.solve_failed_,
                               learning=learning)
 

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.linalg import get_blas_funcs
 
 from .actors import make_actor
-from .config import NACConfig, validate
+from .config import NACConfig
 from .controller_base import PolicyControllerBase, fast_step_info
 from .features import FeatureMap, RBFFeatures
 from .interface import Action, Observation, StepInfo
@@ -43,7 +43,6 @@ class RLSNaturalActorCritic(PolicyControllerBase):
     def __init__(self, config: NACConfig = NACConfig(),
                  features: Optional[FeatureMap] = None,
                  critic_features: Optional[FeatureMap] = None):
-        validate(config)
         self.config = config
         self._features_arg = features
         self._cfeatures_arg = critic_features

@@ -176,14 +176,16 @@ def specs_of(cls_or_cfg: Any, prefix: str = "", skip: Iterable[str] = ()) -> lis
     return out
 
 
-def validate(cfg: Any) -> None:
+def validate(cfg: Any, nested: bool = True) -> None:
     """Check every declared field of a config dataclass (recursively): type (bool, int, str as
-    declared by the default; a float field takes an int), range, choices."""
+    declared by the default; a float field takes an int), range, choices. ``nested=False``
+    skips the nested :class:`Validated` configs (each checked itself when it was built)."""
     owner = type(cfg).__name__
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if is_config(value):
-            validate(value)
+            if nested or not isinstance(value, Validated):
+                validate(value, nested)
             continue
         if "description" not in f.metadata or value is None:
             continue
@@ -207,10 +209,11 @@ def validate(cfg: Any) -> None:
 
 class Validated:
     """Mixin for frozen config dataclasses: validated on construction (:func:`validate`, then
-    the class's own cross-field ``_extra_checks``)."""
+    the class's own cross-field ``_extra_checks``), the one check of its values: a frozen
+    config cannot become invalid, so code that receives one does not check it again."""
 
     def __post_init__(self) -> None:  # noqa: D105
-        validate(self)
+        validate(self, nested=False)
         extra = getattr(self, "_extra_checks", None)
         if extra is not None:
             extra()
@@ -285,7 +288,7 @@ def build(cls, values: Mapping[str, Any], prefix: str = "", **fixed: Any):
     to the declared types (ROS gives 3.0 for an integer written as 3.0)."""
     head = f"{prefix}." if prefix else ""
     mine = {k[len(head):]: v for k, v in values.items() if k.startswith(head)}
-    specs = {s.name: s for s in specs_of(cls)}
+    specs = {s.name[len(head):]: s for s in specs_of(cls, prefix)}   # messages: dotted names
     nested = {f.name: f for f in dataclasses.fields(cls) if is_config(_default(f))}
     refuse_unknown([head + k for k in mine if k.split(".", 1)[0] not in nested],
                    [head + k for k in specs], cls.__name__)
