@@ -121,12 +121,12 @@ class PolicyControllerBase:
         elif self._vector:                         # mu(s) + sigma_a z, z ~ N(0, I_d)
             mu = actor.mean(self._phi_t)
             self._mu_t = mu
-            a = (mu + actor._sigma_a * self.rng.standard_normal(actor.action_dim)
+            a = (mu + actor.sigma_a * self.rng.standard_normal(actor.action_dim)
                  if self.explore else mu.copy())
         else:
             mu = actor.mean(self._phi_t)           # cached for the Eq. 43 step in observe
             self._mu_t = mu
-            a = mu + actor._sigma_a * self.rng.standard_normal() if self.explore else mu
+            a = mu + actor.sigma_a * self.rng.standard_normal() if self.explore else mu
         self._s_t = s
         self._a_t = a
         self._pending = True

@@ -93,9 +93,10 @@ class _Wrapper:
     learning_enabled = renamed("learning")
 
     def __getattr__(self, item):
-        # only called for attributes not found on the wrapper itself
-        if item == "inner" or item.startswith("__"):
-            raise AttributeError(item)
+        # only called for attributes not found on the wrapper itself; a private name is the
+        # inner's own business and is not forwarded
+        if item == "inner" or item.startswith("_"):
+            raise AttributeError(f"{type(self).__name__} has no attribute {item!r}")
         return getattr(self.inner, item)
 
     def owned_parameters(self) -> Dict[str, str]:
@@ -104,19 +105,23 @@ class _Wrapper:
         inner = getattr(self.inner, "owned_parameters", None)
         return dict(inner()) if inner is not None else {}
 
-    def learner(self):
-        """The innermost (non-wrapper) controller."""
+    @property
+    def unwrapped(self):
+        """The innermost (non-wrapper) controller (Gymnasium's ``Wrapper.unwrapped``)."""
         c = self.inner
         while isinstance(c, _Wrapper):
             c = c.inner
         return c
 
+    def learner(self):
+        """Deprecated: :attr:`unwrapped`."""
+        return self.unwrapped
+
     def _inner_state(self) -> Dict[str, object]:
-        return dict(self.inner.state_dict()) if hasattr(self.inner, "state_dict") else {}
+        return dict(self.inner.state_dict())
 
     def _load_inner(self, d: Dict[str, object], own: str) -> None:
-        if hasattr(self.inner, "load_state_dict"):
-            self.inner.load_state_dict({k: v for k, v in d.items() if not k.startswith(own)})
+        self.inner.load_state_dict({k: v for k, v in d.items() if not k.startswith(own)})
 
 
 # ------------------------------------------------------------------------- decision period
@@ -132,7 +137,8 @@ class DecisionPeriod(_Wrapper):
     Observations are passed through unchanged, flags included.
 
     Args:
-        inner:        any Controller.
+        inner:        any Controller (saving the stack needs its ``state_dict``, as every
+                      learner has).
         period:       k >= 1 plant steps per decision (1 = transparent).
         aggregate:    'sum' (R = sum_j g^j r_j) or 'mean' (that sum / k: keeps the reward
                       scale of one minute, so learning rates tuned for k = 1 stay sensible).
@@ -281,7 +287,7 @@ class ExplorationSchedule(_Wrapper):
         return owned
 
     def _read_base(self) -> dict:
-        ctl = self.learner()
+        ctl = self.unwrapped
         base = {}
         actor = getattr(ctl, "actor", None)
         if actor is not None and hasattr(actor.config, "sigma_a"):
@@ -298,7 +304,7 @@ class ExplorationSchedule(_Wrapper):
         return s0 + (s1 - s0) * min(1.0, t / n)
 
     def _apply(self, t: int) -> None:
-        ctl = self.learner()
+        ctl = self.unwrapped
         off = self.explore_off_after is not None and t >= self.explore_off_after
         if "sigma_a" in self._base:
             sigma = self.sigma_at(t)
@@ -337,7 +343,7 @@ class ExplorationSchedule(_Wrapper):
         self._restore_base()
 
     def _restore_base(self) -> None:
-        ctl = self.learner()
+        ctl = self.unwrapped
         if "sigma_a" in self._base:
             if ctl.actor.config.sigma_a != self._base["sigma_a"]:
                 apply_runtime_value(ctl, "actor.sigma_a", self._base["sigma_a"])

@@ -103,6 +103,7 @@ class ResidualKernelAC:
                                   enabled=residual.safety)
         self.seed = seed
         self.explore = True
+        self._obs_src = self._obs_cache = None   # the observation observe() saw, and its state
         self._reset_own()
 
     # ------------------------------------------------------------------ helpers
@@ -156,7 +157,7 @@ class ResidualKernelAC:
     def act(self, observation: Observation) -> Action:
         co = float(observation.signals[CO_KEY])
         n_base = int(round(float(self.base.act(observation).applied[0])))
-        obs = self._obs_cache if getattr(self, "_obs_src", None) is observation else \
+        obs = self._obs_cache if self._obs_src is observation else \
             self._state(observation, advance=True)
         self._obs_src = None
         self.inner.explore = bool(self.explore) and not (co > self.residual.explore_co_max_ppm)
