@@ -29,71 +29,26 @@ own generator.
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Mapping
 
 import gymnasium as gym
-import numpy as np
-from gymnasium import spaces
 
-from kac_controller import factory
-from kac_controller.interface import Action
 from kac_tools import tasks
-from kac_tools.inprocess import _blank_message, command_message, make_plant
+from kac_tools.gym_common import SEED_BOUND, ProfileSpaces
+from kac_tools.inprocess import blank_message, command_message, make_plant
 
-SEED_BOUND = 2**31 - 1           # plant seeds drawn when reset() gets none
-
-
-def plant_config(task: str, values: Mapping[str, Any] | None):
-    """The plant's configuration from keyword values (``tasks.plant_config``: coerced and
-    range-checked as the node does; an unknown name is refused with the nearest one)."""
-    return tasks.plant_config(task, values)
-
-
-class _ProfileSpaces:
-    """Spaces, observation and command of a task, shared by the in-process and ROS envs."""
-
-    def _init_task(self, task: str, profile: Mapping[str, Any] | None, plant_config) -> None:
-        self.task = task
-        plant_values = {f.name: getattr(plant_config, f.name)
-                        for f in dataclasses.fields(plant_config)}
-        # the profile's coupled settings follow the plant's (the tunnel's fans installed)
-        agent = tasks.couple(task, plant_values,
-                             {f"profile.{k}": v for k, v in (profile or {}).items()})
-        self.profile = factory.make_profile(task, agent)
-        self._command_field = tasks.get(task).profile.command_field
-        self._actions = self.profile.discrete_actions(1)
-        dim = self.profile.state_dim
-        self.observation_space = spaces.Box(0.0, 1.0, shape=(dim,), dtype=np.float64)
-        self.action_space = spaces.Discrete(len(self._actions))
-
-    def _observe(self, msg) -> tuple[np.ndarray, float, dict]:
-        obs, reward = self.profile.observe(msg)
-        info = dict(obs.signals, step=int(msg.step))
-        return np.asarray(obs.state, dtype=np.float64), float(reward), info
-
-    def _plant_action(self, action):
-        """The command message's value for ``action``, as the agent node fills it from the
-        profile (a fan count, or two motor directions)."""
-        a = int(action)
-        if not self.action_space.contains(a):
-            raise ValueError(f"action {action!r} is not in {self.action_space}")
-        applied = np.asarray(self._actions[a], dtype=float)
-        return self.profile.command(Action(applied, np.array([float(a)])))
-
-
-class PlantEnv(_ProfileSpaces, gym.Env):
+class PlantEnv(ProfileSpaces, gym.Env):
     """A plant core in this process, behind the Gymnasium API (see the module docstring)."""
 
     metadata = {"render_modes": []}
 
     def __init__(self, task: str = "tunnel", profile: Mapping[str, Any] | None = None,
                  **plant_values):
-        config = plant_config(task, plant_values)
+        config = tasks.plant_config(task, plant_values)   # refuses unknown names
         self._init_task(task, profile, config)
         self.plant = make_plant(task, 0, config)
         self._fill_state, self._frame = self.plant.fill_state, self.plant.topics.frame_id
-        self._msg = _blank_message()
+        self._msg = blank_message()
         self._episode = 0
         self._t = 0
 
@@ -132,19 +87,13 @@ ENV_NAMES = {"tunnel": "Tunnel", "crawler": "Crawler"}
 def _register() -> None:
     for task, name in ENV_NAMES.items():
         steps = tasks.get(task).episode_steps
-        for suffix, entry in (("", "PlantEnv"), ("Ros", "RosPlantEnv")):
+        # the ROS env's module (rclpy) is imported by gym.make, only when it is asked for
+        for suffix, entry in (("", "kac_tools.gym_envs:PlantEnv"),
+                              ("Ros", "kac_tools.gym_ros:RosPlantEnv")):
             env_id = f"kac/{name}{suffix}-v0"
             if env_id not in gym.registry:
-                gym.register(env_id, entry_point=f"kac_tools.gym_envs:{entry}",
-                             max_episode_steps=steps, kwargs={"task": task})
-
-
-def __getattr__(name):
-    # the ROS env imports rclpy; loaded only when it is asked for
-    if name == "RosPlantEnv":
-        from kac_tools.gym_ros import RosPlantEnv
-        return RosPlantEnv
-    raise AttributeError(name)
+                gym.register(env_id, entry_point=entry, max_episode_steps=steps,
+                             kwargs={"task": task})
 
 
 _register()

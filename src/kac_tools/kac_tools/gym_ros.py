@@ -36,8 +36,8 @@ from typing import Any, Mapping
 
 import gymnasium as gym
 
-from kac_tools import orchestrate, shm
-from kac_tools.gym_envs import SEED_BOUND, _ProfileSpaces, plant_config
+from kac_tools import orchestrate, shm, tasks
+from kac_tools.gym_common import SEED_BOUND, ProfileSpaces
 
 DISCOVERY_TIMEOUT_S = 60.0   # plant start-up and DDS matching on a busy machine [s]
 
@@ -50,7 +50,7 @@ class PlantTimeout(TimeoutError):
     """The plant did not answer within the env's step timeout."""
 
 
-class RosPlantEnv(_ProfileSpaces, gym.Env):
+class RosPlantEnv(ProfileSpaces, gym.Env):
     """A plant node over DDS behind the Gymnasium API (see the module docstring)."""
 
     metadata = {"render_modes": []}
@@ -59,7 +59,7 @@ class RosPlantEnv(_ProfileSpaces, gym.Env):
                  domain_id: int | None = None, record_dir: str | Path | None = None,
                  step_timeout_s: float = 30.0, log_dir: str | Path | None = None,
                  **plant_values):
-        config = plant_config(task, plant_values)          # refuses unknown names
+        config = tasks.plant_config(task, plant_values)    # refuses unknown names
         self._init_task(task, profile, config)
         self.plant_spec = orchestrate.PLANTS[task]
         self.step_timeout_s = float(step_timeout_s)

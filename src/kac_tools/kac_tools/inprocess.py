@@ -35,8 +35,13 @@ def params_file_values(path, node: str = "kac_agent") -> dict:
     return schema.node_parameters(path, node)
 
 
-def _blank_message():
+def blank_message():
+    """An empty message with a header, for the plant's ``fill_state`` and ``fill_status``
+    (the in-process stand-in of a ROS message)."""
     return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0), frame_id=""))
+
+
+_blank_message = blank_message   # deprecated name (callers not yet renamed)
 
 
 def make_plant(task: str, seed: int, plant_config=None):
@@ -79,7 +84,7 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
     result = plant.reset(seed)
     states, statuses = {}, {}
     for t in range(steps + 1):
-        msg = plant.fill_state(_blank_message(), result, episode=episode,
+        msg = plant.fill_state(blank_message(), result, episode=episode,
                                stamp_ns=t * 1_000_000_000, frame_id=frame, fail_safe=False,
                                commands_rejected=0)
         states[t] = msg
@@ -89,7 +94,7 @@ def run_episode(task: str, kind: str, steps: int, seed: int, values: Mapping | N
         learn = t > 0 and not obs.episode_start
         info = controller.observe(reward, obs) if learn else None
         action = controller.act(obs)
-        statuses[t] = fill_status(_blank_message(), msg, getattr(controller, "name", kind), obs,
+        statuses[t] = fill_status(blank_message(), msg, getattr(controller, "name", kind), obs,
                                   math.nan if t > 0 and not learn else reward, info, action,
                                   time.perf_counter() - t0)
         if t < steps:
