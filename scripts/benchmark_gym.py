@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -36,10 +35,6 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("kac_controller", "kac_tools", "gym_sim", "kac_ros_common"):
     if str(ROOT / "src" / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / "src" / sub))
-# Ray workers import from sweep.PROJECT_PATHS and this PYTHONPATH: the gym plant's source too
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    [str(ROOT / "src" / "gym_sim")] + [p for p in os.environ.get("PYTHONPATH", "").split(
-        os.pathsep) if p])
 
 from kac_tools import benchmark as bm  # noqa: E402
 from kac_tools import sweep  # noqa: E402

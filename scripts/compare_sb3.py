@@ -36,6 +36,8 @@ for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "src/kac_
         sys.path.insert(0, str(ROOT / sub))
 
 from kac_tools.analysis import aggregate, tunnel_metrics  # noqa: E402
+from kac_tools.progress import Progress  # noqa: E402
+from kac_tools.trials import TrialCache, slug  # noqa: E402
 
 STEPS = 5000
 EVAL_SEEDS = (1, 2, 3, 4, 5)
@@ -135,38 +137,29 @@ def run_cases(cases: dict, seeds, modes, steps: int, out: Path, jobs: int,
     """cases: name -> ("sb3", algo, hp) | ("project", kind, params_file). Returns
     {(name, mode): aggregate}."""
     from kac_tools import sweep
+    store = TrialCache(out / "trials", field="metrics", indent=1)
     todo = []
     for name, spec in cases.items():
         for mode in modes:
             for seed in seeds:
                 key = {"case": name, "spec": list(spec), "seed": seed, "mode": mode, "steps": steps}
-                slug = "".join(c if c.isalnum() else "_" for c in name)
                 fn = sb3_trial if spec[0] == "sb3" else project_trial
-                todo.append((name, mode, (out / "trials" / f"{slug}_{mode}_seed{seed}.json", key,
-                                          fn, (spec[1], spec[2], seed, mode, steps))))
-    metrics_of: list = [None] * len(todo)     # per trial, in the order of todo
-    missing = []
-    for t, (name, mode, (path, key, fn, fn_args)) in enumerate(todo):
-        old = json.loads(path.read_text()) if path.exists() else {}
-        if old.get("key") == key:          # resume: this trial is done
-            metrics_of[t] = old["metrics"]
-        else:
-            missing.append((t, path, key, fn, fn_args))
+                todo.append((name, mode, (f"{slug(name)}_{mode}_seed{seed}.json", key, fn,
+                                          (spec[1], spec[2], seed, mode, steps))))
+    metrics_of = [store.get(file, key) for _, _, (file, key, _, _) in todo]   # resume
+    missing = [(t, *trial) for t, (_, _, trial) in enumerate(todo) if metrics_of[t] is None]
     print(f"{len(todo)} trials, {len(todo) - len(missing)} cached", file=sys.stderr)
-    t0 = time.monotonic()
+    bar = Progress("compare_sb3", len(missing))
     try:
         for done, (i, metrics) in enumerate(sweep.run(_call, [(m[3], m[4]) for m in missing],
                                                       jobs, ray_address), start=1):
-            t, path, key, _, _ = missing[i]
-            path.parent.mkdir(parents=True, exist_ok=True)   # written here, not on a worker
-            path.write_text(json.dumps({"key": key, "metrics": metrics}, indent=1))
+            t, file, key, _, _ = missing[i]
+            store.put(file, key, metrics)          # written here, not on a worker
             metrics_of[t] = metrics
-            rate = done / max(time.monotonic() - t0, 1e-9)
-            print(f"\r{done}/{len(missing)} trials, ETA {(len(missing) - done) / rate / 60:.1f} min   ",
-                  end="", file=sys.stderr, flush=True)
+            bar.advance(done, "trials")
     finally:
         sweep.shutdown()
-    print(file=sys.stderr)
+    bar.finish()
     results: dict = {}          # seeds in order, whatever order the trials finished in
     for (name, mode, _), metrics in zip(todo, metrics_of):
         results.setdefault((name, mode), []).append(metrics)

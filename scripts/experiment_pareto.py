@@ -30,44 +30,11 @@ for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "src/kac_
 
 from kac_tools import sweep as trials  # noqa: E402  (sweep is the results' name here)
 from kac_tools.sweep import seeds_arg  # noqa: E402
+from kac_tools.tunnel_trials import PARETO_SWEEPS as SWEEPS  # noqa: E402
+from kac_tools.tunnel_trials import pareto_episode  # noqa: E402
 
-CONFIG = ROOT / "src/kac_controller/config"
 OUT = ROOT / "results/pareto"
 FIG = ROOT / "docs/figures/tunnel"
-
-# controller -> (kind, parameter file or None, knob parameter, knob values, extra values)
-SWEEPS = {
-    "fixed": ("fixed", None, "baseline.n", [12, 14, 16, 18, 20, 24], {}),
-    "threshold": ("threshold", None, "baseline.co_high", [24.0, 24.5, 25.0, 25.5], {}),
-    "pi": ("pi", None, "baseline.setpoint", [23.5, 24.0, 24.5, 24.75, 25.0], {}),
-    "kernel_ac_tuned": ("kernel_ac_main", "tunnel_tuned.yaml", "profile.co_ref",
-                        [23.5, 24.5, 25.0], {}),
-    "residual": ("kernel_ac_residual", "tunnel_residual.yaml", "base.setpoint",
-                 [24.25, 24.5, 24.75, 25.0], {}),
-}
-
-
-
-def _job(job):
-    name, knob_value, mode, seed, steps = job
-    from kac_tools.analysis import excess_metrics, tunnel_metrics
-    from kac_tools.inprocess import params_file_values, run_episode
-    from tunnel_sim.config import TunnelConfig
-    kind, pfile, knob, _, extra = SWEEPS[name]
-    values = params_file_values(CONFIG / pfile) if pfile else {}
-    values.update(extra)
-    values[knob] = knob_value
-    if name == "threshold":
-        values["baseline.co_low"] = knob_value - 0.5
-    ep = run_episode("tunnel", kind, steps, seed, values=values,
-                     plant_config=TunnelConfig(traffic_mode=mode))
-    m = tunnel_metrics(ep)
-    m.update(excess_metrics(ep))
-    ctl = ep["controller"]
-    if hasattr(ctl, "shield"):
-        m["interventions"] = int(ctl.shield.interventions)
-        m["intervention_rate"] = float(ctl.shield.intervention_rate)
-    return name, knob_value, mode, seed, m
 
 
 def run(args) -> int:
@@ -78,7 +45,7 @@ def run(args) -> int:
     t0 = time.time()
     results: list = [None] * len(jobs)
     try:
-        for done, (i, r) in enumerate(trials.run(_job, [(j,) for j in jobs], args.jobs,
+        for done, (i, r) in enumerate(trials.run(pareto_episode, [(j,) for j in jobs], args.jobs,
                                                 args.ray_address), start=1):
             results[i] = r
             name, kv, mode, seed, m = r

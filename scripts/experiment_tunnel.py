@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -37,67 +35,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"
 
 import numpy as np  # noqa: E402
 
-from kac_tools import analysis, figures  # noqa: E402
+from kac_tools import analysis, figures, sweep  # noqa: E402
+from kac_tools.cli import parse_pairs  # noqa: E402
 from kac_tools.orchestrate import PLANTS, ROOT, recorded_steps  # noqa: E402
-
-CASES = {  # case name -> controller kind
-    "uncontrolled": "fixed",
-    "threshold": "threshold",
-    "pi": "pi",
-    "controller1_nac": "nac_rls",
-    "controller2_alternative": "kernel_ac_alternative",
-    "controller3_main": "kernel_ac_main",
-    "dqn": "dqn",
-    "controller2_alternative_tuned": "kernel_ac_alternative",
-    "controller3_main_tuned": "kernel_ac_main",
-    "dqn_tuned": "dqn",
-    "residual_beyond": "kernel_ac_residual",   # beyond the paper: config/tunnel_residual.yaml
-}
-PAPER_CASES = [name for name in CASES if not name.endswith(("_tuned", "_beyond"))]
-CONFIG = ROOT / "src" / "kac_controller" / "config"
-
-
-def params_file(name: str) -> Path:
-    """The agent parameter file of a case: the paper's settings, or the tuned ones."""
-    if name.endswith("_beyond"):
-        return CONFIG / "tunnel_residual.yaml"
-    return CONFIG / ("tunnel_tuned.yaml" if name.endswith("_tuned") else "tunnel.yaml")
+from kac_tools.progress import Progress  # noqa: E402
+from kac_tools.tunnel_trials import (CASES, PAPER_TABLE1, check_cases,  # noqa: E402
+                                     inprocess_episode, params_file, ros_case, settling_peak)
 
 
 def run_dir(args, name: str) -> Path:
     return args.out / "bags" / f"tunnel_{name}"
-PAPER_TABLE1 = {  # paper Table 1, last 500 steps, mean of 10 episodes
-    "uncontrolled": dict(co_mean=24.48, co_std=2.23, co_max=29.71, co_min=19.78, energy_kwh=3750),
-    "controller1_nac": dict(co_mean=24.34, co_std=0.95, co_max=27.42, co_min=21.87, energy_kwh=3617),
-    "controller2_alternative": dict(co_mean=24.99, co_std=0.73, co_max=27.15, co_min=22.42, energy_kwh=3445),
-    "controller3_main": dict(co_mean=25.03, co_std=0.59, co_max=25.45, co_min=23.54, energy_kwh=3428),
-}
-
-
-def _ros_case(cmd: list[str], log_path: str) -> int:
-    """One case: scripts/run_experiment.py in a child process, its output in ``log_path``;
-    returns its exit code. Interrupted (the sweep stopped), it stops the child with SIGINT
-    (run_experiment.py then stops its nodes) and waits for it."""
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            while True:          # a bounded wait, so that an interrupt is seen at once
-                try:
-                    return proc.wait(timeout=1.0)
-                except subprocess.TimeoutExpired:
-                    pass
-        finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=45)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
 
 
 def run_ros(cases, args) -> None:
-    from kac_tools import sweep
     names = list(cases)
     trials = []
     for index, (name, kind) in enumerate(cases.items()):
@@ -111,23 +61,17 @@ def run_ros(cases, args) -> None:
         for item in args.set:
             cmd += ["--set", item]
         trials.append((cmd, str(args.out / f"run_{name}.log")))
-    total = len(cases) * args.episodes * args.steps
-    t0 = time.monotonic()
+    bar = Progress("tunnel", len(cases) * args.episodes * args.steps)
     finished: set[str] = set()
     failures = []
 
     def show():
         steps = {name: recorded_steps(run_dir(args, name), args.steps, PLANTS["tunnel"]["state_topic"]) for name in cases}
-        done = sum(steps.values())
-        rate = done / max(1e-9, time.monotonic() - t0)   # wall-clock, start-ups included
-        eta = f"{(total - done) / rate / 60:,.1f} min" if rate > 0 else "?"
         running = [n for n in names if n not in finished and steps[n] > 0]
-        sys.stderr.write(f"\r[tunnel] {done:,}/{total:,} steps, {rate:,.0f} steps/s, ETA {eta}, "
-                         f"recording: {', '.join(running) or '-'}".ljust(110))
-        sys.stderr.flush()
+        bar.advance(sum(steps.values()), f"steps, recording: {', '.join(running) or '-'}")
 
     try:
-        for i, code in sweep.run(_ros_case, trials, args.jobs, args.ray_address,
+        for i, code in sweep.run(ros_case, trials, args.jobs, args.ray_address,
                                  errors="return", tick=show, tick_s=1.0, stop_s=60.0):
             name = names[i]
             finished.add(name)
@@ -138,47 +82,29 @@ def run_ros(cases, args) -> None:
             show()
     finally:
         sweep.shutdown()
-    sys.stderr.write("\n")
+    bar.finish()
     if failures:
         raise SystemExit(f"experiment_tunnel: cases failed: {', '.join(failures)}")
 
 
-def _inprocess_job(job):
-    from kac_tools.inprocess import params_file_values, run_episode
-    name, kind, steps, seed, overrides = job
-    values = {**params_file_values(params_file(name)), **overrides}
-    ep = run_episode("tunnel", kind, steps, seed, values=values, with_profiles=True)
-    ep.pop("controller", None)
-    return ep
-
-
 def run_inprocess(cases, args) -> dict:
-    from kac_tools import sweep
-    from run_experiment import _pairs
-    values = _pairs(args.set, "--set")
+    values = parse_pairs(args.set, "--set")
     jobs = [(name, (name, kind, args.steps, args.seed + e, values)) for name, kind in cases.items()
             for e in range(args.episodes)]
     eps: list = [None] * len(jobs)
+    bar = Progress("tunnel in-process", len(jobs))
     try:
-        for done, (i, ep) in enumerate(sweep.run(_inprocess_job, [(j,) for _, j in jobs],
+        for done, (i, ep) in enumerate(sweep.run(inprocess_episode, [(j,) for _, j in jobs],
                                                  args.jobs, args.ray_address), start=1):
             eps[i] = ep
-            sys.stderr.write(f"\r[tunnel in-process] {done}/{len(jobs)} episodes")
+            bar.advance(done, "episodes")
     finally:
         sweep.shutdown()
-    sys.stderr.write("\n")
+    bar.finish()
     out: dict = {name: [] for name in cases}
     for (name, _), ep in zip(jobs, eps):       # in episode order, whatever order they finished in
         out[name].append(ep)
     return out
-
-
-def _settling_job(job):
-    from kac_tools.inprocess import params_file_values, run_episode
-    unit, seed, steps = job
-    values = {**params_file_values(CONFIG / "tunnel.yaml"), "profile.energy_unit_kwh": unit}
-    ep = run_episode("tunnel", "kernel_ac_main", steps, seed, values=values)
-    return float(np.mean(ep["co_peak"][-500:]))
 
 
 def settling_study(args) -> dict:
@@ -186,10 +112,9 @@ def settling_study(args) -> dict:
     controller 3 at the paper's settings, the same seeds): kWh/16 (fraction of full fan power,
     our default) and kWh."""
     readings = {"E_JF = kWh / 16 (default)": 16.0, "E_JF = kWh": 1.0}
-    from kac_tools import sweep
     jobs = [(unit, args.seed + e, args.steps) for unit in readings.values() for e in range(args.episodes)]
     try:
-        results = sweep.run_all(_settling_job, [(j,) for j in jobs], args.jobs, args.ray_address)
+        results = sweep.run_all(settling_peak, [(j,) for j in jobs], args.jobs, args.ray_address)
     finally:
         sweep.shutdown()
     rows = {name: results[i * args.episodes:(i + 1) * args.episodes] for i, name in enumerate(readings)}
@@ -242,20 +167,6 @@ def analyze(runs: dict, args) -> dict:
     return summary
 
 
-def check_cases(cases, items) -> None:
-    """Every case's parameters (its file and --set) as its agent would take them, refused
-    before any case starts (a typo would otherwise surface per case, after start-up)."""
-    from kac_controller import factory
-    from kac_tools.inprocess import params_file_values
-    from run_experiment import _pairs
-    overrides = _pairs(items, "--set")
-    for name, kind in cases.items():
-        try:
-            factory.run_config(kind, "tunnel", {**params_file_values(params_file(name)), **overrides})
-        except ValueError as exc:
-            raise SystemExit(f"experiment_tunnel: case {name}: {exc}") from None
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
@@ -272,7 +183,6 @@ def main(argv=None) -> int:
     p.add_argument("--analyze-only", action="store_true")
     p.add_argument("--ejf-study", action="store_true",
                    help="only the E_JF-unit study (in-process): where the learned CO settles")
-    from kac_tools import sweep
     sweep.add_arguments(p)
     p.set_defaults(jobs=max(1, (os.cpu_count() or 2) // 2 + 1))   # cases (ros) or episodes at a time
     args = p.parse_args(argv)

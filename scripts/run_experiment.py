@@ -29,31 +29,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
 from kac_tools import tasks  # noqa: E402
+from kac_tools.cli import parse_pairs  # noqa: E402
 from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
-
-
-def _value(text: str):
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    if text.startswith("[") and text.endswith("]"):
-        return [_value(v.strip()) for v in text[1:-1].split(",") if v.strip()]
-    return text
-
-
-def _pairs(items, flag):
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise SystemExit(f"{flag} {item!r}: expected NAME=VALUE")
-        k, v = item.split("=", 1)
-        out[k.strip()] = _value(v.strip())
-    return out
 
 
 def main(argv=None) -> int:
@@ -85,7 +62,8 @@ def main(argv=None) -> int:
     if args.name and len(args.controller) != 1:
         p.error("--name needs exactly one --controller")
 
-    agent_params, plant_params = _pairs(args.set, "--set"), _pairs(args.plant_set, "--plant-set")
+    agent_params = parse_pairs(args.set, "--set")
+    plant_params = parse_pairs(args.plant_set, "--plant-set")
     # a coupled pair may be named by the plant's name in --set (--set env_id=Pendulum-v1):
     # it is the agent's coupled parameter, and the plant takes it (tasks.join)
     for c in tasks.get(args.task).couplings:

@@ -30,33 +30,9 @@ for sub in ("src/tunnel_sim", "src/kac_controller", "src/kac_tools"):
 
 from kac_tools import sweep  # noqa: E402
 from kac_tools.sweep import seeds_arg  # noqa: E402
-from tunnel_sim import limit  # noqa: E402
-from tunnel_sim.config import TunnelConfig  # noqa: E402
+from kac_tools.tunnel_trials import limit_trial  # noqa: E402
 
 LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
-
-
-def limit_trial(what: str, mode: str, seed: int, value, steps: int, horizon: int,
-                excess_weight: float = 0.5) -> dict:
-    """One episode's metrics: ``what`` is "all_fans", "foresight" or "causal" (``value``: the
-    price of a minute above 25 ppm, ``excess_weight`` that of each ppm above it as a share of
-    it; "causal" searches without foresight) or "cap" (``value``: the ppm allowed above the
-    episode's all-fans CO max)."""
-    cfg = TunnelConfig(traffic_mode=mode)
-    if what == "all_fans":
-        return limit.all_fans_episode(cfg, seed, steps).metrics()
-    if what in ("foresight", "causal"):
-        traj, _ = limit.foresight_episode(cfg, seed, value, steps=steps, horizon=horizon,
-                                          excess_weight=excess_weight,
-                                          forecast="perfect" if what == "foresight" else
-                                          "persistence")
-        return traj.metrics()
-    floor = limit.all_fans_episode(cfg, seed, steps).metrics()["co_max"]
-    traj, _ = limit.foresight_episode(cfg, seed, 30.0, steps=steps, horizon=horizon,
-                                      co_ref=floor + value, excess_weight=10.0)
-    m = traj.metrics()
-    m["cap_ppm"] = floor + value
-    return m
 
 
 def run_trials(trials: list[tuple], args) -> list[dict]:

@@ -1,6 +1,7 @@
-"""The stop of a tunnel ROS case (``experiment_tunnel._ros_case``) on a local Ray, as a function
-for tests/test_sweep.py and as a script that runs it with SIGINT ignored, the way a driver
-started in the background by a shell (a CI runner, ``cmd &``) has it.
+"""The stop of a tunnel ROS case (``kac_tools.tunnel_trials.ros_case``, as experiment_tunnel.py
+runs it) on a local Ray, as a function for tests/test_sweep.py and as a script that runs it
+with SIGINT ignored, the way a driver started in the background by a shell (a CI runner,
+``cmd &``) has it.
 
     python tests/ros_case_stop.py TMP_DIR [--ignore-sigint]   # prints "sigint" or "killed"
 """
@@ -24,7 +25,7 @@ CHILD = ("import os, sys, time\nprint('case', sys.argv[1], flush=True)\n"
 
 
 def case(tmp: Path, code: int, seconds: float) -> tuple[list[str], str]:
-    """The arguments of ``_ros_case`` for a stand-in child exiting with ``code`` after
+    """The arguments of ``ros_case`` for a stand-in child exiting with ``code`` after
     ``seconds``."""
     return ([sys.executable, "-c", CHILD, str(code), str(tmp / f"pid_{code}"), str(seconds)],
             str(tmp / f"case_{code}.log"))
@@ -34,9 +35,9 @@ def stop_a_running_case(tmp: Path) -> str:
     """Start a quick and a 600 s case, stop the sweep once the long one's child runs; "sigint"
     if that child was stopped with SIGINT, "killed" if it ended otherwise. Raises if the child
     does not start within 60 s or still runs 30 s after the stop."""
-    import experiment_tunnel as et
     from kac_tools import sweep
-    trials = sweep.run(et._ros_case, [case(tmp, 0, 0), case(tmp, 7, 600)], jobs=2, stop_s=30)
+    from kac_tools.tunnel_trials import ros_case
+    trials = sweep.run(ros_case, [case(tmp, 0, 0), case(tmp, 7, 600)], jobs=2, stop_s=30)
     if next(trials) != (0, 0):
         raise AssertionError("the quick case did not finish first with exit code 0")
     pid_file = tmp / "pid_7"

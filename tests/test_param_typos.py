@@ -1,6 +1,9 @@
 """A parameter a node does not take is refused at start, naming the node, the key and the
 nearest name it does take (rclpy alone would drop it and run with the default)."""
+import os
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -9,6 +12,9 @@ from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
 pytestmark = pytest.mark.ros
 
 require_ros()
+
+ROOT = Path(__file__).resolve().parents[1]
+PURE = ("kac_controller", "tunnel_sim", "crawler_sim", "gym_sim", "kac_ros_common", "kac_tools")
 
 CASES = [
     # node, package/executable, parameter file section, the typo, the name it means
@@ -93,15 +99,15 @@ def test_in_process_paths_refuse_names_they_would_drop():
     """The tuning cases and an episode run with a controller built elsewhere refuse a name
     they would otherwise drop, as the node refuses it from its file."""
     from kac_controller import factory
+    from kac_tools import tuning
     from kac_tools.inprocess import run_episode
-    import tune_learners
     with pytest.raises(ValueError, match=r"'critic.widow' \(did you mean 'critic.window'\?\)"):
-        tune_learners.case("typo", "kernel_ac_main", over={"critic.widow": 40})
+        tuning.case("typo", "kernel_ac_main", over={"critic.widow": 40})
     # a real name of another controller would not reach this one: refused too
     with pytest.raises(ValueError, match=r"case 'dqn window' \(controller 'dqn'\): unknown "
                                          r"parameter 'critic.window'"):
-        tune_learners.case("dqn window", "dqn", over={"critic.window": 40})
-    assert tune_learners.case("ok", "kernel_ac_main", over={"critic.window": 40})[
+        tuning.case("dqn window", "dqn", over={"critic.window": 40})
+    assert tuning.case("ok", "kernel_ac_main", over={"critic.window": 40})[
         "values"]["critic.window"] == 40
     ctl = factory.make_controller("pi", "tunnel", {}, seed=1)
     with pytest.raises(ValueError, match="only profile.* values apply, not critic.window"):
@@ -123,17 +129,23 @@ def test_in_process_paths_refuse_names_they_would_drop():
     ("experiment_crawler", ["--methods", "main", "--set", "critic.widow=3"],
      "unknown parameter 'critic.widow' (did you mean 'critic.window'?)"),
 ])
-def test_scripts_refuse_a_typo_before_starting_anything(script, argv, message, tmp_path, capsys,
-                                                        monkeypatch):
+def test_scripts_refuse_a_typo_before_starting_anything(script, argv, message, tmp_path):
     """Every script's --set / --plant-set is checked against the declarations before a node
-    or a trial starts (nothing is written to --out)."""
-    import importlib
-    import subprocess as sp
-    module = importlib.import_module(script)
-    started = []
-    monkeypatch.setattr(sp, "Popen", lambda *a, **k: started.append(a) or pytest.fail("started"))
-    with pytest.raises(SystemExit) as exc:
-        module.main(argv + ["--out", str(tmp_path / "out")])
-    text = str(exc.value.code) + capsys.readouterr().err
-    assert exc.value.code not in (0, None) and message in text, text
-    assert not started and not any((tmp_path / "out").rglob("*.mcap"))
+    or a trial starts (nothing is written to --out). The script runs as a program in a child
+    process whose subprocess.Popen fails the run, so a started process would show."""
+    started = "a process was started"
+    driver = ("import runpy, subprocess, sys\n"
+              "def _refuse(*a, **k):\n"
+              f"    raise SystemExit({started!r} + ': ' + repr(a))\n"
+              "subprocess.Popen = _refuse\n"
+              "sys.argv = sys.argv[1:]\n"
+              "runpy.run_path(sys.argv[0], run_name='__main__')\n")
+    paths = [str(ROOT / "src" / pkg) for pkg in PURE]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(paths + [os.environ.get("PYTHONPATH", "")]))
+    result = subprocess.run([sys.executable, "-c", driver, str(ROOT / "scripts" / f"{script}.py"),
+                             *argv, "--out", str(tmp_path / "out")], env=env,
+                            capture_output=True, text=True, timeout=120)
+    text = result.stdout + result.stderr
+    assert result.returncode not in (0, None) and message in text, text
+    assert started not in text, text
+    assert not any((tmp_path / "out").rglob("*.mcap"))

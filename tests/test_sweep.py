@@ -111,7 +111,7 @@ def test_experiment_crawler_inprocess_trials():
 
 @pytest.mark.ray
 def test_tune_learners_trials():
-    import tune_learners as tl
+    from kac_tools import tuning as tl
     cases = [tl.case("pi (paper)", "pi"), tl.case("fixed (paper)", "fixed")]
     todo = [(cases[0], 1), (cases[1], 2)]          # run_one: always 5,000 steps
     serial, on_ray = serial_and_ray(tl.run_one, todo, drop=("wall_s",))
@@ -121,10 +121,10 @@ def test_tune_learners_trials():
 
 @pytest.mark.ray
 def test_experiment_pareto_trials():
-    import experiment_pareto as ep
+    from kac_tools.tunnel_trials import pareto_episode
     jobs = [((name, kv, mode, 1, 600),) for name, kv in (("pi", 24.5), ("residual", 24.75))
             for mode in ("smooth", "realistic")]
-    serial, on_ray = serial_and_ray(ep._job, jobs)
+    serial, on_ray = serial_and_ray(pareto_episode, jobs)
     assert on_ray == serial
     assert [r[:4] for r in serial] == [j[0][:4] for j in jobs]
 
@@ -143,10 +143,10 @@ def test_diagnose_crawler_trials():
 @pytest.mark.ray
 @pytest.mark.slow
 def test_experiment_tunnel_inprocess_and_settling_trials():
-    import experiment_tunnel as et
+    from kac_tools import tunnel_trials as et
     jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
             for seed in (1, 2)]
-    serial, on_ray = serial_and_ray(et._inprocess_job, jobs)
+    serial, on_ray = serial_and_ray(et.inprocess_episode, jobs)
     for a, b in zip(serial, on_ray):
         assert a.keys() == b.keys()
         for key in set(a) - {"critic_solve_time"}:      # a wall time
@@ -155,7 +155,7 @@ def test_experiment_tunnel_inprocess_and_settling_trials():
             assert same, key
     assert "co" in serial[0]                     # with the CO profiles
     settling = [((unit, seed, 600),) for unit in (16.0, 1.0) for seed in (1, 2)]
-    serial, on_ray = serial_and_ray(et._settling_job, settling)
+    serial, on_ray = serial_and_ray(et.settling_peak, settling)
     assert on_ray == serial and len(set(serial)) == 4
 
 
@@ -163,9 +163,9 @@ def test_experiment_tunnel_inprocess_and_settling_trials():
 def test_experiment_tunnel_ros_case_runner(tmp_path):
     """The ROS cases' runner (a child process per case) returns the child's exit code, logs
     its output, and stops its child with SIGINT when the sweep stops early."""
-    import experiment_tunnel as et
+    from kac_tools.tunnel_trials import ros_case
     from ros_case_stop import case, stop_a_running_case
-    assert sweep.run_all(et._ros_case, [case(tmp_path, 0, 0), case(tmp_path, 3, 0)],
+    assert sweep.run_all(ros_case, [case(tmp_path, 0, 0), case(tmp_path, 3, 0)],
                          jobs=2) == [0, 3]
     assert (tmp_path / "case_3.log").read_text() == "case 3\n"
     assert stop_a_running_case(tmp_path) == "sigint", \
@@ -189,7 +189,7 @@ def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_pa
 @pytest.mark.ray
 @pytest.mark.slow
 def test_tunnel_limit_trials():
-    import tunnel_limit as tlim
+    from kac_tools import tunnel_trials as tlim
     trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),
               ("cap", "realistic", 2, 0.5, 540, 3)]            # >= the scored 500 + lead-in
     serial, on_ray = serial_and_ray(tlim.limit_trial, trials)

@@ -26,7 +26,6 @@ Protocol
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import math
 import sys
@@ -38,6 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from kac_tools.paths import ROOT
+from kac_tools.trials import TrialCache, digest, slug
 
 CHECKPOINTS = (5_000, 20_000, 50_000, 100_000)
 TUNE_SEEDS = (101, 102, 103)          # settings are chosen on these only
@@ -434,10 +434,18 @@ class Trial:
                 "checkpoints": list(self.checkpoints), "eval_episodes": EVAL_EPISODES,
                 "eval_env_seed": EVAL_ENV_SEED}
 
+    def file_name(self) -> str:
+        """The trial's file in the cache (OUT/trials/): row, seed and a digest of its key."""
+        return f"{slug(f'{self.env_id}_{self.row}')}_seed{self.seed}_{digest(self.key())}.json"
+
     def path(self, out: Path) -> Path:
-        digest = hashlib.sha1(json.dumps(self.key(), sort_keys=True).encode()).hexdigest()[:10]
-        slug = "".join(c if c.isalnum() else "_" for c in f"{self.env_id}_{self.row}")
-        return out / "trials" / f"{slug}_seed{self.seed}_{digest}.json"
+        return trial_cache(out).path(self.file_name())
+
+
+def trial_cache(out: Path) -> TrialCache:
+    """The benchmark's finished trials, ``{"key": Trial.key(), "result": ...}`` files under
+    OUT/trials/ (kac_tools.trials)."""
+    return TrialCache(Path(out) / "trials", field="result")
 
 
 def run_trial(trial: Trial) -> dict:
@@ -457,14 +465,7 @@ def run_trial(trial: Trial) -> dict:
 
 def load_cached(trial: Trial, out: Path) -> dict | None:
     """The stored result of ``trial`` if its file holds exactly this trial's key."""
-    path = trial.path(out)
-    if not path.exists():
-        return None
-    try:
-        stored = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    return stored["result"] if stored.get("key") == trial.key() else None
+    return trial_cache(out).get(trial.file_name(), trial.key())
 
 
 def run_trials(trials: Sequence[Trial], out: Path, jobs: int = 2,
@@ -482,11 +483,7 @@ def run_trials(trials: Sequence[Trial], out: Path, jobs: int = 2,
         for done, (j, result) in enumerate(
                 sweep.run(runner, [(trials[i],) for i in todo], jobs, address), start=1):
             i = todo[j]
-            path = trials[i].path(out)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"key": trials[i].key(), "result": result}))
-            tmp.replace(path)
+            trial_cache(out).put(trials[i].file_name(), trials[i].key(), result)
             results[i] = result
             rate = done / max(time.monotonic() - t0, 1e-9)
             print(f"[benchmark] {done}/{len(todo)} done ({trials[i].env_id} {trials[i].row} "

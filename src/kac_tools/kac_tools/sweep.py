@@ -6,17 +6,20 @@
 
 The sweep scripts run their trials through :func:`run`: compare_sb3.py, experiment_crawler.py,
 experiment_tunnel.py (ROS cases and in-process studies), tune_learners.py, experiment_pareto.py,
-tunnel_limit.py and diagnose_crawler.py, each with the options of :func:`add_arguments`. By
-default it starts a local Ray in this process with ``jobs`` CPUs, so nothing changes for a
-user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``)
+tunnel_limit.py, diagnose_crawler.py and benchmark_gym.py, each with the options of
+:func:`add_arguments`. By default it starts a local Ray in this process with ``jobs`` CPUs, so
+nothing changes for a user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``)
 runs the same trials on a running Ray cluster. ``jobs=1`` without an address runs the trials
 in this process, in order, without Ray (debugging, and the reference the tests compare Ray
-against). The scripts keep their caches, resume and progress display on the machine that runs
-them: a trial returns its result, and the script stores it.
+against). The scripts keep their caches (kac_tools.trials), resume and progress display
+(kac_tools.progress) on the machine that runs them: a trial returns its result, and the script
+stores it.
 
-Workers import the project from the same paths as this process: ``src/*`` and ``scripts/`` go
-into their ``PYTHONPATH``. On a cluster every node needs the repository at the same path and
-its ``.venv`` (README, "Sweeps on a Ray cluster").
+Workers import the project from the same paths as this process: ``src/*`` goes into their
+``PYTHONPATH``. A trial function lives in a kac_tools module (kac_tools.crawler_trials,
+tunnel_trials, tuning, benchmark, ...) or in the running script itself (sent by value), never
+in another script. On a cluster every node needs the repository at the same path and its
+``.venv`` (README, "Sweeps on a Ray cluster").
 
 Ray is kept on this machine unless asked otherwise: a local Ray binds to 127.0.0.1, and usage
 statistics (which Ray would send out) are off.
@@ -30,8 +33,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 from kac_tools.paths import ROOT
 
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
-                                            "gym_sim", "kac_ros_common", "kac_tools")] + \
-    [ROOT / "scripts"]
+                                            "gym_sim", "kac_ros_common", "kac_tools")]
 START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see _init_ray)
 
 
