@@ -4,6 +4,8 @@
 replies, when an episode is complete or stalled, whether a graph snapshot can be judged, and
 what each episode's bag says about itself."""
 import shlex
+import subprocess
+import sys
 
 import pytest
 
@@ -211,3 +213,22 @@ def test_the_agent_gets_its_parameter_file_only_if_it_exists(tmp_path):
     file = tmp_path / "agent.yaml"
     file.write_text("{}\n")
     assert agent_command("ros2", file, {})[5:] == ["--params-file", str(file)]
+
+
+def test_a_start_refused_before_any_process_frees_its_domain(tmp_path, monkeypatch):
+    from kac_tools import orchestrate
+
+    def refuse(spec, params_file):
+        raise RunFailed("refused")
+    monkeypatch.setattr(orchestrate, "LOCK_DIR", tmp_path / "locks")
+    monkeypatch.setattr(orchestrate, "ros2_executable", lambda: "ros2")
+    monkeypatch.setattr(orchestrate, "coupled_params", refuse)
+    r = Run(_spec(tmp_path, domain_id=7))
+    with pytest.raises(RunFailed, match="^refused$"):
+        r.start()
+    assert r.close() == [] and not r.children
+    lock = tmp_path / "locks" / "domain_7.lock"
+    probe = subprocess.run([sys.executable, "-c", "import fcntl, sys; "
+                            "fcntl.flock(open(sys.argv[1], 'a+'), fcntl.LOCK_EX | fcntl.LOCK_NB)",
+                            str(lock)], capture_output=True, text=True, timeout=60)
+    assert probe.returncode == 0, probe.stderr     # another process can take the domain now
