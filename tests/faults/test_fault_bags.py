@@ -193,6 +193,60 @@ def test_a_rogue_cannot_outvote_the_plant_whose_episode_the_bag_records(tmp_path
         analysis.load_episode(old)
 
 
+PLANT_GID, AGENT_GID, ROGUE_GID = "aa" * 16, "bb" * 16, "cc" * 16
+
+
+def _bag_with_publishers(path, rogue=True):
+    """The plant's and agent's complete episode, each message with its sender as the recorder
+    keeps it (the plant's step 0 before the graph named it), and an impostor's copies of the
+    plant's states (episode and steps the plant's, CO tripled) and statuses."""
+    with BagWriter(path, custom_data={"steps": str(STEPS), "plant_episode": "1"}) as bag:
+        bag.add_topic("/tunnel/state", "kac_msgs/msg/TunnelState")
+        bag.add_topic("/agent/status", "kac_msgs/msg/LearnerStatus")
+        for t in range(STEPS + 1):
+            plant = (PLANT_GID, "" if t == 0 else "/tunnel_sim")
+            bag.write("/tunnel/state", serialize_message(_tstate(t)), t * 10**9, publisher=plant)
+            bag.write("/agent/status", serialize_message(_status(t)), t * 10**9,
+                      publisher=(AGENT_GID, "/kac_agent"))
+            if rogue and t > 0:
+                bag.write("/tunnel/state", serialize_message(_tstate(t, co=3 * 24.0)), t * 10**9,
+                          publisher=(ROGUE_GID, "/rogue"))
+                bag.write("/agent/status", serialize_message(_status(t)), t * 10**9,
+                          publisher=(ROGUE_GID + "01", "/rogue"))
+    return path
+
+
+def test_the_plants_states_are_told_by_publisher_and_an_impostors_are_dropped_and_counted(tmp_path):
+    """Copies of the plant's own episode and steps from another publisher: the analysis keeps
+    the plant's states and the agent's statuses, says in one line per topic what it dropped
+    and from whom; stock readers still see every message; a recovered bag keeps the senders."""
+    bag_dir = _bag_with_publishers(tmp_path / "rogue")
+    with pytest.warns(analysis.PartialBagWarning) as caught:
+        ep = analysis.load_episode(bag_dir)
+    notes = [str(w.message) for w in caught]
+    assert any(f"{STEPS} state message(s) from other publishers than tunnel_sim dropped "
+               "(/rogue)" in n for n in notes), notes
+    assert any(f"{STEPS} learner status message(s) from other publishers than kac_agent"
+               in n for n in notes), notes
+    assert len(ep["step"]) == STEPS + 1 and not ep["partial"]
+    np.testing.assert_array_equal(ep["co_peak"], [_tstate(t).co_peak for t in range(STEPS + 1)])
+    from mcap_ros2.reader import read_ros2_messages
+    seen = sum(1 for m in read_ros2_messages(str(bag_dir / f"{bag_dir.name}_0.mcap"),
+                                             topics=["/tunnel/state"]))
+    assert seen == 2 * STEPS + 1
+    # the same messages without their senders are two different states per step: refused
+    with pytest.raises(analysis.BagRefused, match="duplicate state"):
+        analysis.select_own([m.message for m in read_bag(bag_dir).topic("/tunnel/state")], [],
+                            STEPS, plant_episode=1)
+    # cut the file: recover keeps each sender's channel and counts the topic's messages once
+    data = (bag_dir / f"{bag_dir.name}_0.mcap").read_bytes()
+    (bag_dir / f"{bag_dir.name}_0.mcap").write_bytes(data[:len(data) * 3 // 4])
+    report = recover_bag(bag_dir)
+    recovered = read_bag(bag_dir).topic("/tunnel/state")
+    assert report["per_topic"]["/tunnel/state"] == len(recovered)
+    assert {m.publisher_node for m in recovered} == {"", "/tunnel_sim", "/rogue"}
+
+
 def test_conflicting_duplicate_states_are_refused_identical_repeats_are_kept_once(tmp_path):
     same = _bag(tmp_path / "same", extra=[("/tunnel/state", _tstate(9), 9)])   # a republish
     ep = analysis.load_episode(same)

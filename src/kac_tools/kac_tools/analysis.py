@@ -219,6 +219,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
         elif m.type == "kac_msgs/msg/LearnerStatus":
             statuses.append(m)
     publisher_notes: list[str] = []
+    read_states = len(states)                 # before other publishers' are dropped
     if states:
         plant_node = tasks.get(task_of(state_type)).topics.node
         states = from_publisher(states, plant_node, "state", str(bag_dir), publisher_notes)
@@ -244,7 +245,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
     for p in problems:
         warnings.warn(p, PartialBagWarning, stacklevel=2)
     ep = episode_arrays(kept, own_status, with_profiles, task=task_of(state_type))
-    lost = max(0, said_states - len(states))       # state messages missing against metadata
+    lost = max(0, said_states - read_states)       # state messages missing against metadata
     expected = planned + 1 if planned is not None else None
     steps = ep["step"]
     holes = int(steps[-1] + 1 - len(steps))         # steps missing inside the range read

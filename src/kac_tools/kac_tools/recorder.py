@@ -15,6 +15,7 @@ into one bag at a time, under the orchestrator's control through stdin/stdout, o
     matched                        -> "matched TOPIC=N ..."   (publishers matched per topic)
     quit                           -> closes the open bag and exits
     (every 0.5 s while a bag is open) "progress TOPIC=COUNT ..."
+                                      (COUNT: messages of the topic's first sender in the bag)
 
 Messages arriving while no bag is open are counted as ``dropped`` and reported at close. Each
 message is stamped with the sim time from its header (its first field; /clock likewise), read
@@ -77,6 +78,7 @@ class Recorder(Node):
         self._first_s = self._last_s = None
         self._last_message_s = time.monotonic()
         self.counts: dict[str, int] = {}
+        self._first_sender: dict[str, bytes | None] = {}   # topic -> GID of its first message
         self._senders: dict[tuple, tuple[str, str]] = {}   # (topic, GID) -> (hex, node)
         self._timed = frozenset(topics)   # topics whose messages span_s measures
         for topic, type_name in topics.items():
@@ -155,7 +157,12 @@ class Recorder(Node):
                 self._bag.add_topic(topic, self._types[topic], self._offered_qos(topic))
                 self.counts[topic] = 0
             self._bag.write(topic, data, stamp, publisher=self._publisher(topic, gid))
-            self.counts[topic] += 1
+            # a topic's count is its first sender's in this bag (the graph check before an
+            # episode admits the run's own publishers alone): an impostor joining mid-episode
+            # is recorded, but cannot make an episode look complete
+            first = self._first_sender.setdefault(topic, gid)
+            if gid is None or gid == first:
+                self.counts[topic] += 1
             if topic in self._timed:
                 now = time.monotonic()
                 if self._first_s is None:
@@ -183,6 +190,7 @@ class Recorder(Node):
                 raise RuntimeError("a bag is already open")
             self._bag = BagWriter(bag_dir, custom_data=custom)
             self.counts = {}
+            self._first_sender = {}
             self.dropped = 0
             self.swept = 0
             self._first_s = self._last_s = None   # monotonic times of the first/last --topic message
