@@ -14,6 +14,8 @@ Signal keys a task profile must provide:
                                    for anti-windup tracking when the allocator's minimum on/off
                                    times hold the count away from the command)
 ``air_velocity_m_s``               air velocity [m/s] (optional, not used by the defaults)
+``minute_of_day``                  plant clock [min since 00:00] (only PIController with
+                                   ``tod_lead_min > 0`` reads it)
 =================================  ==========================================================
 
 The action is ``Action(applied=array([n]), sample=array([n]))`` with ``n`` a whole number of fans
@@ -108,12 +110,47 @@ class PIConfig(Validated):
                                        "n_max)", unit="fans", min=1, max=1000)
     ff_filter_steps: float = setting(0.0, "time constant of the feed-forward low-pass (0: "
                                      "none)", unit="steps", min=0.0, max=1e6)
+    tod_lead_min: float = setting(0.0, "time-of-day feed-forward: the source fed forward is "
+                                  "the present one times the daily profile's ratio this many "
+                                  "minutes ahead (0: off)", unit="min", min=0.0, max=720.0)
+    tod_bin_min: float = setting(30.0, "bin of the daily source profile learned online for the "
+                                 "time-of-day feed-forward (must divide 1440)", unit="min",
+                                 min=1.0, max=1440.0)
 
     def _extra_checks(self) -> None:
         _check_range("n_min", self.n_min, 0, self.n_max)
         _check_range("n_bias", self.n_bias, self.n_min, self.n_max)
         if self.max_delta is not None:
             _check_range("max_delta", self.max_delta, 1, self.n_max if self.n_max > 0 else 1)
+        if 1440.0 % self.tod_bin_min:
+            raise ValueError(f"tod_bin_min={self.tod_bin_min!r}: must divide 1440 minutes")
+
+
+class DailySourceProfile:
+    """Mean traffic source by time of day, learned online from the states seen (bins of
+    ``bin_min`` minutes, periodic linear interpolation between bin centres; NaN where a bin
+    with weight in the interpolation is not seen yet)."""
+
+    def __init__(self, bin_min: float):
+        self.bin_min = float(bin_min)
+        self.nbins = int(round(1440.0 / bin_min))
+        self.sums = np.zeros(self.nbins)
+        self.n = np.zeros(self.nbins)
+
+    def add(self, minute: float, source: float) -> None:
+        b = int(math.floor((minute % 1440.0) / self.bin_min)) % self.nbins
+        self.sums[b] += source
+        self.n[b] += 1.0
+
+    def value(self, minute: float) -> float:
+        x = (minute % 1440.0) / self.bin_min - 0.5
+        i0 = math.floor(x)
+        w = x - i0
+        i0, i1 = i0 % self.nbins, (i0 + 1) % self.nbins
+        if self.n[i0] == 0 or (w > 0.0 and self.n[i1] == 0):
+            return math.nan
+        v = (1.0 - w) * self.sums[i0] / self.n[i0]
+        return v + w * self.sums[i1] / self.n[i1] if w > 0.0 else v
 
 
 def _signal(obs: Observation, key: str) -> float:
@@ -207,6 +244,11 @@ class PIController:
       traffic for which ``n_bias`` fans are right (default 2.635 ppm/s: the default plant, 66
       cells, at the weekly mean traffic of 1000 veh/h). ``ff_filter_steps`` > 0 low-passes S
       first (time constant in steps) — useful with Poisson traffic (realistic mode).
+    * Time-of-day feed-forward (``tod_lead_min`` > 0): the controller learns the daily profile
+      P of the raw source by ``minute_of_day`` from the states it has seen (causal, bins of
+      ``tod_bin_min``) and feeds forward S * P(t + lead) / P(t), the source expected
+      ``tod_lead_min`` minutes ahead (the fans need 5-8 minutes to move the peak CO); while
+      either bin is unseen the ratio is 1. Off by default.
 
     Defaults: tuned on the default (smooth) plant by scripts/tune_baselines.py (grid round 2,
     docs/tunnel_plant.md): 24.88 / 0.48 / 26.76 / 23.89 ppm (mean/std/max/min), 3669 kWh over
@@ -222,6 +264,7 @@ class PIController:
         self.n_min, self.n_max, self.q_hyst = c.n_min, c.n_max, c.q_hyst
         self.max_delta = c.max_delta if c.max_delta is not None else max(1, c.n_max)
         self.ff_alpha = 1.0 / (1.0 + c.ff_filter_steps)
+        self.tod_lead = c.tod_lead_min
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -229,6 +272,17 @@ class PIController:
         self.n = int(round(self.n_bias))
         self.v = float(self.n_bias)
         self.s_filt = None
+        self.profile = DailySourceProfile(self.config.tod_bin_min)
+
+    def _time_of_day_ratio(self, observation: Observation, s: float) -> float:
+        """P(t + lead) / P(t) of the learned daily source profile (1 while unknown); files the
+        present source into the profile."""
+        minute = _signal(observation, "minute_of_day")
+        self.profile.add(minute, s)
+        now, ahead = self.profile.value(minute), self.profile.value(minute + self.tod_lead)
+        if not (math.isfinite(now) and math.isfinite(ahead)) or now <= 0.0:
+            return 1.0
+        return ahead / now
 
     @property
     def integral_bounds(self) -> tuple[float, float]:
@@ -247,7 +301,8 @@ class PIController:
                 # raw source noisy and the feed-forward would pass that noise to the fans
                 self.s_filt = s if self.s_filt is None else \
                     self.s_filt + self.ff_alpha * (s - self.s_filt)
-                ff = self.k_ff * (self.s_filt / self.source_ref - 1.0)
+                ratio = self._time_of_day_ratio(observation, s) if self.tod_lead > 0 else 1.0
+                ff = self.k_ff * (self.s_filt * ratio / self.source_ref - 1.0)
         # was the last count actually applied? (allocator locks may hold it elsewhere)
         running = observation.signals.get(RUNNING_KEY, None)
         held_low = running is not None and float(running) < self.n

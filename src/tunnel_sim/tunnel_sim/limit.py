@@ -29,6 +29,13 @@ traffic held at the last step's, the natural pressure relaxing to its mean) is a
 model-predictive controller with an exact plant model: not a bound, but a measure of how much
 of the gap to the limit a causal controller could close.
 
+With ``forecast="profile"`` the look-ahead copies are driven by a causal daily-profile forecast
+(:mod:`tunnel_sim.forecast`: the mean counts by time of day of the steps seen so far, optionally
+with a prior profile of other days, scaled by the present level decaying towards it; speeds and
+the natural pressure as in persistence). It is fed every real step, the prefix included, and
+never reads the generator's expected values: the causal bound with the information of the time
+of day.
+
 The scored window is the last ``window`` states of an episode of ``steps`` steps (the Table 1
 convention of kac_tools.analysis.tunnel_metrics). The search starts ``lead_in`` steps before
 the window from the state that ``prefix_controller`` (a function step -> fan count) left; the
@@ -43,6 +50,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .config import TunnelConfig
+from .forecast import DailyProfile, ForecastSettings, ProfileForecast, midpoint_minute
 from .plant import TunnelPlant
 
 
@@ -84,8 +92,63 @@ def causal_clone(p: TunnelPlant) -> TunnelPlant:
     return p.clone_with(_HeldTraffic(counts, speeds), natural_noise=False)
 
 
-#: look-ahead copies of the plant: the real future (a bound) or the present held (causal)
-FORECASTS = {"perfect": clone_plant, "persistence": causal_clone}
+class _ForecastTraffic:
+    """Forecast counts and speeds (h, 3) for the next h steps (the last row held beyond);
+    implements what TunnelPlant.step reads of a TrafficSource."""
+
+    def __init__(self, counts: np.ndarray, speeds: np.ndarray):
+        self._counts, self._speeds = counts, speeds
+        self.CHUNK = len(counts)
+        self._chunk_start = 0
+        self.step_index = 0
+        self.chunk_id = object()
+
+    def next(self) -> tuple[np.ndarray, np.ndarray]:
+        self.step_index = min(self.step_index + 1, self.CHUNK)
+        return self._counts[self.step_index - 1], self._speeds[self.step_index - 1]
+
+    def clone(self) -> "_ForecastTraffic":
+        return _ForecastTraffic(self._counts, self._speeds)
+
+
+class _Known:
+    """Look-ahead by a function of the plant alone (foresight, persistence)."""
+
+    def __init__(self, look):
+        self._look = look
+
+    def observe(self, plant: TunnelPlant) -> None:
+        pass
+
+    def look(self, plant: TunnelPlant, horizon: int) -> TunnelPlant:
+        return self._look(plant)
+
+
+class _Profile:
+    """Look-ahead by the causal daily-profile forecast, fed every real step."""
+
+    def __init__(self, settings: ForecastSettings | None = None,
+                 prior: DailyProfile | None = None):
+        self.fc = ProfileForecast(settings or ForecastSettings(), prior)
+        self._cached = None
+
+    def observe(self, plant: TunnelPlant) -> None:
+        self.fc.observe(midpoint_minute(plant.cfg, plant.step_index), *plant.traffic.last())
+        self._cached = None
+
+    def look(self, plant: TunnelPlant, horizon: int) -> TunnelPlant:
+        if self._cached is None or len(self._cached[0]) < horizon:
+            self._cached = self.fc.predict(midpoint_minute(plant.cfg, plant.step_index + 1),
+                                           horizon, plant.T / 60.0)
+        return plant.clone_with(_ForecastTraffic(*self._cached), natural_noise=False)
+
+
+#: look-ahead copies of the plant: the real future (a bound), the present held (causal), the
+#: causal daily-profile forecast (causal); each builds a fresh forecaster (the profile's from
+#: its ``settings`` and ``prior``, the others ignore them)
+FORECASTS = {"perfect": lambda **kw: _Known(clone_plant),
+             "persistence": lambda **kw: _Known(causal_clone),
+             "profile": lambda **kw: _Profile(**kw)}
 
 
 @dataclass
@@ -113,7 +176,8 @@ class Trajectory:
 
 
 def _record(plant: TunnelPlant, commands: Sequence[int] | Callable[[int, float], int],
-            steps: int, out: Trajectory | None = None, start: int = 0) -> Trajectory:
+            steps: int, out: Trajectory | None = None, start: int = 0,
+            observe: Callable[[TunnelPlant], None] | None = None) -> Trajectory:
     co = np.zeros(steps)
     en = np.zeros(steps)
     st = np.zeros(steps)
@@ -122,6 +186,8 @@ def _record(plant: TunnelPlant, commands: Sequence[int] | Callable[[int, float],
     for k in range(steps):
         n = commands[k] if not callable(commands) else commands(start + k, 0.0)
         r = plant.step(int(n))
+        if observe is not None:
+            observe(plant)
         co[k], en[k], st[k], run[k], cmd[k] = (r.co_peak_ppm, r.energy_kwh, r.fans_started,
                                                r.fans_running, r.fans_commanded)
     return Trajectory(co, en, st, run, cmd)
@@ -150,7 +216,9 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
                       co_ref: float = 25.0, excess_weight: float = 0.5,
                       prefix_commands: Sequence[int] | None = None,
                       candidates: Callable[[int, int], list[int]] = default_candidates,
-                      forecast: str = "perfect") -> tuple[Trajectory, list[int]]:
+                      forecast: str = "perfect", forecast_settings: ForecastSettings | None = None,
+                      forecast_prior: DailyProfile | None = None
+                      ) -> tuple[Trajectory, list[int]]:
     """The receding-horizon foresight search of the module docstring for one episode.
 
     ``lam`` [kWh per minute above co_ref] prices exceedance against energy. The first
@@ -161,10 +229,12 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
     search as a causal model-predictive controller with an exact plant model but no knowledge
     of the future traffic or natural pressure. Its points are not a bound; they show how much
     of the gap to the limit a causal controller with a perfect model closes.
+    ``forecast="profile"`` searches on copies driven by the causal daily-profile forecast
+    (``forecast_settings``, optional ``forecast_prior`` profile of other days).
     """
     if forecast not in FORECASTS:
         raise ValueError(f"forecast={forecast!r} is not one of {', '.join(FORECASTS)}")
-    look_ahead = FORECASTS[forecast]
+    look_ahead = FORECASTS[forecast](settings=forecast_settings, prior=forecast_prior)
     n_max = config.fans_installed
     n_pre = steps - window - lead_in
     if n_pre < 0:
@@ -174,7 +244,7 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
     prefix_commands = [int(c) for c in prefix_commands[:n_pre]]
     plant = TunnelPlant(config, seed=seed)
     plant.reset(seed)
-    pre = _record(plant, prefix_commands, n_pre)
+    pre = _record(plant, prefix_commands, n_pre, observe=look_ahead.observe)
     commands = list(prefix_commands)
     n_prev = commands[-1] if commands else config.fans_nominal
     rec = {k: [] for k in ("co", "en", "st", "run", "cmd")}
@@ -182,7 +252,7 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
         h = min(horizon, steps - k)
         best, best_cost = n_prev, None
         for n in candidates(n_prev, n_max):
-            q = look_ahead(plant)
+            q = look_ahead.look(plant, h)
             cost = 0.0
             for _ in range(h):
                 r = q.step(n)
@@ -195,6 +265,7 @@ def foresight_episode(config: TunnelConfig, seed: int, lam: float, steps: int = 
             if best_cost is None or cost < best_cost:
                 best, best_cost = n, cost
         r = plant.step(best)
+        look_ahead.observe(plant)
         commands.append(best)
         n_prev = best
         for key, v in (("co", r.co_peak_ppm), ("en", r.energy_kwh), ("st", r.fans_started),
