@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from kac_controller import factory
-from kac_controller.interface import Observation
+from kac_controller.interface import Learner, Observation
 from kac_controller.persistence import load_controller_state, save_controller_state
 
 
@@ -48,3 +48,16 @@ def test_state_saved_under_the_old_key_loads(kind, old, tmp_path):
     assert fresh.learning
     load_controller_state(fresh, old_path)
     assert fresh.learning is False
+
+
+def test_learners_declare_the_protocol_and_baselines_have_nothing_to_save(tmp_path):
+    for kind in ("kernel_ac_main", "kernel_ac_residual", "nac_rls", "dqn"):
+        assert isinstance(factory.make_controller(kind, "tunnel", {}, seed=1), Learner), kind
+    wrapped = factory.make_controller("kernel_ac_main", "tunnel",
+                                      {"decision_period.period": 2}, seed=1)
+    assert isinstance(wrapped, Learner) and isinstance(wrapped.unwrapped, Learner)
+    pi = factory.make_controller("pi", "tunnel", {}, seed=1)
+    pi.learning = False                     # as the agent node sets it on every controller
+    assert not isinstance(pi, Learner)
+    with pytest.raises(TypeError, match="no learned state"):
+        save_controller_state(pi, tmp_path / "pi.npz")

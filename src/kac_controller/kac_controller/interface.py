@@ -102,3 +102,22 @@ class Controller(Protocol):
     def reset(self, seed: int | None = None) -> None:
         """Forget the episode (and, for learners, everything learned); reseed if given."""
         ...
+
+
+@runtime_checkable
+class Learner(Controller, Protocol):
+    """A Controller that learns (the kernel actor-critics, the natural actor-critic, DQN, the
+    wrappers around them): one switch for learning, and its learned state for persistence.
+    The agent node sets ``learning`` and ``explore`` on every controller; a classical one
+    has nothing that either changes."""
+
+    #: True: ``observe`` updates the learned state; False: it only reports (evaluation)
+    learning: bool
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly (weights, window, RNG, pending step)."""
+        ...
+
+    def load_state_dict(self, d: Mapping) -> None:
+        """Continue from a :meth:`state_dict`."""
+        ...

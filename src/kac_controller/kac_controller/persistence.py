@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from .interface import Learner
+
 _BIGINT = "__bigint__:"
 _NONE = "__none__"
 
@@ -54,7 +56,7 @@ def _unflatten(flat: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def save_controller_state(controller, path: str | os.PathLike) -> None:
-    if not hasattr(controller, "state_dict"):
+    if not isinstance(controller, Learner):
         raise TypeError(f"{type(controller).__name__} has no learned state to save")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
