@@ -151,17 +151,32 @@ def test_a_fresh_agent_keeps_an_existing_state_file_as_a_numbered_backup(tmp_pat
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("node, parameter", [("agent", "command_topic"),
-                                             ("tunnel_sim", "state_topic")])
-def test_a_bad_topic_name_is_refused_in_one_line_naming_the_parameter(node, parameter):
+@pytest.mark.parametrize("node, parameter, value", [
+    ("agent", "command_topic", "bad topic name"), ("tunnel_sim", "state_topic", "bad topic name"),
+    ("agent", "status_topic", "bad//topic"),          # valid characters, invalid once expanded
+    ("crawler_sim", "command_topic", "~bad")])
+def test_a_bad_topic_name_is_refused_in_one_line_naming_the_parameter(node, parameter, value):
     from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
     require_ros()
     package = "kac_controller" if node == "agent" else node
-    cmd = ros2_command() + ["run", package, node, "--ros-args", "-p",
-                            f"{parameter}:=bad topic name"]
+    cmd = ros2_command() + ["run", package, node, "--ros-args", "-p", f"{parameter}:={value}"]
     done = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True,
                           timeout=120)
     out = done.stdout + done.stderr
     assert done.returncode == 1 and "Traceback" not in out, out
     lines = [line for line in out.splitlines() if parameter in line]
-    assert len(lines) == 1 and "'bad topic name' is not a valid topic name" in lines[0], out
+    assert len(lines) == 1 and f"{value!r} is not a valid topic name" in lines[0], out
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("node", ["agent", "gym_sim"])
+def test_ros_arguments_rcl_cannot_parse_are_refused_in_one_line(node):
+    from ros_helpers import new_domain_id, require_ros, ros2_command, ros_env
+    require_ros()
+    package = "kac_controller" if node == "agent" else node
+    cmd = ros2_command() + ["run", package, node, "--ros-args", "-p", "env_kwargs:={bad"]
+    done = subprocess.run(cmd, env=ros_env(new_domain_id()), capture_output=True, text=True,
+                          timeout=120)
+    out = done.stdout + done.stderr
+    assert done.returncode == 1 and "Traceback" not in out, out
+    assert "the ROS arguments were refused" in out and "env_kwargs:={bad" in out, out

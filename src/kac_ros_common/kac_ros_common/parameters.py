@@ -63,18 +63,22 @@ def declare(node, spec: Spec) -> Any:
     except ValueError as exc:
         raise ValueError(f"{node.get_name()}: {exc}") from None
     if spec.name.endswith("_topic"):       # a topic name rclpy would refuse with a traceback
-        check_topic_name(node.get_name(), spec.name, value)
+        check_topic_name(node.get_name(), spec.name, value, node.get_namespace())
     return value
 
 
-def check_topic_name(node_name: str, parameter: str, value: str) -> None:
+def check_topic_name(node_name: str, parameter: str, value: str, namespace: str = "/") -> None:
     """ValueError naming the node and the parameter if ``value`` is not a valid ROS topic
-    name (rclpy's own rule, its first line of explanation)."""
+    name, relative names expanded as the node would (rclpy's own rules, the first line of
+    its explanation)."""
     from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
     from rclpy.validate_topic_name import validate_topic_name
     try:
         validate_topic_name(value)
-    except InvalidTopicNameException as exc:
+        validate_full_topic_name(expand_topic_name(value, node_name, namespace))
+    except (InvalidTopicNameException, ValueError) as exc:
         reason = str(exc).splitlines()[0].replace("Invalid topic name: ", "")
         raise ValueError(f"{node_name}: parameter '{parameter}' = {value!r} is not a valid "
                          f"topic name: {reason}") from None

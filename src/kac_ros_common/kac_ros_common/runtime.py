@@ -57,6 +57,7 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
     """A node's ``main()``: the exit code of running the node ``make_node()`` builds.
 
     * DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+    * Arguments rcl cannot parse (``-p name:={bad``): one line naming the rule, exit 1.
     * ``make_node`` raising ValueError (a bad parameter, an unknown name, an unreadable file:
       the message names it) or :class:`StartFailure`: that message on stderr as
       ``NAME: message``, exit 1.
@@ -82,7 +83,13 @@ def run_node(name: str, make_node: Callable[[], object], args=None, *,
     """
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     _ignore_stop_signals()
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except _rclpy.RCLError as exc:
+        # rcl refuses the command line itself (a -p value that is not YAML): its first line
+        reason = str(exc).split(", at ")[0]
+        print(f"{name}: the ROS arguments were refused: {reason}", file=sys.stderr, flush=True)
+        return 1
     die_with_parent()       # after rclpy.init: its handler turns the SIGTERM into a stop
     try:
         node = make_node()
