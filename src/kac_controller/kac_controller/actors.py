@@ -281,6 +281,11 @@ class GibbsActor:
         self._score = np.empty_like(self.theta_)
         self._pi = np.empty(self.n_actions)
 
+    def set_config(self, config: GibbsActorConfig) -> None:
+        """Swap the configuration (a runtime alpha or temperature change; both are read at
+        every step); theta is kept."""
+        self.config = config
+
     @property
     def n_params(self) -> int:
         return self.theta_.size

@@ -107,6 +107,18 @@ class PolicyControllerBase:
         """The actor parameters (view)."""
         return self.actor.theta_
 
+    # ------------------------------------------------------------------ runtime parameters
+    def runtime_holder(self, group: str):
+        """The object whose frozen ``config`` the runtime parameters ``<group>.*`` change
+        (``runtime_params``; it has ``set_config``), None if this controller has no such
+        group."""
+        return self.actor if group == "actor" else None
+
+    def owned_parameters(self) -> Dict[str, str]:
+        """Runtime parameters something besides the user sets, with the owner's description
+        (none here; an exploration schedule wrapped around the controller owns some)."""
+        return {}
+
     def _policy_act(self, observation: Observation) -> Action:
         s = np.array(observation.state, dtype=float)
         if s.ndim != 1:

@@ -102,8 +102,7 @@ class _Wrapper:
     def owned_parameters(self) -> Dict[str, str]:
         """Runtime parameters a wrapper sets itself, by name, with the owner's description: a
         runtime change of one would be overwritten, so the agent refuses it (runtime_params)."""
-        inner = getattr(self.inner, "owned_parameters", None)
-        return dict(inner()) if inner is not None else {}
+        return dict(self.inner.owned_parameters())
 
     @property
     def unwrapped(self):

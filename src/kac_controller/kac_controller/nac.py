@@ -118,6 +118,14 @@ class RLSNaturalActorCritic(PolicyControllerBase):
                 self.actor.theta_.shape)
         return fast_step_info(td_error=td, value=v_next, solve_failed=failed, learning=learning)
 
+    def runtime_holder(self, group: str):
+        """``nac.*`` changes this controller's NACConfig, ``actor.*`` the actor's."""
+        return self if group == "nac" else super().runtime_holder(group)
+
+    def set_config(self, config: NACConfig) -> None:
+        """Swap the configuration (a runtime change of ``alpha``); read at every step."""
+        self.config = config
+
     def reset(self, seed: Optional[int] = None) -> None:
         """Forget everything learned; reseed if given, otherwise the RNG stream continues."""
         rng = self.rng

@@ -129,6 +129,13 @@ class ResidualKernelAC:
     def actor(self):
         return self.inner.actor
 
+    def runtime_holder(self, group: str):
+        """The kernel actor-critic's (``actor.*``)."""
+        return self.inner.runtime_holder(group)
+
+    def owned_parameters(self) -> Dict[str, str]:
+        return self.inner.owned_parameters()
+
     @property
     def theta_(self) -> np.ndarray:
         return self.inner.theta_

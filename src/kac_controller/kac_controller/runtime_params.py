@@ -1,6 +1,8 @@
 """Changing a parameter of a running controller (the agent node's ``set_parameters``, and the
 exploration schedule): checked against the declaration and against the value's owner.
 
+The controller names what holds each group (``runtime_holder``, a learner's method: only
+learners declare runtime parameters) and who else sets a value (``owned_parameters``).
 Only fields declared with ``runtime=True`` (``kac_ros_common.schema.setting``) may change:
 learning rates and exploration. A value that a wrapper sets itself (an exploration schedule
 owns ``actor.sigma_a`` and ``actor.alpha``) refuses a change, naming its owner, because the
@@ -12,20 +14,19 @@ import dataclasses
 
 
 def _holder(controller, name: str):
-    """(object holding a frozen ``config``, field) that the runtime parameter ``name`` changes."""
+    """(object holding a frozen ``config``, field) that the runtime parameter ``name`` changes
+    (the learner's ``runtime_holder``: the actor for ``actor.*``, the controller itself for
+    ``nac.*`` / ``dqn.*``)."""
     group, field_name = name.split(".", 1)
-    if group == "actor" and hasattr(controller, "actor"):
-        return controller.actor, field_name
-    if group in ("nac", "dqn") and hasattr(controller, "config"):
-        return controller, field_name
-    raise ValueError(f"parameter '{name}' cannot change on a "
-                     f"'{getattr(controller, 'name', '?')}' controller")
+    holder = controller.runtime_holder(group)
+    if holder is None:
+        raise ValueError(f"parameter '{name}' cannot change on a '{controller.name}' controller")
+    return holder, field_name
 
 
 def owner_of(controller, name: str) -> str | None:
     """Who sets ``name`` on this controller besides the user (None: nobody)."""
-    owners = getattr(controller, "owned_parameters", None)
-    return owners().get(name) if owners is not None else None
+    return controller.owned_parameters().get(name)
 
 
 def check_runtime_value(controller, name: str, value) -> None:
@@ -46,8 +47,4 @@ def apply_runtime_value(controller, name: str, value) -> None:
     """Change a learning rate or an exploration setting of a running controller (its owner's
     path: the exploration schedule calls this for the values it owns)."""
     holder, field_name = _holder(controller, name)
-    new = dataclasses.replace(holder.config, **{field_name: value})
-    if hasattr(holder, "set_config"):
-        holder.set_config(new)  # refreshes what the holder caches from its config
-    else:
-        holder.config = new
+    holder.set_config(dataclasses.replace(holder.config, **{field_name: value}))

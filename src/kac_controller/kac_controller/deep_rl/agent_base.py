@@ -145,6 +145,19 @@ class _ReplayAgent:
             self.replay.add(q[0][0], q[0][1], R, s2, c.gamma ** c.n_step)
             q.pop(0)
 
+    # -- runtime parameters ----------------------------------------------------------------
+    def runtime_holder(self, group: str):
+        """``<name>.*`` (``dqn.lr``, ``dqn.eps_*``) change this agent's config."""
+        return self if group == self.name else None
+
+    def set_config(self, config) -> None:
+        """Swap the configuration (a runtime change); every step reads it (Adam's lr too)."""
+        self.config = config
+
+    def owned_parameters(self) -> dict:
+        """Runtime parameters something besides the user sets (none here)."""
+        return {}
+
     # -- evaluation mode -----------------------------------------------------------------
     def train(self, mode: bool = True):
         """Training mode (exploration, updates) or, with ``mode=False``, evaluation mode
