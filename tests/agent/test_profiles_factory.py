@@ -57,11 +57,19 @@ def test_tunnel_profile_refuses_bad_states(bad):
 
 
 def test_crawler_profile():
+    from crawler_sim.config import CrawlerConfig
+    from crawler_sim.plant import normalize_angles
     p = CrawlerProfile()
-    msg = SimpleNamespace(joint_angle_normalized=[0.25, 1.0], joint_angle=[0.1, -0.2],
+    angles = [0.1, -0.2]
+    normalized = normalize_angles(CrawlerConfig(), angles).tolist()    # the plant's own scaling
+    msg = SimpleNamespace(joint_angle_normalized=normalized, joint_angle=angles,
                           displacement=0.004, body_position=1.0, tip_contact=True)
     obs, reward = p.observe(msg)
-    assert obs.state.tolist() == [0.25, 1.0] and reward == pytest.approx(0.4)
+    assert obs.state.tolist() == normalized and reward == pytest.approx(0.4)
+    # normalised angles that are not the measured ones scaled: refused (a forged state)
+    for forged in ([normalized[0] + 0.01, normalized[1]], [0.25, 1.0]):
+        with pytest.raises(InvalidState, match="not joint_angle"):
+            p.observe(SimpleNamespace(**{**vars(msg), "joint_angle_normalized": forged}))
     assert p.command(Action(np.array([1.0, -1.0]), np.array([1]))) == [1, -1]
     for bad in ([0.5], [0.5, math.nan]):
         with pytest.raises(InvalidState):
@@ -152,3 +160,13 @@ def test_state_of_another_controller_is_refused(tmp_path):
     save_controller_state(factory.make_controller("kernel_ac_main", "tunnel", seed=1), tmp_path / "s.npz")
     with pytest.raises(ValueError, match="kernel_ac_main"):
         load_controller_state(factory.make_controller("nac_rls", "tunnel", seed=1), tmp_path / "s.npz")
+
+
+def test_crawler_profile_joint_limits_default_to_the_plants():
+    """The agent's copy of the joint limits (coupled with the plant's in every run the task
+    table builds) defaults to the plant's, so a hand-wired agent checks against the right ones."""
+    from crawler_sim.config import CrawlerConfig
+    from kac_controller.profiles import CrawlerProfileConfig
+    plant, agent = CrawlerConfig(), CrawlerProfileConfig()
+    for limit in ("arm_angle_min", "arm_angle_max", "hand_angle_min", "hand_angle_max"):
+        assert getattr(agent, limit) == getattr(plant, limit)

@@ -209,6 +209,20 @@ class CrawlerProfileConfig(Validated):
 
     reward_per_m: float = setting(100.0, "reward per metre of forward body motion", unit="1/m",
                                   min=0.0, max=1e6, min_exclusive=True)
+    # the plant's joint limits (coupled with the plant's parameters of the same names,
+    # kac_tools.tasks): a state whose joint_angle_normalized is not its joint_angle scaled by
+    # them is refused
+    arm_angle_min: float = setting(-math.pi / 6, "the plant's lower arm joint limit", unit="rad",
+                                   min=-math.pi / 2, max=math.pi / 2)
+    arm_angle_max: float = setting(math.pi / 6, "the plant's upper arm joint limit", unit="rad",
+                                   min=-math.pi / 2, max=math.pi / 2)
+    hand_angle_min: float = setting(-5 * math.pi / 6, "the plant's lower hand joint limit",
+                                    unit="rad", min=-math.pi, max=math.pi)
+    hand_angle_max: float = setting(0.0, "the plant's upper hand joint limit", unit="rad",
+                                    min=-math.pi, max=math.pi)
+    normalized_tolerance: float = setting(1e-6, "largest difference between a state's "
+                                          "joint_angle_normalized and its joint_angle scaled "
+                                          "by the joint limits", min=0.0, max=1.0)
 
 
 class CrawlerProfile:
@@ -230,6 +244,14 @@ class CrawlerProfile:
         angles = np.asarray(msg.joint_angle, dtype=float)
         if angles.size != 2 or not np.all(np.isfinite(angles)):
             raise InvalidState(f"joint_angle {angles.tolist()} is not two finite angles")
+        c = self.config
+        lo = np.array([c.arm_angle_min, c.hand_angle_min])
+        hi = np.array([c.arm_angle_max, c.hand_angle_max])
+        scaled = np.clip((angles - lo) / (hi - lo), 0.0, 1.0)   # the plant's normalize_angles
+        if np.max(np.abs(scaled - q)) > c.normalized_tolerance:
+            raise InvalidState(f"joint_angle_normalized {q.tolist()} is not joint_angle "
+                               f"{angles.tolist()} scaled by the joint limits "
+                               f"({np.round(scaled, 6).tolist()})")
         signals = {"displacement_m": displacement, "body_position_m": _finite("body_position", msg.body_position),
                    "tip_contact": float(bool(msg.tip_contact))}
         signals.update({f"joint_angle_{i}_rad": float(a) for i, a in enumerate(angles)})

@@ -94,7 +94,11 @@ TASKS: dict[str, Task] = {t.name: t for t in (
                              "the agent's action bound is the number of fans installed"),)),
     Task("crawler", "crawler_sim.spec:CrawlerAdapter", episode_steps=20000,
          analysis=TaskAnalysis(tm.crawler_arrays, tm.crawler_metrics, tm.crawler_report, 1000,
-                               tm.CRAWLER_COLUMNS, tm.crawler_heading)),
+                               tm.CRAWLER_COLUMNS, tm.crawler_heading),
+         couplings=tuple(Coupling(limit, f"profile.{limit}", "the agent checks each state's "
+                                  "normalised joint angles against the plant's joint limits")
+                         for limit in ("arm_angle_min", "arm_angle_max", "hand_angle_min",
+                                       "hand_angle_max"))),
     Task("gym", "gym_sim.spec:GymAdapter", episode_steps=20000,
          analysis=TaskAnalysis(tm.gym_arrays, tm.gym_metrics, tm.gym_report, 100,
                                tm.GYM_COLUMNS, tm.gym_heading, tm.gym_figures),
