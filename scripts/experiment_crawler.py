@@ -51,6 +51,10 @@ match. Outputs in OUT (default results/crawler): table.md, table.csv, table_by_s
 fraction of the optimum in 1,000-step blocks at several points of training: is T long enough?),
 summary.json, fig1_speed_vs_window.png (paper methods), fig1_all_methods.png (when the
 extra methods ran), fig_learning_curves.png.
+
+The machinery (the method table, each setting's parameters, the plan, both backends and the
+trial cache) is kac_tools.crawler_trials; this script is the experiment: its settings, its
+tables and its figures (kac_tools.figures).
 """
 from __future__ import annotations
 
