@@ -111,82 +111,7 @@ def plan(args) -> list[bm.Trial]:
                        for s in args.seeds]
     return trials
 
-# 2. Tables -----------------------------------------------------------------------------------
-
-def fmt_steps(x) -> str:
-    return "-" if x is None else f"{x / 1000:g}k"
-
-
-def task_table(env_id: str, rows: dict, checkpoints) -> str:
-    task = bm.TASKS[env_id]
-    head = ("| row | seeds | " + " | ".join(f"{fmt_steps(c)}" for c in checkpoints) +
-            f" | first checkpoint >= {task.threshold:g} (seed mean) | seeds at threshold "
-            "(first checkpoint) | online steps to threshold (median) | CPU s / 1k steps |")
-    lines = [head, "|---|---|" + "---|" * (len(checkpoints) + 4)]
-    for name, s in rows.items():
-        cells = []
-        for c in checkpoints:
-            e = s["eval"].get(c) or (s["eval"].get(0) if name == "random" else None)
-            cells.append("" if e is None else f"{e['mean']:.1f} ± {e['sd']:.1f}")
-        hit = [h for h in s["first_checkpoint_at_threshold"] if h is not None]
-        online = [h for h in s["online_steps_to_threshold"] if h is not None]
-        cpu = "-" if name == "random" else f"{s['cpu_s_per_1k']:.3f}"
-        lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) +
-                     f" | {fmt_steps(s['mean_first'])} | {len(hit)}/{s['seeds']} | "
-                     f"{fmt_steps(int(np.median(online))) if online else '-'} "
-                     f"({len(online)}/{s['seeds']}) | {cpu} |")
-    for algo, (mean, sd, steps) in bm.ZOO_SCORES[env_id].items():
-        lines.append(f"| RL Zoo {algo} (published) | 1 | " + " | ".join(
-            f"{mean:.1f} ± {sd:.1f} at {fmt_steps(steps)}" if i == 0 else ""
-            for i in range(len(checkpoints))) + " | | | | |")
-    return "\n".join(lines)
-
-
-def _fewer(k_steps, others: list) -> bool:
-    """k_steps (not None) is fewer than each other row's: it reached later, or not at all
-    within a budget of at least k_steps."""
-    return bool(others) and all((o is None and budget >= k_steps) or
-                                (o is not None and o > k_steps) for o, budget in others)
-
-
-def targets(summary: dict) -> str:
-    """The issue's targets, per kernel AC row, computed from the rows."""
-    out = []
-    for name in KERNEL_ROWS:
-        got = {k: [] for k in ("reached", "best", "any", "fewer", "online", "cpu")}
-        for env_id, rows in summary.items():
-            if name not in rows:
-                continue
-            k, task = rows[name], bm.TASKS[env_id]
-            if k["mean_first"] is not None:
-                got["reached"].append(env_id)
-            for key, scores in (("best", [task.zoo_score[1:]]),
-                                ("any", bm.ZOO_SCORES[env_id].values())):
-                if any(max([e["mean"] for st, e in k["eval"].items() if 0 < st <= steps] or
-                           [-np.inf]) >= score for score, _, steps in scores):
-                    got[key].append(env_id)
-            sb3 = [s for r, s in rows.items() if r.startswith("SB3")]
-            if k["mean_first"] is not None and _fewer(
-                    k["mean_first"], [(s["mean_first"], s["budget"]) for s in sb3]):
-                got["fewer"].append(env_id)
-            mine = [h for h in k["online_steps_to_threshold"] if h is not None]
-            if len(mine) == k["seeds"] and _fewer(float(np.median(mine)), [
-                    (float(np.median(h)) if None not in h else None, s["budget"])
-                    for s in sb3 for h in [s["online_steps_to_threshold"]]]):
-                got["online"].append(env_id)
-            solved = [s["cpu_s_per_1k"] for s in sb3 if s["mean_first"] is not None]
-            if solved and k["mean_first"] is not None:
-                got["cpu"].append(f"{env_id} {min(solved) / k['cpu_s_per_1k']:.2f}x")
-        n = {key: f"{len(v)} ({', '.join(v)})" for key, v in got.items()}
-        out.append(f"- {name}: threshold reached within 100k on {n['reached']}; RL Zoo's "
-                   f"best published score within its budget on {n['best']}, any published "
-                   f"zoo score within that row's budget on {n['any']}; fewer env steps to "
-                   f"threshold than every SB3 row run: first checkpoint {n['fewer']}, online "
-                   f"(median) {n['online']}; CPU per 1k steps of the cheapest SB3 row that "
-                   f"reaches the threshold / kernel AC's: {', '.join(got['cpu']) or 'none'}")
-    return "\n".join(out)
-
-# 3. Main -------------------------------------------------------------------------------------
+# 2. Main -------------------------------------------------------------------------------------
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -207,6 +132,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--cached-only", action="store_true", help="run nothing: tables and "
                     "figures from the trials already in OUT/trials (the others listed as not run)")
+    ap.add_argument("--through-ros", type=int, nargs="?", const=5000, default=0,
+                    metavar="STEPS", help="each task's kernel AC main (first seed) through ROS "
+                    "and in process for STEPS env steps (5,000), compared step by step")
+    ap.add_argument("--cost", type=int, nargs="?", const=2000, default=0, metavar="STEPS",
+                    help="the full protocol's CPU-hours per row, from the stored runs and a "
+                    "STEPS-step (2,000) measurement of each row that has none")
     sweep.add_arguments(ap)
     args = ap.parse_args(argv)
     mode = "tune" if args.tune else "smoke" if args.smoke else "eval"
@@ -238,6 +169,9 @@ def main(argv=None) -> int:
                                           f"benchmarks_{mode}")
     out.mkdir(parents=True, exist_ok=True)
 
+    if args.through_ros:
+        from kac_tools import benchmark_ros
+        return benchmark_ros.main(args.tasks, args.seeds[0], args.through_ros, out)
     trials = plan(args)
     if args.cached_only:
         results_list = [bm.load_cached(t, out) for t in trials]
@@ -262,7 +196,7 @@ def main(argv=None) -> int:
             "episodes per checkpoint; cells: mean ± sd over seeds of the evaluation mean", ""]
     for env_id, rows in summary.items():
         text += [f"## {env_id} (threshold {bm.TASKS[env_id].threshold:g})", "",
-                 task_table(env_id, rows, args.checkpoints), ""]
+                 bm.task_table(env_id, rows, args.checkpoints), ""]
     if not_run:
         text += ["Not run (no cached trial for at least one seed; rows above use the seeds "
                  "that ran): " + "; ".join(not_run), ""]
@@ -273,7 +207,18 @@ def main(argv=None) -> int:
             text.append(f"- {env_id}: best {best}: {TUNE_CANDIDATES[env_id][int(best.split()[1])]}")
         text.append("")
     else:
-        text += ["## Targets", "", targets(summary), ""]
+        text += ["## Targets", "", bm.targets(summary, KERNEL_ROWS), ""]
+    cost = []
+    if args.cost:
+        probes = bm.cost_probes(trials, results_list, args.cost)
+        got = ([bm.load_cached(t, out) for t in probes] if args.cached_only else
+               bm.run_trials(probes, out, args.jobs, args.ray_address))
+        measured = {e: {n: list(rs) for n, rs in rows.items()} for e, rows in results.items()}
+        for t, r in zip(probes, got):
+            if r is not None:
+                measured.setdefault(t.env_id, {}).setdefault(t.row, []).append(r)
+        cost = bm.protocol_cost(measured)
+        text += ["## Compute of the full protocol", "", bm.cost_table(cost), ""]
     (out / "tables.md").write_text("\n".join(text))
     diag = {env_id: {name: [{"last_1k": r.get("diagnostics", [])[-1:], "theta_abs_max":
                              r.get("theta_abs_max"), "value_check": [
@@ -286,7 +231,7 @@ def main(argv=None) -> int:
          "critic_seeds": args.critic_seeds, "not_run": not_run,
          "budgets": [args.budget, args.sb3_budget, args.offpolicy_budget],
          "eval_episodes": bm.EVAL_EPISODES, "eval_env_seed": bm.EVAL_ENV_SEED,
-         "rows": summary, "kernel_diagnostics": diag}, indent=1, default=str))
+         "rows": summary, "kernel_diagnostics": diag, "cost": cost}, indent=1, default=str))
     if not args.tune:
         bm.figures(results, summary, out, max(args.budget, args.sb3_budget))
     print("\n".join(text))

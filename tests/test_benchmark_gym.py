@@ -120,3 +120,26 @@ def test_zoo_conventions():
     assert hp["policy_kwargs"] == {"net_arch": [400, 300]}
     assert "action_noise" in hp and "noise_type" not in hp
     assert bm.sb3_hyperparams("dqn", "Acrobot-v1", "defaults") == {}
+
+
+def test_through_ros_helpers_count_steps_and_find_the_first_difference():
+    from kac_tools import benchmark_ros as br
+    from kac_tools.inprocess import run_episode
+    values = _cartpole_values()
+    trial = bm.kernel_trial("CartPole-v1", br.KIND, values, seed=3, budget=400, checkpoints=(),
+                            diagnose=False)
+    steps = br.control_steps(trial["episodes"], 400)
+    ep = run_episode("gym", br.KIND, steps, seed=3, values=values, episode=1)
+    # T control steps hold exactly the trial's 400 env steps and its env episodes
+    assert int(np.sum(ep["env_step"] > 0)) == 400 and steps > 400
+    assert br.env_episode_list(ep) == trial["episodes"]
+    keys = br.compared_keys(ep, ep)
+    assert "action_sample" in keys and "critic_solve_time" not in keys
+    assert br.first_difference(ep, ep, keys) is None
+    other = {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v
+             for k, v in ep.items()}
+    at = int(np.flatnonzero(np.isfinite(ep["td_error"]))[50])
+    other["td_error"][at] += 1e-12 * max(1.0, abs(ep["td_error"][at]))
+    other["value"][at + 30] = 0.5
+    d = br.first_difference(other, ep, keys)
+    assert d["step"] == at and d["arrays"] == ["td_error"]

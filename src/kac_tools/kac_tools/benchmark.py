@@ -263,7 +263,7 @@ def kernel_trial(env_id: str, kind: str, values: Mapping, seed: int, budget: int
     import gymnasium
     from kac_controller import factory
     from kac_tools import tasks
-    from kac_tools.inprocess import command_message, make_plant, _blank_message
+    from kac_tools.inprocess import blank_message, command_message, make_plant
     plant_values, values = tasks.join("gym", {}, {**values, "profile.env_id": env_id})
     plant = make_plant("gym", seed, tasks.plant_config("gym", plant_values))
     run = factory.run_config(kind, "gym", values, seed=seed)
@@ -273,7 +273,7 @@ def kernel_trial(env_id: str, kind: str, values: Mapping, seed: int, budget: int
     ctrl.reset(seed)
     frame = plant.topics.frame_id
     result = plant.reset(seed)
-    msg = plant.fill_state(_blank_message(), result, episode=1, stamp_ns=0, frame_id=frame,
+    msg = plant.fill_state(blank_message(), result, episode=1, stamp_ns=0, frame_id=frame,
                            fail_safe=False, commands_rejected=0)
     obs, _ = profile.observe(msg)
     evals, episodes_out, diag = [], [], []
@@ -286,7 +286,7 @@ def kernel_trial(env_id: str, kind: str, values: Mapping, seed: int, budget: int
         command = command_message("gym", k, profile.command(action))
         result = plant.step(plant.parse_command(command))
         k += 1
-        msg = plant.fill_state(_blank_message(), result, episode=1, stamp_ns=k, frame_id=frame,
+        msg = plant.fill_state(blank_message(), result, episode=1, stamp_ns=k, frame_id=frame,
                                fail_safe=False, commands_rejected=0)
         obs, reward = profile.observe(msg)
         if obs.episode_start:          # a new env episode: no transition leads into it
@@ -622,3 +622,135 @@ def figures(results: dict, summary: dict, out: Path, budget: int) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+# ------------------------------------------------------------------------------ tables
+
+def fmt_steps(x) -> str:
+    return "-" if x is None else f"{x / 1000:g}k"
+
+
+def task_table(env_id: str, rows: dict, checkpoints) -> str:
+    task = TASKS[env_id]
+    head = ("| row | seeds | " + " | ".join(f"{fmt_steps(c)}" for c in checkpoints) +
+            f" | first checkpoint >= {task.threshold:g} (seed mean) | seeds at threshold "
+            "(first checkpoint) | online steps to threshold (median) | CPU s / 1k steps |")
+    lines = [head, "|---|---|" + "---|" * (len(checkpoints) + 4)]
+    for name, s in rows.items():
+        cells = []
+        for c in checkpoints:
+            e = s["eval"].get(c) or (s["eval"].get(0) if name == "random" else None)
+            cells.append("" if e is None else f"{e['mean']:.1f} ± {e['sd']:.1f}")
+        hit = [h for h in s["first_checkpoint_at_threshold"] if h is not None]
+        online = [h for h in s["online_steps_to_threshold"] if h is not None]
+        cpu = "-" if name == "random" else f"{s['cpu_s_per_1k']:.3f}"
+        lines.append(f"| {name} | {s['seeds']} | " + " | ".join(cells) +
+                     f" | {fmt_steps(s['mean_first'])} | {len(hit)}/{s['seeds']} | "
+                     f"{fmt_steps(int(np.median(online))) if online else '-'} "
+                     f"({len(online)}/{s['seeds']}) | {cpu} |")
+    for algo, (mean, sd, steps) in ZOO_SCORES[env_id].items():
+        lines.append(f"| RL Zoo {algo} (published) | 1 | " + " | ".join(
+            f"{mean:.1f} ± {sd:.1f} at {fmt_steps(steps)}" if i == 0 else ""
+            for i in range(len(checkpoints))) + " | | | | |")
+    return "\n".join(lines)
+
+
+def _fewer(k_steps, others: list) -> bool:
+    """k_steps (not None) is fewer than each other row's: it reached later, or not at all
+    within a budget of at least k_steps."""
+    return bool(others) and all((o is None and budget >= k_steps) or
+                                (o is not None and o > k_steps) for o, budget in others)
+
+
+def targets(summary: dict, kernel_rows) -> str:
+    """The issue's targets, per kernel AC row (``kernel_rows``: their names), computed from
+    the rows."""
+    out = []
+    for name in kernel_rows:
+        got = {k: [] for k in ("reached", "best", "any", "fewer", "online", "cpu")}
+        for env_id, rows in summary.items():
+            if name not in rows:
+                continue
+            k, task = rows[name], TASKS[env_id]
+            if k["mean_first"] is not None:
+                got["reached"].append(env_id)
+            for key, scores in (("best", [task.zoo_score[1:]]),
+                                ("any", ZOO_SCORES[env_id].values())):
+                if any(max([e["mean"] for st, e in k["eval"].items() if 0 < st <= steps] or
+                           [-np.inf]) >= score for score, _, steps in scores):
+                    got[key].append(env_id)
+            sb3 = [s for r, s in rows.items() if r.startswith("SB3")]
+            if k["mean_first"] is not None and _fewer(
+                    k["mean_first"], [(s["mean_first"], s["budget"]) for s in sb3]):
+                got["fewer"].append(env_id)
+            mine = [h for h in k["online_steps_to_threshold"] if h is not None]
+            if len(mine) == k["seeds"] and _fewer(float(np.median(mine)), [
+                    (float(np.median(h)) if None not in h else None, s["budget"])
+                    for s in sb3 for h in [s["online_steps_to_threshold"]]]):
+                got["online"].append(env_id)
+            solved = [s["cpu_s_per_1k"] for s in sb3 if s["mean_first"] is not None]
+            if solved and k["mean_first"] is not None:
+                got["cpu"].append(f"{env_id} {min(solved) / k['cpu_s_per_1k']:.2f}x")
+        n = {key: f"{len(v)} ({', '.join(v)})" for key, v in got.items()}
+        out.append(f"- {name}: threshold reached within 100k on {n['reached']}; RL Zoo's "
+                   f"best published score within its budget on {n['best']}, any published "
+                   f"zoo score within that row's budget on {n['any']}; fewer env steps to "
+                   f"threshold than every SB3 row run: first checkpoint {n['fewer']}, online "
+                   f"(median) {n['online']}; CPU per 1k steps of the cheapest SB3 row that "
+                   f"reaches the threshold / kernel AC's: {', '.join(got['cpu']) or 'none'}")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------ compute
+
+SESSION_CPU_H = 5.0          # what one session on the project's shared 2-core machine offers
+
+
+def cost_probes(trials: Sequence[Trial], results: Sequence, steps: int) -> list[Trial]:
+    """A short measurement per row that has no result at all: seed 1, ``steps`` env steps,
+    one evaluation at the end (its CPU measured as well)."""
+    have = {(t.env_id, t.row) for t, r in zip(trials, results) if r is not None}
+    firsts = {(t.env_id, t.row): t for t in trials}
+    return [Trial(t.row, t.env_id, 1, t.fn, t.args, steps, (steps,))
+            for key, t in firsts.items() if key not in have]
+
+
+def protocol_cost(results: Mapping[str, Mapping[str, list]], seeds: int = len(EVAL_SEEDS),
+                  budget: int = CHECKPOINTS[-1]) -> list[dict]:
+    """Per row: the CPU seconds per 1,000 training steps and per evaluation measured in its
+    stored runs (``results``: env id -> row -> trial results), the CPU-hours ``seeds`` runs of
+    ``budget`` steps with ``len(CHECKPOINTS)`` evaluations need, and those of its stored runs
+    that already are full-protocol runs (``budget`` steps)."""
+    rows = []
+    for env_id, by_row in results.items():
+        for row, rs in by_row.items():
+            steps = sum(r["steps"] for r in rs)
+            evals = [e["eval_cpu_s"] for r in rs for e in r["evals"]]
+            per_1k = 1000.0 * sum(r["cpu_train_s"] for r in rs) / steps if steps else 0.0
+            per_eval = float(np.mean(evals)) if evals else 0.0
+            n_eval = len(CHECKPOINTS) if steps else 1         # the random row: one
+            one = per_1k * (budget / 1000.0 if steps else 0.0) + per_eval * n_eval
+            full = [r for r in rs if r["steps"] >= budget or not steps]
+            rows.append({"env_id": env_id, "row": row, "measured_runs": len(rs),
+                         "measured_steps": steps, "cpu_s_per_1k": per_1k,
+                         "eval_cpu_s": per_eval, "cpu_h_per_run": one / 3600.0,
+                         "cpu_h_full": seeds * one / 3600.0, "full_runs_done": len(full),
+                         "cpu_h_left": max(seeds - len(full), 0) * one / 3600.0})
+    return rows
+
+
+def cost_table(rows: list[dict], seeds: int = len(EVAL_SEEDS),
+               budget: int = CHECKPOINTS[-1], session_h: float = SESSION_CPU_H) -> str:
+    """The full protocol's compute per row and in total, beside one session's CPU-hours."""
+    lines = [f"| task | row | measured (runs, env steps) | CPU s / 1k steps | CPU s / evaluation "
+             f"| CPU-h for {seeds} seeds x {budget:,} steps | full runs stored | CPU-h left |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['env_id']} | {r['row']} | {r['measured_runs']}, "
+                     f"{r['measured_steps']:,} | {r['cpu_s_per_1k']:.3f} | "
+                     f"{r['eval_cpu_s']:.2f} | {r['cpu_h_full']:.2f} | "
+                     f"{r['full_runs_done']}/{seeds} | {r['cpu_h_left']:.2f} |")
+    full, left = sum(r["cpu_h_full"] for r in rows), sum(r["cpu_h_left"] for r in rows)
+    lines.append(f"| all | {len(rows)} rows | | | | **{full:.1f}** | | **{left:.1f}** "
+                 f"({left / session_h:.1f} sessions of {session_h:g} CPU-h) |")
+    return "\n".join(lines)
