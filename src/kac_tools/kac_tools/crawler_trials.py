@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import numpy as np
@@ -180,6 +181,115 @@ def inprocess_trial(job) -> dict:
     ep = run_episode(TASK, METHODS[method][1], steps, seed, values=values)
     return trial_record(ep, method, window, seed, steps, values, optimum, "inprocess",
                         time.monotonic() - t0, controller=ep.get("controller"))
+
+
+def batched_run(kind: str, seeds, steps: int, values: dict, record: bool = False) -> dict:
+    """Trials of one setting (controller ``kind``, flat parameters ``values``), one per seed,
+    stepped together in this process: the B learners as one kac_controller.batched.
+    BatchedKernelAC, the B plants as look-ups in the plant's own transition table. Each trial
+    is the loop of kac_tools.inprocess.run_episode with that seed (plant reset, act, plant step,
+    observe, act, ...); the observations, rewards and motor commands are those of the per-trial
+    path, taken once per lattice state and action through the same adapter, message
+    conversion and task profile. Returns ``displacement`` and ``joint_angle`` per trial (as in
+    run_episode's result: step 0 is the reset), ``window`` (each trial's final window states)
+    and, with ``record``, each step's ``action_sample``, ``td_error`` and ``value`` (NaN at
+    step 0)."""
+    from kac_controller import factory
+    from kac_controller.batched import BatchedKernelAC
+    from kac_controller.interface import Action
+    from crawler_sim.plant import action_index
+    from kac_tools import tasks
+    from kac_tools.inprocess import blank_message, command_message, make_plant
+    seeds = [int(s) for s in seeds]
+    plant_values, values = tasks.join(TASK, {}, values)
+    plant_config = tasks.plant_config(TASK, plant_values)
+    if plant_config.angle_noise_std > 0.0:
+        raise ValueError("batched crawler trials need a noise-free plant (angle_noise_std 0): "
+                         "the observation must be a function of the lattice state")
+    runs = [factory.run_config(kind, TASK, values, seed=s) for s in seeds]
+    profile = factory.build_profile(runs[0])
+    controllers = [factory.build_controller(r) for r in runs]
+    for c, s in zip(controllers, seeds):
+        c.reset(s)
+    learner = BatchedKernelAC(controllers, seeds)
+    # the per-trial path's observation, reward and command, once per state and action
+    plant = make_plant(TASK, seeds[0], plant_config)
+    core = plant.core
+    n_states = plant_config.n_states
+
+    def observed(res):
+        msg = plant.fill_state(blank_message(), res, episode=1, stamp_ns=0,
+                               frame_id=plant.topics.frame_id, fail_safe=False,
+                               commands_rejected=0)
+        obs, reward = profile.observe(msg)
+        return np.asarray(obs.state, dtype=float), float(reward), list(msg.joint_angle), \
+            float(msg.displacement)
+
+    obs_of = np.zeros((n_states, learner.d))
+    angle_of = np.zeros((n_states, 2))
+    for s in range(n_states):
+        core.set_state(s)
+        obs_of[s], _, angle_of[s], _ = observed(core.hold())
+    plant_action = []
+    for a in range(learner.n_actions):
+        applied = controllers[0].actor.applied(a)
+        cmd = command_message(TASK, 0, profile.command(Action(applied=applied,
+                                                              sample=np.array([a]))))
+        plant_action.append(action_index(tuple(plant.parse_command(cmd))))
+    nxt = np.zeros((n_states, learner.n_actions), dtype=np.intp)
+    rew = np.zeros((n_states, learner.n_actions))
+    disp = np.zeros((n_states, learner.n_actions))
+    for s in range(n_states):
+        for a, pa in enumerate(plant_action):
+            core.set_state(s)
+            res = core.step_index(pa)
+            nxt[s, a] = res.state_index
+            _, rew[s, a], _, disp[s, a] = observed(res)
+    start = plant.reset(seeds[0]).state_index
+    B = len(seeds)
+    state = np.full(B, start, dtype=np.intp)
+    states = np.empty((steps + 1, B), dtype=np.intp)
+    d_hist = np.zeros((steps + 1, B))
+    states[0] = state
+    if record:
+        acts = np.zeros((steps + 1, B))
+        tds = np.full((steps + 1, B), np.nan)
+        vals = np.full((steps + 1, B), np.nan)
+    a = learner.act(obs_of[state])
+    if record:
+        acts[0] = a
+    for t in range(1, steps + 1):
+        d_hist[t] = disp[state, a]
+        r = rew[state, a]
+        state = nxt[state, a]
+        states[t] = state
+        td, v = learner.observe(r, obs_of[state])
+        a = learner.act(obs_of[state])
+        if record:
+            acts[t], tds[t], vals[t] = a, td, v
+    out = {"displacement": d_hist.T.copy(), "joint_angle": angle_of[states.T],
+           "window": [learner.window(b) for b in range(B)], "learner": learner}
+    if record:
+        out.update(action_sample=acts.T.copy(), td_error=tds.T.copy(), value=vals.T.copy())
+    return out
+
+
+def batched_setting(job) -> list[dict]:
+    """The trials of one setting in one process, stepped together (:func:`batched_run`); ``job``
+    = (method, N, seeds, steps, values, optimum [m/step]). Each record's ``seconds`` is the
+    setting's wall time over its trials."""
+    method, window, seeds, steps, values, optimum = job
+    t0 = time.monotonic()
+    run = batched_run(METHODS[method][1], seeds, steps, values)
+    seconds = (time.monotonic() - t0) / len(seeds)
+    recs = []
+    for b, seed in enumerate(seeds):
+        ep = {"displacement": run["displacement"][b], "joint_angle": run["joint_angle"][b]}
+        rec = trial_record(ep, method, window, seed, steps, values, optimum, "inprocess",
+                           seconds, controller=SimpleNamespace(window_=run["window"][b]))
+        rec["batched"] = len(seeds)
+        recs.append(rec)
+    return recs
 
 
 class Planned(NamedTuple):
