@@ -61,7 +61,7 @@ def bench(label: str, agent_cls, state_dim: int, actions, cfg, steps: int) -> No
     for _ in range(5):
         t0 = pc()
         for _ in range(100):
-            agent._update()
+            agent.update()
         upd.append((pc() - t0) / 100 * 1e6)
     print(f"{label:<34s} best block: act {pb[k, 0]:6.1f} + observe {pb[k, 1]:6.1f} = "
           f"{tot[k]:6.1f} us/step | median {np.median(tot):6.1f} us/step | one update "

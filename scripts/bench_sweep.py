@@ -71,7 +71,7 @@ def throughput(kind: str, n: int, steps: int) -> float:
         return n / ((time.perf_counter() - t0) / 60)
     if kind.startswith("ray"):
         workers = int(kind[-1])
-        sweep._init_ray(workers, None)          # a local Ray with this many CPUs
+        sweep.init_ray(workers, None)          # a local Ray with this many CPUs
         sweep.run_all(noop, [(0,)], jobs=2)     # workers up
         t0 = time.perf_counter()
         sweep.run_all(sweep.episode_metrics, args, jobs=2)   # at most `workers` at a time

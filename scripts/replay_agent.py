@@ -76,7 +76,7 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
     if params_file is not None and params_file.exists():
         cmd += ["--params-file", str(params_file)]
     for k, v in values.items():
-        cmd += ["-p", f"{k}:={orchestrate._ros_value(v)}"]
+        cmd += ["-p", f"{k}:={orchestrate.ros_value(v)}"]
     return cmd
 
 
@@ -132,7 +132,7 @@ def replay(bag: Path, args, out: Path) -> dict:
         while True:
             check(agent)
             recorder.send("matched")
-            counts = orchestrate._counts(recorder.expect("matched", 30))
+            counts = orchestrate.recorder_counts(recorder.expect("matched", 30))
             if all(counts.get(t, 0) >= 1 for t in (plant["command_topic"], STATUS_TOPIC)):
                 break
             if time.monotonic() > deadline:
@@ -154,7 +154,7 @@ def replay(bag: Path, args, out: Path) -> dict:
             except queue.Empty:
                 line = ""
             if line.startswith("progress"):
-                counts = orchestrate._counts(line)
+                counts = orchestrate.recorder_counts(line)
                 total = counts.get(STATUS_TOPIC, 0)
                 if total != last_total:
                     last_total, last_change = total, time.monotonic()

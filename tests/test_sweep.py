@@ -224,10 +224,10 @@ def test_a_local_ray_that_times_out_at_start_is_started_again(monkeypatch, capsy
     fake = _FlakyRay(failures)
     monkeypatch.setitem(sys.modules, "ray", fake)
     if started:
-        assert sweep._init_ray(2, None) is fake
+        assert sweep.init_ray(2, None) is fake
     else:
         with pytest.raises(Exception, match="timed out during startup"):
-            sweep._init_ray(2, None)
+            sweep.init_ray(2, None)
     assert fake.inits == min(failures + 1, sweep.START_ATTEMPTS)
     assert fake.shutdowns == min(failures, sweep.START_ATTEMPTS - 1)
     assert capsys.readouterr().err.count("starting it again") == fake.shutdowns
@@ -237,5 +237,5 @@ def test_other_ray_start_errors_are_not_retried(monkeypatch):
     fake = _FlakyRay(1, message="address 10.0.0.9:6379 refused the connection")
     monkeypatch.setitem(sys.modules, "ray", fake)
     with pytest.raises(Exception, match="refused"):
-        sweep._init_ray(2, "10.0.0.9:6379")
+        sweep.init_ray(2, "10.0.0.9:6379")
     assert fake.inits == 1 and fake.shutdowns == 0

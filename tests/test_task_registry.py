@@ -114,9 +114,9 @@ def test_the_tunnel_agent_rejects_states_of_a_plant_with_other_fans():
     """A hand-wired ROS graph has no orchestrator to couple: the profile refuses a state whose
     plant reports another fan count than the agent's bound, naming both."""
     from kac_controller.profiles import InvalidState
-    from kac_tools.inprocess import _blank_message
+    from kac_tools.inprocess import blank_message
     plant = tasks.get("tunnel").plant(tasks.plant_config("tunnel", {"fans_installed": 20}), 1)
-    msg = plant.fill_state(_blank_message(), plant.reset(1), episode=1, stamp_ns=0,
+    msg = plant.fill_state(blank_message(), plant.reset(1), episode=1, stamp_ns=0,
                            frame_id="tunnel", fail_safe=False, commands_rejected=0)
     with pytest.raises(InvalidState, match="jet_fans_installed = 20.*= 32"):
         factory.make_profile("tunnel").observe(msg)

@@ -64,7 +64,7 @@ def test_the_restored_learner_in_evaluation_mode_decides_as_in_process(recorded_
     profile = factory.make_profile("tunnel", values)
     controller = factory.make_controller("kernel_ac_main", "tunnel", values, seed=1, profile=profile)
     restore_learner(controller, str(recorded_runs["learner"]))
-    controller.learning_enabled, controller.explore = False, False
+    controller.learning, controller.explore = False, False
     theta = np.array(controller.theta_, copy=True)
     states = {}
     for m in iter_bag(bag, topics=["/tunnel/state"]):

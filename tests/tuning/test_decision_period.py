@@ -21,7 +21,7 @@ class Scripted:
 
     def reset(self, seed=None):
         self.acts, self.observed, self.act_obs = 0, [], []
-        self.explore, self.learning_enabled = True, True
+        self.explore, self.learning = True, True
 
     def act(self, obs):
         self.act_obs.append(obs)
@@ -128,8 +128,8 @@ def test_save_load_continue_is_exact(split):
     assert len(got) == len(want)
     for x, y in zip(got, want):
         assert np.array_equal(x, y)
-    assert np.array_equal(b.learner().theta_, ref.learner().theta_)
-    assert b.learner().actor.config.sigma_a == ref.learner().actor.config.sigma_a
+    assert np.array_equal(b.unwrapped.theta_, ref.unwrapped.theta_)
+    assert b.unwrapped.actor.config.sigma_a == ref.unwrapped.actor.config.sigma_a
 
 
 def test_sigma_schedule_alpha_power_and_explore_off():
@@ -159,13 +159,13 @@ def test_sigma_schedule_alpha_power_and_explore_off():
                                sigma_schedule=(2.0, 0.5, 10), update_every=1)
     ctl2.reset(4)
     s = Observation(np.array([0.5, 0.5]))
-    ctl2.learning_enabled = False
+    ctl2.learning = False
     for t in range(4000):
         if t > 0:
             ctl2.observe(-1.0, s)
         a = ctl2.act(s)
         if t >= 10:
-            noise.append(a.sample[0] - ctl2.learner().actor.mean(ctl2.learner().features(s.state)))
+            noise.append(a.sample[0] - ctl2.unwrapped.actor.mean(ctl2.unwrapped.features(s.state)))
     assert np.std(noise) == pytest.approx(0.5, rel=0.05)
     ctl.reset(1)               # reset restores the configured values
     assert inner.actor.config.sigma_a == 2.0 and inner.actor.config.alpha == 0.2
@@ -213,7 +213,7 @@ def test_wrap_from_values_and_errors():
     with pytest.raises(ValueError, match="decision_period.period"):
         factory.make_controller("kernel_ac_main", "tunnel", {"decision_period.period": 0})
     c.explore = False
-    assert c.learner().explore is False
+    assert c.unwrapped.explore is False
     with pytest.raises(ValueError, match="period"):
         DecisionPeriod(Scripted(), 0)
     with pytest.raises(ValueError, match="aggregate"):

@@ -112,10 +112,6 @@ class _Wrapper:
             c = c.inner
         return c
 
-    def learner(self):
-        """Deprecated: :attr:`unwrapped`."""
-        return self.unwrapped
-
     def _inner_state(self) -> Dict[str, object]:
         return dict(self.inner.state_dict())
 

@@ -176,7 +176,7 @@ class RosPlantEnv(ProfileSpaces, gym.Env):
             if line.startswith("error"):
                 raise orchestrate.RunFailed(f"recorder: {line}")
         self._recorder.send(what)
-        return orchestrate._counts(self._recorder.expect(what, 30))
+        return orchestrate.recorder_counts(self._recorder.expect(what, 30))
 
     # ------------------------------------------------------------------ recording
     def _close_bag(self) -> None:

@@ -98,11 +98,11 @@ class RunSpec:
         return self.name or f"{self.task}_{self.controller}"
 
 
-def _ros_value(value) -> str:
+def ros_value(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
-        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+        return "[" + ",".join(ros_value(v) for v in value) + "]"
     if isinstance(value, str):   # quoted: rcl reads the value as YAML ('{}' is no mapping)
         return "'" + value.replace("'", "''") + "'"
     return str(value)
@@ -404,7 +404,7 @@ def plant_command(plant: dict, params: dict) -> list[str]:
     """``ros2 run`` of ``plant``'s node with ``params`` as ``-p`` overrides."""
     cmd = [ros2_executable(), "run", plant["package"], plant["executable"], "--ros-args"]
     for k, v in params.items():
-        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+        cmd += ["-p", f"{k}:={ros_value(v)}"]
     return cmd
 
 
@@ -415,7 +415,7 @@ def agent_command(ros2: str, params_file: Path | None, params: dict) -> list[str
     if params_file and Path(params_file).exists():
         cmd += ["--params-file", str(params_file)]
     for k, v in params.items():
-        cmd += ["-p", f"{k}:={_ros_value(v)}"]
+        cmd += ["-p", f"{k}:={ros_value(v)}"]
     return cmd
 
 
@@ -533,11 +533,11 @@ def recorded_steps(run_dir: Path, steps: int, state_topic: str) -> int:
         if line.startswith("closed"):
             done, current = done + 1, 0
         elif line.startswith("progress"):
-            current = max(0, _counts(line).get(state_topic, 0) - 1)
+            current = max(0, recorder_counts(line).get(state_topic, 0) - 1)
     return done * steps + min(current, steps)
 
 
-def _counts(line: str) -> dict[str, int]:
+def recorder_counts(line: str) -> dict[str, int]:
     """'progress /a=3 /b=4' -> {'/a': 3, '/b': 4}; items that are not TOPIC=COUNT are skipped."""
     out = {}
     for item in line.split()[1:]:
@@ -760,7 +760,7 @@ class Run:
         while True:
             self._check_children()
             self.recorder.send("matched")
-            counts = _counts(self.recorder.expect("matched", 30))
+            counts = recorder_counts(self.recorder.expect("matched", 30))
             if all_matched(counts, self.topics):
                 break
             if time.monotonic() > deadline:
@@ -833,7 +833,7 @@ class Run:
             if line.startswith("error"):
                 raise RunFailed(f"recorder: {line}")
             if line.startswith("progress"):
-                progress.update(_counts(line), time.monotonic())
+                progress.update(recorder_counts(line), time.monotonic())
                 if self.bar:
                     states = progress.counts.get(state_topic, 0)
                     self.bar.update(episode, spec.episodes, states,
@@ -988,7 +988,7 @@ def _await_fail_safe_recorded(plant: Child, recorder: Child, state_topic: str,
         except queue.Empty:
             continue
         if (first_fail_safe is not None and line.startswith("progress")
-                and _counts(line).get(state_topic, 0) > first_fail_safe):
+                and recorder_counts(line).get(state_topic, 0) > first_fail_safe):
             return True
     return False
 

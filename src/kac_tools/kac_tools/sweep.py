@@ -34,7 +34,7 @@ from kac_tools.paths import ROOT
 
 PROJECT_PATHS = [ROOT / "src" / p for p in ("kac_controller", "tunnel_sim", "crawler_sim",
                                             "gym_sim", "kac_ros_common", "kac_tools")]
-START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see _init_ray)
+START_ATTEMPTS = 3   # local Ray starts tried before a sweep gives up (see init_ray)
 
 
 def seeds_arg(text: str) -> list[int]:
@@ -54,7 +54,7 @@ def add_arguments(parser) -> None:
                         help="run the trials on this Ray cluster instead of a local Ray")
 
 
-def _init_ray(jobs: int, address: str | None):
+def init_ray(jobs: int, address: str | None):
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if address is None:
         # single-node mode: every Ray process binds to the loopback address (Ray's own switch
@@ -128,7 +128,7 @@ def run(fn: Callable, arg_tuples: Sequence[tuple], jobs: int = 2, address: str |
     if jobs <= 1 and address is None:
         yield from _run_serial(fn, arg_tuples, errors, tick, tick_s)
         return
-    ray = _init_ray(jobs, address)
+    ray = init_ray(jobs, address)
     remote = ray.remote(num_cpus=1, max_retries=0)(_trial)
     pending = {remote.remote(fn, *args): i for i, args in enumerate(arg_tuples)}
     try:

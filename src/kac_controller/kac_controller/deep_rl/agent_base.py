@@ -20,7 +20,7 @@ class _ReplayAgent:
     observe, n-step queue, replay, warm-up / update loop, train/eval mode, persistence.
 
     Subclasses define ``config_cls``, ``_build_nets(rng)``, ``_choose(s) -> int``,
-    ``_td_error(s, a, r, s2, terminal)``, ``_update()``, ``_value(s2)``, ``_nets_state()`` /
+    ``_td_error(s, a, r, s2, terminal)``, ``update()``, ``_value(s2)``, ``_nets_state()`` /
     ``_load_nets_state(d)`` and may override ``_invalidate()`` (drop caches).
     """
 
@@ -117,7 +117,7 @@ class _ReplayAgent:
         if (self.learning and self.steps >= c.learning_starts
                 and len(self.replay) >= c.batch_size):
             for _ in range(c.updates_per_step):
-                self._update()
+                self.update()
                 self.updates += 1
             self._invalidate()
         return StepInfo(td_error=td, value=self._value(s2),

@@ -109,7 +109,7 @@ class DQNAgent(_ReplayAgent):
     def _value(self, s2: np.ndarray) -> float:
         return float(np.max(self._q_cached(s2)))
 
-    def _update(self) -> None:
+    def update(self) -> None:
         c = self.config
         B = c.batch_size
         s, a, r, s2, disc = self.replay.sample(self.rng, B)
