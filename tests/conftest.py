@@ -22,8 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PURE = ("kac_controller", "tunnel_sim", "crawler_sim", "gym_sim", "kac_ros_common", "kac_tools")
-# scripts/: the sweep tests call the experiment scripts' trial functions directly
-for path in [ROOT / "src" / pkg for pkg in PURE] + [ROOT / "scripts"]:
+for path in [ROOT / "src" / pkg for pkg in PURE]:
     path = str(path)
     if path not in sys.path:
         sys.path.insert(0, path)
