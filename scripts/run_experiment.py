@@ -20,7 +20,6 @@ Use scripts/env.sh first, or scripts/run.sh, which bootstraps and then calls thi
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -80,9 +79,7 @@ def main(argv=None) -> int:
         p.error(f"--params-file {params_file}: {exc}")
     try:
         tasks.check_plant_params(args.task, plant_params)
-        config_names = {f.name for f in dataclasses.fields(tasks.get(args.task).plant.config_class)}
-        _, agent_values = tasks.join(args.task, {k: v for k, v in plant_params.items()
-                                                 if k in config_names},
+        _, agent_values = tasks.join(args.task, tasks.plant_config_values(args.task, plant_params),
                                      {**file_values, **agent_params})
         for controller in args.controller:
             factory.run_config(controller, args.task, agent_values)

@@ -11,7 +11,7 @@ import pytest
 
 from kac_ros_common import topics
 from kac_ros_common.topics import StepTopic
-from kac_tools.orchestrate import (EpisodeProgress, Run, RunFailed, RunSpec, _counts,
+from kac_tools.orchestrate import (EpisodeProgress, Run, RunFailed, RunSpec, recorder_counts,
                                    agent_command, all_matched, closed_fields, episode_meta,
                                    foreign_participants, graph_verdict, no_progress_message,
                                    open_line, plant_args, recorder_topics, refusal_is_final)
@@ -82,9 +82,9 @@ def test_a_run_is_declared_without_starting_anything(tmp_path):
 # ------------------------------------------------------------------ the recorder's replies
 
 def test_the_recorders_counts_are_read_topic_by_topic():
-    assert _counts("progress /tunnel/state=3 /clock=4") == {"/tunnel/state": 3, "/clock": 4}
-    assert _counts("matched /a=1 note=x /b=0 junk") == {"/a": 1, "/b": 0}
-    assert _counts("matched") == {}
+    assert recorder_counts("progress /tunnel/state=3 /clock=4") == {"/tunnel/state": 3, "/clock": 4}
+    assert recorder_counts("matched /a=1 note=x /b=0 junk") == {"/a": 1, "/b": 0}
+    assert recorder_counts("matched") == {}
 
 
 def test_the_closed_reply_gives_the_episodes_times():

@@ -39,7 +39,6 @@ one name; anything else stops the run with a message naming the foreign particip
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import queue
@@ -316,8 +315,7 @@ def coupled_params(spec: RunSpec, params_file) -> tuple[dict, dict]:
     from kac_tools.inprocess import params_file_values
 
     task = tasks.get(spec.task)
-    config_names = {f.name for f in dataclasses.fields(task.plant.config_class)}
-    plant_values = {k: v for k, v in spec.plant_params.items() if k in config_names}
+    plant_values = tasks.plant_config_values(spec.task, spec.plant_params)
     from_file = params_file_values(params_file) if params_file and Path(params_file).exists() \
         else {}
     given = {**from_file, **spec.agent_params}

@@ -25,6 +25,7 @@ Nothing outside this table, the spec modules and the profiles compares a task's 
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
@@ -149,6 +150,13 @@ def check_plant_params(task: str, values: Mapping[str, Any]) -> None:
     for name, value in values.items():
         specs[name].coerce(value)   # type and range, as the node would check them
     plant_config(task, {k: v for k, v in values.items() if k in {s.name for s in plant_specs}})
+
+
+def plant_config_values(task: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The plant node values that are fields of the plant's config (the others are the node's
+    own settings: topics, timeouts), as :func:`join` and :func:`plant_config` take them."""
+    names = {f.name for f in dataclasses.fields(get(task).plant.config_class)}
+    return {k: v for k, v in values.items() if k in names}
 
 
 def join(task: str, plant_values: Mapping[str, Any] | None,
