@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"
 
 from kac_ros_common import schema  # noqa: E402
 from kac_tools import orchestrate, shm  # noqa: E402
-from kac_ros_common.topics import STATUS_TOPIC, STATUS_TYPE  # noqa: E402
+from kac_ros_common.topics import AGENT_NODE, STATUS_TOPIC, STATUS_TYPE  # noqa: E402
 from kac_tools.orchestrate import PLANTS, Child, RunFailed  # noqa: E402
 
 NO_PROGRESS_S = 30.0     # no new decision for this long after the player finished: stop waiting
@@ -58,7 +58,7 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
     if meta.get("effective_params") and controller == meta.get("controller"):
         params_file = out / "agent_params.yaml"
         params_file.write_text(yaml.safe_dump(
-            {"kac_agent": {"ros__parameters": schema.nest(json.loads(meta["effective_params"]))}},
+            {AGENT_NODE: {"ros__parameters": schema.nest(json.loads(meta["effective_params"]))}},
             sort_keys=True))
     elif meta.get("agent_params_file") and Path(meta["agent_params_file"]).exists():
         params_file = Path(meta["agent_params_file"])

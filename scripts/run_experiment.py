@@ -71,10 +71,11 @@ def main(argv=None) -> int:
     # the agent would refuse these at start; say so before anything is started
     from kac_controller import factory
     from kac_ros_common import schema
+    from kac_ros_common.topics import AGENT_NODE
     params_file = args.params_file or (ROOT / "src" / "kac_controller" / "config" /
                                        f"{args.task}.yaml")
     try:
-        file_values = schema.node_parameters(params_file, "kac_agent")
+        file_values = schema.node_parameters(params_file, AGENT_NODE)
     except (OSError, ValueError) as exc:   # yaml's errors are ValueErrors
         p.error(f"--params-file {params_file}: {exc}")
     try:

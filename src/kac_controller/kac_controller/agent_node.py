@@ -53,7 +53,7 @@ from kac_msgs.srv import ResetEpisode, SaveState
 from kac_ros_common.identity import PublisherPin, delivers_publisher, endpoint_gid, message_gid
 from kac_ros_common.parameters import declare_all, refuse_undeclared
 from kac_ros_common.runtime import node_label, publish_waiting, publisher_label, run_node
-from kac_ros_common.topics import PLANTS, message_class
+from kac_ros_common.topics import AGENT_NODE, PLANTS, message_class
 
 from kac_controller import factory
 from kac_controller.interface import Action
@@ -72,7 +72,7 @@ class ConfigError(ValueError):
 
 class AgentNode(Node):
     def __init__(self, **kwargs):
-        super().__init__("kac_agent", **kwargs)
+        super().__init__(AGENT_NODE, **kwargs)
         if not self.has_parameter("use_sim_time"):
             self.declare_parameter("use_sim_time", True)
         try:
@@ -382,7 +382,7 @@ def _save_on_exit(node: "AgentNode") -> int:
 
 
 def main(args=None) -> int:
-    return run_node("kac_agent", AgentNode, args, finish=_save_on_exit)
+    return run_node(AGENT_NODE, AgentNode, args, finish=_save_on_exit)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 #: the agent's kac_msgs/LearnerStatus (default of its ``status_topic`` parameter)
 STATUS_TOPIC = "/agent/status"
+#: the agent's node name (``ros2 run kac_controller agent``), the publisher of the status
+AGENT_NODE = "kac_agent"
 STATUS_TYPE = "kac_msgs/msg/LearnerStatus"
 
 #: The crawler's four joint actions (arm direction, hand direction) of a MotorCommand, indexed

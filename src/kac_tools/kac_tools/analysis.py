@@ -26,6 +26,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
+from kac_ros_common.topics import AGENT_NODE
 from kac_tools import tasks
 from kac_tools.bag import iter_bag, read_metadata, recorded_counts
 from kac_tools.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
@@ -223,7 +224,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
     if states:
         plant_node = tasks.get(task_of(state_type)).topics.node
         states = from_publisher(states, plant_node, "state", str(bag_dir), publisher_notes)
-        statuses = from_publisher(statuses, tasks.AGENT_NODE, "learner status", str(bag_dir),
+        statuses = from_publisher(statuses, AGENT_NODE, "learner status", str(bag_dir),
                                   publisher_notes)
     states, statuses = [m.message for m in states], [m.message for m in statuses]
     said = recorded_counts(metadata)

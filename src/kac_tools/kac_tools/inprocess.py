@@ -22,13 +22,14 @@ from typing import Callable, Mapping
 
 from kac_controller import factory
 from kac_ros_common import schema
+from kac_ros_common.topics import AGENT_NODE
 from kac_controller.status import fill_status
 
 from kac_tools import tasks
 from kac_tools.analysis import episode_arrays
 
 
-def params_file_values(path, node: str = "kac_agent") -> dict:
+def params_file_values(path, node: str = AGENT_NODE) -> dict:
     """A ROS parameter YAML as the flat ``a.b`` names the node declares
     (``kac_ros_common.schema.node_parameters``), so an in-process run uses exactly the node's
     parameters."""

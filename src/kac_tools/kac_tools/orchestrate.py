@@ -54,14 +54,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kac_ros_common import topics as _topics
-from kac_ros_common.topics import STATUS_KEY, StepTopic
+from kac_ros_common.topics import AGENT_NODE, STATUS_KEY, StepTopic
 from kac_tools import shm
 from kac_tools.paths import ROOT
 from kac_tools.progress import Progress
 
 # the plants' nodes and interfaces (kac_ros_common.topics), as dicts
 PLANTS = {task: plant.as_dict() for task, plant in _topics.PLANTS.items()}
-AGENT_NODE = "kac_agent"
 RECORDER_NODE = "kac_recorder"
 ORCHESTRATOR_NODE = "kac_orchestrator"
 

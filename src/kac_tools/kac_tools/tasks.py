@@ -32,9 +32,6 @@ from typing import Any, Callable, Mapping
 
 from kac_tools import task_metrics as tm
 
-#: the agent's node name (``ros2 run kac_controller agent``), which publishes the learner status
-AGENT_NODE = "kac_agent"
-
 
 @dataclass(frozen=True)
 class Coupling:

@@ -34,7 +34,8 @@ def load_params(path: Path) -> tuple[dict, dict]:
     """(flat controller parameters, wrapper settings) of a kac_agent parameter file. The
     wrapper settings are the ``decision_period.*`` entries (empty in tunnel.yaml)."""
     from kac_ros_common.schema import node_parameters
-    flat = node_parameters(path, "kac_agent")
+    from kac_ros_common.topics import AGENT_NODE
+    flat = node_parameters(path, AGENT_NODE)
     for k in ("task", "controller", "seed"):
         flat.pop(k, None)
     wrap = {k.split(".", 1)[1]: v for k, v in flat.items() if k.startswith("decision_period.")}
