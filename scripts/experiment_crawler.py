@@ -35,7 +35,11 @@ uniformly random policy's exact speed (crawler_sim.gait.random_policy_speed) is 
 Backends. ``--backend inprocess`` (default) runs kac_tools.inprocess.run_episode: the exact
 control loop of the ROS system (same factory, profile, message conversion and learner status),
 one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or on a cluster
-with ``--ray-address``; ``--jobs 1`` runs them in this process). It is the default because the
+with ``--ray-address``; ``--jobs 1`` runs them in this process). ``--batched`` runs each
+setting's trials in one task instead, stepped together with numpy arrays across the trials
+(kac_controller.batched, main and alternative; tests/crawler_experiment/test_batched_trials.py
+checks it against the per-trial runs: the same actions, values within 1e-9), about 4-6x fewer
+CPU seconds per trial (docs/performance.md); its trials go to the same store. It is the default because the
 full experiment is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant,
 agent and recorder as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine)
 that would take well over an hour (2-3 h), in-process about 15-25 min. ``--backend ros`` runs each setting through
@@ -196,6 +200,9 @@ def main(argv=None) -> int:
     p.add_argument("--windows", type=int, nargs="+", default=list(WINDOWS), help="window sizes N")
     p.add_argument("--methods", nargs="+", default=list(ct.PAPER_METHODS), choices=list(METHODS))
     p.add_argument("--backend", choices=("inprocess", "ros"), default="inprocess")
+    p.add_argument("--batched", action="store_true", help="in-process: one task per setting "
+                   "that steps its trials together (kac_controller.batched; main and "
+                   "alternative only, tested equal to the per-trial runs)")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "crawler")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="agent parameter override for every setting, e.g. critic.gamma=0.9")
@@ -209,6 +216,8 @@ def main(argv=None) -> int:
         p.error("--trials and --jobs must be >= 1, --steps >= 100")
     if any(n < 1 for n in args.windows):
         p.error("--windows must be >= 1")
+    if args.batched and args.backend != "inprocess":
+        p.error("--batched is an in-process option")
     args.overrides = parse_pairs(args.set, "--set")
     ct.check_overrides(args.overrides, args.methods)
     args.base = ct.yaml_params()
@@ -220,7 +229,7 @@ def main(argv=None) -> int:
     if not args.analyze_only:
         if args.backend == "inprocess":
             ct.run_inprocess(jobs, args.out, args.steps, refs["optimum_m_per_step"], args.jobs,
-                             args.ray_address)
+                             args.ray_address, batched=args.batched)
         else:
             ct.run_ros(jobs, args.out, args.trials, args.steps, args.seed,
                        refs["optimum_m_per_step"], args.jobs, args.ray_address, args.domain_id)

@@ -54,3 +54,22 @@ def test_batched_setting_records_equal_the_per_trial_records(base):
 def test_batched_refuses_what_it_does_not_run(base):
     with pytest.raises(ValueError, match="not supported"):
         ct.batched_run("kernel_ac_main", [1], 10, ct.agent_values("main_skip", 5, {}, base))
+
+
+def test_run_inprocess_batched_stores_the_per_trial_records(base, tmp_path):
+    # the experiment's --batched backend (one task per setting, in this process with jobs=1)
+    # and the per-trial backend write the same records to their stores
+    opt = ct.references()["optimum_m_per_step"]
+    jobs = ct.plan(["main", "alternative"], [5], 2, 7, {}, base)
+    steps = 1000
+    ct.run_inprocess(jobs, tmp_path / "batched", steps, opt, 1, batched=True)
+    ct.run_inprocess(jobs, tmp_path / "per_trial", steps, opt, 1)
+    got, missing = ct.collect(jobs, tmp_path / "batched", "inprocess", steps)
+    ref, _ = ct.collect(jobs, tmp_path / "per_trial", "inprocess", steps)
+    assert missing == 0 and set(got) == set(ref)
+    for key in ref:
+        for a, b in zip(got[key], ref[key]):
+            assert a.pop("batched") == 2
+            a.pop("seconds")
+            b.pop("seconds")
+            assert a == b

@@ -341,29 +341,50 @@ def _where(jobs: int, ray_address, inprocess: bool) -> str:
 
 
 def run_inprocess(jobs: list[Planned], out: Path, steps: int, optimum: float, n_jobs: int,
-                  ray_address=None) -> None:
-    """The planned trials not yet stored, in-process, one Ray task each (kac_tools.sweep)."""
+                  ray_address=None, batched: bool = False) -> None:
+    """The planned trials not yet stored, in-process (kac_tools.sweep): one Ray task per trial
+    (kac_tools.inprocess.run_episode), or with ``batched`` one task per setting that steps all
+    of its trials together (:func:`batched_setting`; tested equal to the per-trial path, so its
+    records go to the same store)."""
     from kac_tools import sweep
     store = cache(out, "inprocess")
     todo = [j for j in jobs if load(store, j, steps) is None]
+    unit = "settings batched" if batched else "trials"
     print(f"[crawler] {len(jobs)} trials planned, {len(jobs) - len(todo)} already done, "
           f"{len(todo)} to run x {steps:,} steps, {_where(n_jobs, ray_address, True)} "
-          f"(in-process)", file=sys.stderr)
+          f"(in-process{', one task per setting, its trials batched' if batched else ''})",
+          file=sys.stderr)
     if not todo:
         return
-    # Seed-major order (all settings' trial 0, then trial 1, ...): a run stopped early leaves
-    # every setting with the same number of trials (+-1). Within a seed, large N first.
-    todo.sort(key=lambda j: (j.seed, -(j.window or 30)))
-    bar = Progress("crawler in-process: trials", len(todo))
+    if batched:
+        groups: dict = {}
+        for j in todo:
+            groups.setdefault((j.method, j.window), (j.values, []))[1].append(j.seed)
+        # the costliest first (main's factorisation grows with N), so the last task is short
+        keys = sorted(groups, key=lambda k: (-(k[1] or 30) * (2 if k[0].startswith("main") else 1),
+                                             k[0]))
+        tasks = [((m, n, sorted(groups[(m, n)][1]), steps, groups[(m, n)][0], optimum),)
+                 for m, n in keys]
+        fn, names = batched_setting, [setting_name(m, n) for m, n in keys]
+    else:
+        # Seed-major order (all settings' trial 0, then trial 1, ...): a run stopped early
+        # leaves every setting with the same number of trials (+-1). Within a seed, large N first.
+        todo.sort(key=lambda j: (j.seed, -(j.window or 30)))
+        tasks = [((j.method, j.window, j.seed, steps, j.values, optimum),) for j in todo]
+        fn = inprocess_trial
+        names = [f"{setting_name(j.method, j.window)} seed {j.seed}" for j in todo]
+    bar = Progress(f"crawler in-process: {unit}", len(tasks))
     done = 0
-    trials = [((j.method, j.window, j.seed, steps, j.values, optimum),) for j in todo]
     try:
-        for i, rec in sweep.run(inprocess_trial, trials, n_jobs, ray_address,
-                                tick=lambda: bar.advance(done, "trials"), tick_s=5.0):
-            save(store, rec)
+        for i, result in sweep.run(fn, tasks, n_jobs, ray_address,
+                                   tick=lambda: bar.advance(done, unit), tick_s=5.0):
+            recs = result if batched else [result]
+            for rec in recs:
+                save(store, rec)
             done += 1
-            bar.advance(done, f"trials; last {setting_name(todo[i].method, todo[i].window)} "
-                              f"seed {todo[i].seed}: {rec['fraction_last']:.2f} of optimum")
+            fr = np.array([r["fraction_last"] for r in recs])
+            bar.advance(done, f"{unit}; last {names[i]}: {fr.mean():.2f} of optimum"
+                              f"{f' (mean of {len(recs)})' if batched else ''}")
     finally:
         sweep.shutdown()
     bar.finish()
