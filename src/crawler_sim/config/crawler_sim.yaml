@@ -19,8 +19,11 @@ crawler_sim:
     republish_period: 1.0
     # publish /clock (rosgraph_msgs/Clock), one control step of sim time per step
     publish_clock: true
-    # rclpy executor: events (EventsExecutor, faster) or single_threaded (SingleThreadedExecutor)
-    executor: "events"
+    # rclpy executor: single_threaded (SingleThreadedExecutor; tells each message's publisher,
+    # so only the plant's states and the agent's commands are taken) or events (rclpy's
+    # EventsExecutor: about 25 % more lockstep steps per second, but it cannot deliver a
+    # message's publisher, so that check is off)
+    executor: "single_threaded"
     # output topic of the plant's state messages
     state_topic: "/crawler/state"
     # input topic of the plant's commands

@@ -15,8 +15,11 @@ tunnel_sim:
     max_steps: 0
     republish_period: 1.0
     publish_clock: true
-    # rclpy executor: events (EventsExecutor, faster) or single_threaded (SingleThreadedExecutor)
-    executor: "events"
+    # rclpy executor: single_threaded (SingleThreadedExecutor; tells each message's publisher,
+    # so only the plant's states and the agent's commands are taken) or events (rclpy's
+    # EventsExecutor: about 25 % more lockstep steps per second, but it cannot deliver a
+    # message's publisher, so that check is off)
+    executor: "single_threaded"
     state_topic: "/tunnel/state"
     command_topic: "/tunnel/jet_fan_command"
     frame_id: "tunnel"
