@@ -136,8 +136,8 @@ def main(argv=None) -> int:
                     metavar="STEPS", help="each task's kernel AC main (first seed) through ROS "
                     "and in process for STEPS env steps (5,000), compared step by step")
     ap.add_argument("--cost", type=int, nargs="?", const=2000, default=0, metavar="STEPS",
-                    help="the full protocol's CPU-hours per row, from the stored runs and a "
-                    "STEPS-step (2,000) measurement of each row that has none")
+                    help="the full protocol's CPU-hours per row, from the stored trials (none "
+                    "is run) and a STEPS-step (2,000) measurement of each row that has none")
     sweep.add_arguments(ap)
     args = ap.parse_args(argv)
     mode = "tune" if args.tune else "smoke" if args.smoke else "eval"
@@ -171,9 +171,10 @@ def main(argv=None) -> int:
 
     if args.through_ros:
         from kac_tools import benchmark_ros
-        return benchmark_ros.main(args.tasks, args.seeds[0], args.through_ros, out)
+        return benchmark_ros.main(args.tasks, args.seeds[0], args.through_ros, out,
+                                  not args.cached_only)
     trials = plan(args)
-    if args.cached_only:
+    if args.cached_only or args.cost:       # --cost runs its probes only
         results_list = [bm.load_cached(t, out) for t in trials]
     else:
         results_list = bm.run_trials(trials, out, args.jobs, args.ray_address)

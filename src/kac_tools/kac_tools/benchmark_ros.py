@@ -87,6 +87,17 @@ def saved_learner_returns(env_id: str, values: dict, seed: int, state_file: Path
     return [float(r) for r in bm.evaluate(env_id, policy)]
 
 
+def stored_checkpoint(env_id: str, seed: int, budget: int, cache: Path) -> list | None:
+    """The evaluation returns at ``budget`` of the benchmark's stored kernel AC main trial of
+    this seed (the reported row, OUT/trials/), None if there is none or no such checkpoint."""
+    values = bm.params_values(bm.TASKS[env_id].params_file)
+    trial = bm.Trial("kernel AC main", env_id, seed, "kernel", (KIND, values),
+                     bm.CHECKPOINTS[-1], bm.CHECKPOINTS)
+    stored = bm.load_cached(trial, cache)
+    got = [e["returns"] for e in (stored or {}).get("evals", []) if e["steps"] == budget]
+    return got[0] if got else None
+
+
 def compare_task(env_id: str, seed: int, budget: int, out: Path,
                  domain_id: int | None = None) -> dict:
     """The three runs of the module docstring for one task; a JSON-able record."""
@@ -142,33 +153,46 @@ def table(records: list[dict]) -> str:
     """The comparison as a markdown table."""
     lines = ["| task | seed | env steps (control steps) | per-step arrays identical | env "
              "episodes identical | evaluation of the agent's saved learner = checkpoint "
-             "evaluation | wall s: ROS run (stepping) / in-process run_episode | ratio |",
-             "|---|---|---|---|---|---|---|---|"]
+             "evaluation | = the stored benchmark trial's | wall s: ROS run (stepping) / "
+             "in-process run_episode | ratio ROS / in process |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in records:
         d, w = r["first_difference"], r["wall_s"]
         same = "yes" if d is None else f"no: from step {d['step']} ({d['why']})"
         ev = (f"yes ({np.mean(r['eval_returns_ros']):.1f})" if r["identical_evaluation"] else
               f"no: {np.mean(r['eval_returns_ros']):.1f} vs "
               f"{np.mean(r['eval_returns_in_process']):.1f}")
+        stored = r.get("eval_returns_stored_trial")
+        vs = "-" if stored is None else "yes" if stored == r["eval_returns_ros"] else "no"
         lines.append(
             f"| {r['env_id']} | {r['seed']} | {r['env_steps']:,} ({r['control_steps']:,}) | "
             f"{same} ({len(r['arrays'])} arrays) | "
             f"{'yes' if r['identical_env_episodes'] else 'no'} ({r['env_episodes']}) | {ev} | "
+            f"{vs} | "
             f"{w['ros_run']:.1f} ({w['ros_stepping']:.1f}) / {w['in_process_run_episode']:.1f} "
             f"| {w['ros_run'] / w['in_process_run_episode']:.1f}x "
             f"({w['ros_stepping'] / w['in_process_run_episode']:.1f}x) |")
     return "\n".join(lines)
 
 
-def main(tasks, seed: int, budget: int, out: Path) -> int:
-    """Every task through ROS and in process; OUT/through_ros/{<env>.json, tables.md}. Exit 1
-    if any task is not identical."""
+def main(tasks, seed: int, budget: int, out: Path, run_now: bool = True) -> int:
+    """Every task through ROS and in process; OUT/through_ros/{<env>.json, tables.md}, each
+    beside the stored benchmark trial of that seed in OUT/trials/ where there is one.
+    ``run_now`` false: the table from the records already stored (a task without one is left
+    out). Exit 1 if any task is not identical."""
     out = Path(out) / "through_ros"
     out.mkdir(parents=True, exist_ok=True)
     records = []
     for env_id in tasks:
-        r = compare_task(env_id, seed, budget, out)
-        (out / f"{env_id}.json").write_text(json.dumps(r, indent=1))
+        path = out / f"{env_id}.json"
+        if run_now:
+            r = compare_task(env_id, seed, budget, out)
+        else:
+            r = json.loads(path.read_text()) if path.exists() else {}
+            if (r.get("seed"), r.get("env_steps")) != (seed, budget):
+                continue
+        r["eval_returns_stored_trial"] = stored_checkpoint(env_id, seed, budget, out.parent)
+        path.write_text(json.dumps(r, indent=1))
         records.append(r)
         print(table([r]).splitlines()[-1], flush=True)
     text = (f"# Through ROS vs in process: kernel AC main, seed {seed}, {budget:,} env steps "
@@ -177,4 +201,4 @@ def main(tasks, seed: int, budget: int, out: Path) -> int:
     print(text)
     ok = all(r["identical_steps"] and r["identical_env_episodes"] and
              r["identical_evaluation"] for r in records)
-    return 0 if ok else 1
+    return 0 if ok and records else 1
