@@ -50,9 +50,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from kac_msgs.msg import LearnerStatus
 from kac_msgs.srv import ResetEpisode, SaveState
-from kac_ros_common.identity import PublisherPin, delivers_publisher, endpoint_gid, message_gid
+from kac_ros_common.identity import PublisherPin, endpoint_gid
 from kac_ros_common.parameters import declare_all, refuse_undeclared
-from kac_ros_common.runtime import node_label, publish_waiting, publisher_label, run_node
+from kac_ros_common.runtime import node_label, pinned_subscription, publish_waiting, run_node
 from kac_ros_common.topics import AGENT_NODE, PLANTS, message_class
 
 from kac_controller import factory
@@ -141,12 +141,9 @@ class AgentNode(Node):
         # the plant's states only: the state topic's publisher at the reset (identity.py)
         self.plant_pin = PublisherPin(lambda: [endpoint_gid(i) for i in
                                                self.get_publishers_info_by_topic(state_topic)])
-        self.state_sub = self.create_subscription(
-            state_type, state_topic,
-            self._on_state_from if delivers_publisher(self.executor_kind) else self._on_state, qos)
-        if not delivers_publisher(self.executor_kind):
-            self.get_logger().warning(f"executor {self.executor_kind}: states are not checked "
-                                      "for their publisher (it cannot tell it)")
+        self.state_sub = pinned_subscription(self, state_type, state_topic, qos, self.plant_pin,
+                                             self.executor_kind, self._on_state,
+                                             self._refuse_foreign_state, "states")
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
         self.create_service(SaveState, "~/save_state", self._on_save)
 
@@ -275,18 +272,13 @@ class AgentNode(Node):
         self._publish_command(stamp, self._last_action)
 
     # ------------------------------------------------------------------ the control step
-    def _on_state_from(self, msg, info) -> None:
-        gid = message_gid(info)
-        if not self.plant_pin.admits(gid):
-            # another participant's state, however well-formed: never acted on or learned from
-            self.states_rejected += 1
-            self.get_logger().warning(
-                f"rejected state episode {msg.episode} step {msg.step} from "
-                f"{publisher_label(self, self.state_sub.topic_name, gid)}: not the plant this "
-                f"episode's states come from ({self.states_rejected} rejected so far)",
-                throttle_duration_sec=5.0)
-            return
-        self._on_state(msg)
+    def _refuse_foreign_state(self, msg, who: str) -> None:
+        # another participant's state, however well-formed: never acted on or learned from
+        self.states_rejected += 1
+        self.get_logger().warning(f"rejected state episode {msg.episode} step {msg.step} from "
+                                  f"{who}: not the plant this episode's states come from "
+                                  f"({self.states_rejected} rejected so far)",
+                                  throttle_duration_sec=5.0)
 
     def _on_state(self, msg) -> None:
         # Validate first, then do bookkeeping: a bad or foreign state carrying the next step

@@ -73,11 +73,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from kac_msgs.srv import ResetEpisode
-from kac_ros_common.identity import PublisherPin, delivers_publisher, endpoint_gid, message_gid
+from kac_ros_common.identity import PublisherPin, endpoint_gid
 from kac_ros_common.parameters import declare_all, refuse_undeclared
 from kac_ros_common.plant_state import NS_PER_S, InvalidCommand, stamp_from_ns
-from kac_ros_common.runtime import (StartFailure, node_label, publish_waiting,
-                                    publisher_label, run_node)
+from kac_ros_common.runtime import (StartFailure, node_label, pinned_subscription,
+                                    publish_waiting, run_node)
 from kac_ros_common.plant import (LockstepSettings, PlantAdapter, node_defaults,  # noqa: F401
                                   parameter_specs)
 from kac_ros_common.schema import Spec, build
@@ -139,9 +139,9 @@ class LockstepPlantNode(Node):
         # the agent's commands only: the command topic's publisher at the reset (identity.py)
         self.commander = PublisherPin(lambda: [endpoint_gid(i) for i in
                                                self.get_publishers_info_by_topic(s.command_topic)])
-        self.create_subscription(message_class(topics.command_type), s.command_topic,
-                                 self._on_command_from if delivers_publisher(s.executor)
-                                 else self._on_command, qos)
+        pinned_subscription(self, message_class(topics.command_type), s.command_topic, qos,
+                            self.commander, s.executor, self._on_command,
+                            self._refuse_foreign_command, "commands")
         self.create_service(ResetEpisode, "~/reset", self._on_reset)
 
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -175,9 +175,6 @@ class LockstepPlantNode(Node):
             self._publish(self.last_result)
         else:
             self.done = True
-        if not delivers_publisher(s.executor):
-            self.get_logger().warning(f"executor {s.executor}: commands are not checked for "
-                                      "their publisher (it cannot tell it)")
         mode = "lockstep" if s.lockstep else f"free-running x{s.real_time_factor}"
         self.get_logger().info(
             f"{self.plant.describe()}, {mode}: {s.command_topic} -> {s.state_topic}"
@@ -315,17 +312,12 @@ class LockstepPlantNode(Node):
                                    "until a reset")
 
     # ------------------------------------------------------------------ callbacks
-    def _on_command_from(self, msg, info) -> None:
-        gid = message_gid(info)
-        if not self.commander.admits(gid):
-            self.commands_rejected += 1
-            self.get_logger().warning(
-                f"rejected command for step {msg.step} from "
-                f"{publisher_label(self, self.settings.command_topic, gid)}: not the agent "
-                f"this episode's commands come from ({self.commands_rejected} rejected so far)",
-                throttle_duration_sec=5.0)
-            return
-        self._on_command(msg)
+    def _refuse_foreign_command(self, msg, who: str) -> None:
+        self.commands_rejected += 1
+        self.get_logger().warning(f"rejected command for step {msg.step} from {who}: not the "
+                                  "agent this episode's commands come from "
+                                  f"({self.commands_rejected} rejected so far)",
+                                  throttle_duration_sec=5.0)
 
     def _on_command(self, msg) -> None:
         try:

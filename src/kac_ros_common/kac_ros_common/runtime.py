@@ -19,7 +19,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-from kac_ros_common.identity import endpoint_gid, gid_hex
+from kac_ros_common.identity import delivers_publisher, endpoint_gid, gid_hex, message_gid
 
 GIVE_UP_S = 120.0      # publish_waiting: longest wait for a reader before the node fails [s]
 WARN_EVERY_S = 5.0     # publish_waiting: seconds between two "still waiting" warnings [s]
@@ -218,6 +218,26 @@ def publish_waiting(publisher, msg, logger, give_up_s: float = GIVE_UP_S, *,
             logger.info(f"published on {publisher.topic_name} after {refused} refused attempts "
                         f"({clock() - started:.1f} s)")
         return refused
+
+
+def pinned_subscription(node, msg_type, topic: str, qos, pin, executor_kind: str, take, refuse,
+                        what: str):
+    """A subscription whose messages from ``pin``'s publisher (``identity.PublisherPin``) go
+    to ``take(msg)`` and any other's to ``refuse(msg, who)``, ``who`` naming the sender as the
+    graph does. On an executor that cannot tell a message's sender every message goes to
+    ``take``, and the node says so at start (``what``: "states", "commands")."""
+    if not delivers_publisher(executor_kind):
+        node.get_logger().warning(f"executor {executor_kind}: {what} are not checked for their "
+                                  "publisher (it cannot tell it)")
+        return node.create_subscription(msg_type, topic, take, qos)
+
+    def from_pinned(msg, info):
+        gid = message_gid(info)
+        if pin.admits(gid):
+            take(msg)
+        else:
+            refuse(msg, publisher_label(node, topic, gid))
+    return node.create_subscription(msg_type, topic, from_pinned, qos)
 
 
 def publisher_label(node, topic: str, gid) -> str:
