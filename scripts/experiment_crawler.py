@@ -38,11 +38,12 @@ one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or
 with ``--ray-address``; ``--jobs 1`` runs them in this process). ``--batched`` runs each
 setting's trials in one task instead, stepped together with numpy arrays across the trials
 (kac_controller.batched, main and alternative; tests/crawler_experiment/test_batched_trials.py
-checks it against the per-trial runs: the same actions, values within 1e-9), about 4-6x fewer
-CPU seconds per trial (docs/performance.md); its trials go to the same store. It is the default because the
-full experiment is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant,
+checks it against the per-trial runs: the same actions, values within 1e-9), about 6-7x fewer
+CPU seconds (docs/performance.md); its trials go to the same store. The in-process backend is
+the default because the full experiment is 240 trials x 20,000 steps = 4.8 million lockstep steps: through DDS (plant,
 agent and recorder as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine)
-that would take well over an hour (2-3 h), in-process about 15-25 min. ``--backend ros`` runs each setting through
+that would take well over an hour (2-3 h), in-process about 1,200 CPU s (10 min on 2 idle
+cores), batched about 190 CPU s (docs/performance.md). ``--backend ros`` runs each setting through
 kac_tools.orchestrate.run (one run per setting, episodes = trials, seed = --seed, one Ray task per
 setting, each run on a ROS domain of its own) and records one MCAP bag per trial under
 OUT/bags/<method>_N<N>/episode_NNN; the task reads the metrics back from its bags. Use it for
