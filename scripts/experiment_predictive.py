@@ -32,21 +32,23 @@ FIG = ROOT / "docs/figures/tunnel"
 MODES = ("smooth", "realistic")
 TUNE, EVAL = range(101, 106), range(1, 11)
 # the searches' prices (kWh per minute above 25 ppm, weight of each ppm above)
-SEARCH = {"smooth": [(6.0, 0.5), (6.0, 5.0)], "realistic": [(8.0, 0.5), (8.0, 5.0)]}
+SEARCH = {"smooth": [(6.0, 0.5), (8.0, 0.5), (6.0, 5.0), (8.0, 5.0)],
+          "realistic": [(8.0, 0.5), (8.0, 5.0)]}
 FORESIGHT = {"smooth": [(8.0, 5.0)], "realistic": [(8.0, 5.0)]}
 FORECAST_GRID = [dict(bin_min=b, smooth_min=s, level_tau_min=t)
                  for b, s, t in ((15, 0, 30), (30, 0, 30), (30, 10, 30))]
 PI_SETPOINTS = [24.5, 24.75, 25.0]
-TOD_LEADS = [5.0, 10.0, 20.0]
-GAMMAS = [0.8, 0.875]          # critic horizons 1/(1 - gamma) = 5 and 8 minutes
+TOD_LEADS = [5.0, 10.0]
+GAMMAS = [0.8, 0.875]          # critic horizons 1/(1 - gamma) = 5 and 8 min (the lag's range)
 # learner -> (kind, parameter file, knob, knob values on seeds 1-10, knob value when tuning)
-LEARNERS = {"residual_tod": ("kernel_ac_residual", "tunnel_residual.yaml", "base.setpoint",
-                             [24.0, 24.5], 24.5),
-            "kernel_ac_tuned_tod": ("kernel_ac_main", "tunnel_tuned.yaml", "profile.co_ref",
-                                    [24.0, 24.5], 24.5)}
+LEARNERS = {"residual_tod": ("kernel_ac_residual", "tunnel_residual_predictive.yaml",
+                             "base.setpoint", [24.0, 24.5], 24.5),
+            "kernel_ac_tuned_tod": ("kernel_ac_main", "tunnel_tuned_predictive.yaml",
+                                    "profile.co_ref", [24.5, 25.0], 24.5)}
 TOD = {"profile.use_time_of_day": True}
 
 cache = P.TrialCache(CACHE)
+out_tuning: dict = {}
 T0 = time.time()
 count = [0]
 
@@ -97,12 +99,18 @@ def choose_lead() -> float:
     return max(score, key=score.get)
 
 
+def cost(r: dict, lam: float = 6.0, weight: float = 5.0) -> float:
+    """The searches' cost of a mean row: kWh + lam (minutes above 25 ppm + weight ppm min)."""
+    return r["energy_kwh"] + lam * (500 * r["over_limit"] + weight * r["excess_ppm_min"])
+
+
 def choose_gamma(name: str) -> float:
+    """The gamma of least cost (:func:`cost`, summed over both modes) on 101-105."""
     kind, pfile, knob, _, tune_value = LEARNERS[name]
-    score = {g: sum(saving([P.mean_row(controller(name, kind, pfile, {
-        **TOD, "critic.gamma": g, knob: tune_value}, m, TUNE))], pi_front(m, TUNE, {}))
-        for m in MODES) for g in GAMMAS}
-    return max(score, key=score.get)
+    score = {g: sum(cost(P.mean_row(controller(name, kind, pfile, {
+        **TOD, "critic.gamma": g, knob: tune_value}, m, TUNE))) for m in MODES) for g in GAMMAS}
+    out_tuning[name] = score
+    return min(score, key=score.get)
 
 
 def run_all(references: bool = True) -> dict:
@@ -118,7 +126,7 @@ def run_all(references: bool = True) -> dict:
     searches(out, (("profile", SEARCH),))                  # (2) the forecast search
     lead = choose_lead()                                    # (3) the PI with time of day
     gammas = {name: choose_gamma(name) for name in LEARNERS}   # (4) the learners
-    out["chosen"] = {"tod_lead_min": lead, "gamma": gammas}
+    out["chosen"] = {"tod_lead_min": lead, "gamma": gammas, "gamma_cost_101_105": out_tuning}
     for mode in MODES:
         fr = out["fronts"].setdefault(mode, {})
         out["per_seed"].setdefault(mode, {})
@@ -133,15 +141,18 @@ def run_all(references: bool = True) -> dict:
                                                       knob: v}, mode, EVAL)
                 fr[name].append(dict(P.mean_row(rows), knob=v))
                 out["per_seed"][mode][f"{name} {v}"] = rows
-    if references:
-        searches(out, (("persistence", SEARCH), ("perfect", FORESIGHT)))
+    searches(out, (("persistence", SEARCH), ("perfect", FORESIGHT)), only_cached=not references)
     return out
 
 
-def searches(out: dict, which) -> None:
+def searches(out: dict, which, only_cached: bool = False) -> None:
+    """The searches' rows; with ``only_cached`` just the prices whose episodes are all cached."""
     for mode in MODES:
         for fc, pts in which:
             for lam, w in pts[mode]:
+                if only_cached and any(f"search|{fc}|{mode}|{s}|{lam}|{w}|10" not in cache.done
+                                       for s in EVAL):
+                    continue
                 rows = search(fc, mode, lam, w, EVAL)
                 out["search"].setdefault(mode, {})[f"{fc} {lam:g}, {w:g}"] = P.mean_row(rows)
                 out["per_seed"].setdefault(mode, {})[f"search {fc} {lam:g}, {w:g}"] = rows
@@ -183,8 +194,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("what", choices=("run", "report"))
     p.add_argument("--no-references", action="store_true",
-                   help="skip the persistence and foresight searches (docs/results.md section "
-                        "1b has them for the same seeds and prices)")
+                   help="run no persistence or foresight search (report those whose episodes "
+                        "are all cached; docs/results.md section 1b has them for the same seeds)")
     args = p.parse_args(argv)
     out = run_all(not args.no_references)   # cached: "report" after "run" runs nothing new
     if args.what == "report":
