@@ -32,8 +32,8 @@ Rebuilds (``rebuild_every``), breakdowns and drift recoveries of the recursion r
 with the per-trial code's formulas. Main's arithmetic is the per-trial critic's up to the order
 of floating-point operations (numpy products instead of BLAS ger and dot): its values and TD
 errors agree within 5e-12 over 20,000 crawler steps. The actor's products differ from
-kernel_ac.py's by an ulp at most, which moves no sampled action unless a uniform falls within
-that of a CDF step (tests/core/test_batched.py and tests/crawler_experiment/test_batched_trials.py
+kernel_ac.py's in rounding only, which moves no sampled action unless a uniform falls within
+that rounding of a CDF step (tests/core/test_batched.py and tests/crawler_experiment/test_batched_trials.py
 check actions, values and TD errors against KernelActorCritic).
 
 Supported: continuing tasks (no terminal transitions, no bridges), ``critic.method`` main
