@@ -31,6 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import collections  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -60,15 +61,29 @@ def run(args) -> dict:
     tasks = (rp.crawler_tasks(ct.PAPER_METHODS, args.windows, args.crawler_trials,
                               args.crawler_steps, args.seed)
              + rp.tunnel_tasks(TUNNEL_CASES, args.tunnel_episodes, args.tunnel_steps, args.seed))
-    n_crawler = sum(k == "crawler" for k, _ in tasks)
-    print(f"[reproduce] {len(tasks) - n_crawler} tunnel episodes ({len(TUNNEL_CASES)} cases x "
-          f"{args.tunnel_episodes} x {args.tunnel_steps:,} steps) and {n_crawler} crawler "
+    kinds = collections.Counter(k for k, _ in tasks)
+    print(f"[reproduce] {kinds['tunnel']} tunnel episodes ({len(TUNNEL_CASES)} cases x "
+          f"{args.tunnel_episodes} x {args.tunnel_steps:,} steps) and {kinds['crawler']} crawler "
           f"settings ({args.crawler_trials} trials x {args.crawler_steps:,} steps each, batched), "
           f"{args.jobs} at a time; load average {load()}", file=sys.stderr)
     store = ct.cache(args.out, "inprocess")
     episodes: dict = {c: {} for c in TUNNEL_CASES}
     recs: dict = {}
-    cpu = {"tunnel": 0.0, "crawler": 0.0}
+    cpu = dict.fromkeys(kinds, 0.0)
+
+    def tunnel_done(result, cpu_s) -> str:
+        name, seed, metrics = result
+        episodes[name][seed] = metrics
+        return f"tunnel {name} seed {seed}"
+
+    def crawler_done(result, cpu_s) -> str:
+        for rec in result:
+            ct.save(store, rec)
+            recs.setdefault((rec["method"], rec["window"]), []).append(rec)
+        fr = np.mean([r["fraction_last"] for r in result])
+        return (f"crawler {ct.setting_name(result[0]['method'], result[0]['window'])}: "
+                f"{fr:.3f} of optimum ({cpu_s:.0f} CPU s)")
+    on_done = {"tunnel": tunnel_done, "crawler": crawler_done}   # per kind of work item
     bar = Progress("reproduce: tasks", len(tasks))
     load0, c0, w0 = os.getloadavg(), time.process_time(), time.perf_counter()
     done = 0
@@ -78,17 +93,7 @@ def run(args) -> dict:
                 tick=lambda: bar.advance(done, "tasks"), tick_s=5.0):
             done += 1
             cpu[kind] += cpu_s
-            if kind == "tunnel":
-                name, seed, metrics = result
-                episodes[name][seed] = metrics
-                text = f"tunnel {name} seed {seed}"
-            else:
-                for rec in result:
-                    ct.save(store, rec)
-                    recs.setdefault((rec["method"], rec["window"]), []).append(rec)
-                fr = np.mean([r["fraction_last"] for r in result])
-                text = (f"crawler {ct.setting_name(result[0]['method'], result[0]['window'])}: "
-                        f"{fr:.3f} of optimum ({cpu_s:.0f} CPU s)")
+            text = on_done[kind](result, cpu_s)
             bar.advance(done, f"tasks; last {text}; load {load()}")
     finally:
         sweep.shutdown()
