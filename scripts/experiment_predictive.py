@@ -175,10 +175,11 @@ def report(out: dict) -> None:
                 pts = sorted(pts, key=lambda p: p["energy_kwh"])
                 ax.plot([p[key] for p in pts], [p["energy_kwh"] for p in pts], style[name],
                         label=name)
-            for fc, mk in (("profile", "*"), ("persistence", "x"), ("perfect", "P")):
+            for fc, mk, lab in (("profile", "*", "forecast"), ("persistence", "x", "persistence"),
+                                ("perfect", "P", "foresight")):
                 pts = [(k, r) for k, r in out["search"][mode].items() if k.startswith(fc + " ")]
                 ax.plot([r[key] for _, r in pts], [r["energy_kwh"] for _, r in pts], mk, ms=10,
-                        linestyle="none", label=f"search: {fc}")
+                        linestyle="none", label=f"search: {lab}")
             ax.set_xlabel(label)
             ax.set_ylabel("energy [kWh, last 500 min]")
             ax.grid(alpha=0.3)
