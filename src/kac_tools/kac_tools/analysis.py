@@ -26,7 +26,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from kac_ros_common.topics import AGENT_NODE
+from kac_ros_common.topics import AGENT_NODE, STATUS_TYPE
 from kac_tools import tasks
 from kac_tools.bag import iter_bag, read_metadata, recorded_counts
 from kac_tools.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
@@ -217,7 +217,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
             states.append(m)
             state_topics.add(m.topic)
             state_type = m.type
-        elif m.type == "kac_msgs/msg/LearnerStatus":
+        elif m.type == STATUS_TYPE:
             statuses.append(m)
     publisher_notes: list[str] = []
     read_states = len(states)                 # before other publishers' are dropped
@@ -273,7 +273,7 @@ def load_episode(bag_dir: str | Path, with_profiles: bool = True, strict: bool =
 def _episode_topics(metadata: Mapping) -> list[str] | None:
     """The plant-state and learner-status topics of a bag (from metadata.yaml), or None (all)."""
     info = (metadata or {}).get("rosbag2_bagfile_information") or {}
-    wanted = tasks.state_types() | {"kac_msgs/msg/LearnerStatus"}
+    wanted = tasks.state_types() | {STATUS_TYPE}
     topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count") or []
               if t["topic_metadata"]["type"] in wanted]
     return topics or None
@@ -399,7 +399,9 @@ def excess_metrics(ep: Mapping, window: int = 500, limit_ppm: float = 25.0) -> d
             "over_limit": float(np.mean(co > limit_ppm))}
 
 
-COMMAND_TYPES = {"kac_msgs/msg/JetFanCommand": "fan_count", "kac_msgs/msg/MotorCommand": "direction"}
+def command_fields() -> dict[str, str]:
+    """Each task's command message type -> the field its agent sets (the task table)."""
+    return {t.topics.command_type: t.profile.command_field for t in tasks.TASKS.values()}
 
 
 def commands_by_step(bag_dir: str | Path) -> dict[int, tuple]:
@@ -408,11 +410,12 @@ def commands_by_step(bag_dir: str | Path) -> dict[int, tuple]:
     republished state again, with the same command)."""
     metadata = read_metadata(bag_dir)
     info = metadata.get("rosbag2_bagfile_information") or {}
+    fields = command_fields()
     topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count") or []
-              if t["topic_metadata"]["type"] in COMMAND_TYPES]
+              if t["topic_metadata"]["type"] in fields]
     out: dict[int, tuple] = {}
     for m in iter_bag(bag_dir, topics=topics or None):
-        field = COMMAND_TYPES.get(m.type)
+        field = fields.get(m.type)
         if field is None:
             continue
         value = getattr(m.message, field)
