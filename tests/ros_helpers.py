@@ -299,6 +299,13 @@ def call_service(client, request, spin, timeout: float = 60.0):
     return next(f for f in futures if f.done()).result()
 
 
+def own_lines(text: str) -> list[str]:
+    """A process's output lines without Fast DDS's own log lines (``[RTPS_TRANSPORT_SHM Error]
+    Failed init_port ...`` when the shared-memory port of a busy machine is locked: the
+    middleware's notes, printed before any line of ours, not a line the node wrote)."""
+    return [line for line in text.splitlines() if "RTPS_" not in line]
+
+
 def read_until(proc: subprocess.Popen, text: str, timeout: float = 60.0) -> str:
     """Read a spawned process's output until ``text`` appears (or it exits, or the timeout).
     Returns what was read; start-up can take seconds on a loaded machine, so never sleep-and-hope."""

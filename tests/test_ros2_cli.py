@@ -16,7 +16,7 @@ import time
 import pytest
 import yaml
 
-from ros_helpers import ROOT, TEST_DOMAINS, dds_files, read_until, require_ros, ros_env
+from ros_helpers import ROOT, TEST_DOMAINS, dds_files, own_lines, read_until, require_ros, ros_env
 
 pytestmark = pytest.mark.ros
 if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -212,9 +212,9 @@ def test_param_set_goes_through_the_nodes_validation(graph):
     # one the exploration schedule owns: refused with the node's reason, value unchanged
     refused = graph.ros2("param", "set", agent, "actor.sigma_a", "1.0")
     assert refused.stdout == ""
-    assert refused.stderr.startswith("Setting parameter failed: parameter 'actor.sigma_a' is owned "
+    assert own_lines(refused.stderr)[0].startswith("Setting parameter failed: parameter 'actor.sigma_a' is owned "
                                      "by the exploration schedule decision_period.sigma_start"), refused.stderr
-    assert len(refused.stderr.splitlines()) == 1
+    assert len(own_lines(refused.stderr)) == 1
     sigma = graph.ros2("param", "get", agent, "actor.sigma_a").stdout
     assert sigma.startswith("Double value is: ") and float(sigma.split()[-1]) != 1.0
     # rclpy's own checks (type) answer through the same service
@@ -364,7 +364,7 @@ def test_interface_show_prints_the_definition(graph):
 def test_unknown_and_missing_names_are_one_line(graph):
     def one_line(result, code, text):
         assert result.returncode == code, (result.stdout, result.stderr)
-        assert len(result.stderr.splitlines()) == 1 and text in result.stderr, result.stderr
+        assert len(own_lines(result.stderr)) == 1 and text in result.stderr, result.stderr
     unknown = graph.ros2("frobnicate", check=False)
     one_line(unknown, 2, "unknown command 'frobnicate'")
     for verb in ("topic", "node", "param", "service", "interface", "bag", "run", "pkg"):

@@ -222,14 +222,18 @@ def test_an_impostor_joining_an_orchestrated_run_is_recorded_apart_and_never_lea
     assert "matched" in said, said
     bag_dir = next(p for p in out.rglob("metadata.yaml")).parent
     bag = read_bag(bag_dir)
-    copies = [m for m in bag.topic("/crawler/state") if m.publisher_node == "/impostor"]
+    # a sender is its GID; its node is named on the channels recorded once the graph knew it
+    states = bag.topic("/crawler/state")
+    node_of = {m.publisher_gid: m.publisher_node for m in states if m.publisher_node}
+    plant_gids = {g for g, n in node_of.items() if n == "/crawler_sim"}
+    copies = [m for m in states if node_of.get(m.publisher_gid) == "/impostor"]
     assert copies, "the impostor sent nothing during the episode: the scenario did not happen"
     statuses = bag.topic("/agent/status")
     assert max(m.message.states_rejected for m in statuses) > 0
     # never acted on: every status's reward is the plant's displacement (x reward_per_m 100),
     # never a copy's (3 x displacement + 1 cm)
-    displacement = {m.message.step: m.message.displacement for m in bag.topic("/crawler/state")
-                    if m.publisher_node != "/impostor"}
+    displacement = {m.message.step: m.message.displacement for m in states
+                    if m.publisher_gid in plant_gids}
     for m in statuses:
         if m.message.step > 0 and m.message.reward == m.message.reward:   # NaN: no transition
             assert m.message.reward == pytest.approx(100.0 * displacement[m.message.step])

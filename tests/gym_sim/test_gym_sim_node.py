@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from gym_sim_reference import env_seed, gym_reference
-from ros_helpers import (call_service, new_domain_id, read_until, require_ros, ros2_command,
-                         ros_env, spawn, stop, wait_for)
+from ros_helpers import (call_service, new_domain_id, own_lines, read_until, require_ros,
+                         ros2_command, ros_env, spawn, stop, wait_for)
 
 pytestmark = pytest.mark.ros
 
@@ -228,7 +228,7 @@ def _refused(params, params_file=None):
 ])
 def test_bad_parameters_are_refused_in_one_line(params, expect):
     stderr = _refused(params)
-    assert expect in stderr and len(stderr.strip().splitlines()) == 1, stderr
+    assert expect in stderr and len(own_lines(stderr.strip())) == 1, stderr
 
 
 def test_an_env_that_raises_at_start_is_refused_in_one_line(tmp_path):
