@@ -5,7 +5,7 @@
 Measures, each ``--repeat`` times (medians printed):
 - start-up: ``ray.init`` of a local Ray with 2 CPUs, and a 2-process pool's first (no-op) task;
 - overhead per trial: 100 no-op trials on each, wall time per trial once started;
-- throughput on real trials (``kac_tools.sweep.episode_metrics``, crawler, main critic, N 25):
+- throughput on real trials (``kac_tools.runs.sweep.episode_metrics``, crawler, main critic, N 25):
   serial in this process, Ray with 1 CPU, Ray with 2 CPUs, and the pool with 2 processes, in
   trials per minute once the workers are up.
 The machine is shared: quote medians and ratios, not single runs.
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
-from kac_tools import sweep  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
 
 
 def noop(i: int) -> int:

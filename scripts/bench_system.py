@@ -14,7 +14,7 @@ answers with a kac_msgs/TunnelState filled from a real plant step, with the node
 (reliable, keep-all publishers, keep-last-10 reliable subscriptions) and executor, and nothing
 else: no plant, no learner, no recorder. It runs interleaved with the lockstep runs, and the
 table gives each executor's lockstep rate as a fraction of the ping-pong's. Every process that
-starts ROS nodes runs on a ROS_DOMAIN_ID of its own (kac_tools.orchestrate.reserve_domain) with
+starts ROS nodes runs on a ROS_DOMAIN_ID of its own (kac_tools.runs.orchestrate.reserve_domain) with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
 """
 from __future__ import annotations
@@ -299,7 +299,7 @@ def run_pingpong(steps: int, executor_kind: str, extra: bool = False,
     on a ROS_DOMAIN_ID held by this process for the duration."""
     import subprocess
 
-    from kac_tools.orchestrate import reserve_domain
+    from kac_tools.runs.orchestrate import reserve_domain
     lease = reserve_domain()
     try:
         env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain),
@@ -367,9 +367,9 @@ def main() -> int:
     pingpong = (tasks.get(args.task).state_type == "kac_msgs/msg/TunnelState"
                 and not args.no_pingpong)
 
-    from kac_tools import analysis
-    from kac_tools.inprocess import params_file_values, run_episode
-    from kac_tools.orchestrate import ROOT, RunSpec, run
+    from kac_tools.reports import analysis
+    from kac_tools.runs.inprocess import params_file_values, run_episode
+    from kac_tools.runs.orchestrate import ROOT, RunSpec, run
 
     if not args.no_breakdown:
         print("## Where a tunnel step's time goes (median of repeated calls, this machine)\n")

@@ -13,11 +13,11 @@ task: the kernel actor-critic with the main, alternative and LSTD critics (the s
 src/kac_controller/config/gym_<env>.yaml, chosen by ``--tune`` on the tuning seeds only);
 SB3 PPO and A2C, DQN (discrete actions), SAC and TD3 (continuous), each with RL Zoo's tuned
 hyperparameters and with SB3's defaults; the uniformly random policy; RL Zoo's published score
-with its training budget (reference, not run here). Protocol (kac_tools.benchmark): online
+with its training budget (reference, not run here). Protocol (kac_tools.gym.benchmark): online
 learning from the first env step, checkpoints at 5k, 20k, 50k and 100k env steps evaluated
 with the deterministic policy on 10 fresh episodes (env seeds 1,000,000 + k), mean return.
 
-Trials run on Ray through kac_tools.sweep (``--jobs``, ``--ray-address``); each is cached as
+Trials run on Ray through kac_tools.runs.sweep (``--jobs``, ``--ray-address``); each is cached as
 JSON under OUT/trials/ and a rerun only runs what is missing. Outputs in OUT (default
 results/benchmarks, results/benchmarks_tune, results/benchmarks_smoke): tables.md,
 summary.json, learning_curves.png, eval_checkpoints.png.
@@ -36,8 +36,8 @@ for sub in ("kac_controller", "kac_tools", "gym_sim", "kac_ros_common"):
     if str(ROOT / "src" / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / "src" / sub))
 
-from kac_tools import benchmark as bm  # noqa: E402
-from kac_tools import sweep  # noqa: E402
+from kac_tools.gym import benchmark as bm  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
 
 KERNEL_ROWS = {"kernel AC main": "kernel_ac_main", "kernel AC alternative":
                "kernel_ac_alternative", "kernel AC LSTD": "kernel_ac_lstd"}
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     if args.through_ros:
-        from kac_tools import benchmark_ros
+        from kac_tools.gym import benchmark_ros
         return benchmark_ros.main(args.tasks, args.seeds[0], args.through_ros, out,
                                   not args.cached_only)
     trials = plan(args)

@@ -3,7 +3,7 @@
 The paper's online protocol for every agent: one episode of 5,000 one-minute steps on the
 plant (``kac/Tunnel-v0``, the agent node's observation and Eq. 47 reward), learning while
 controlling from the first minute, scored over the last 500 steps (Table 1's statistics,
-``kac_tools.analysis.tunnel_metrics``). Each SB3 algorithm (PPO, A2C, DQN) runs with its
+``kac_tools.reports.analysis.tunnel_metrics``). Each SB3 algorithm (PPO, A2C, DQN) runs with its
 library defaults and with one tuned setting; the project's controllers (the paper-settings
 kernel actor-critic, controller 3; the tuned PI; the numpy DQN with ``tunnel.yaml`` and with
 ``tunnel_tuned.yaml``, which carries SB3's tuned DQN setting over) run in-process on the same
@@ -14,7 +14,7 @@ seeds and traffic.
     python scripts/compare_sb3.py --smoke     # a short check (CI): 300 steps, seed 1, smooth
 
 Needs the optional extra: ``KAC_EXTRAS=sb3 bash scripts/bootstrap.sh``. Trials run on a local
-Ray, ``--jobs`` at a time, or on a cluster with ``--ray-address`` (kac_tools.sweep). Each trial is cached
+Ray, ``--jobs`` at a time, or on a cluster with ``--ray-address`` (kac_tools.runs.sweep). Each trial is cached
 as JSON under ``OUT/trials/`` (reused when its settings match), so a stopped run resumes.
 Outputs ``OUT/table.md`` and ``OUT/summary.json`` (default OUT: results/sb3, or
 results/sb3_smoke with --smoke). Compute per episode: wall seconds and this process's CPU
@@ -35,9 +35,9 @@ for sub in ("src/kac_controller", "src/tunnel_sim", "src/crawler_sim", "src/kac_
     if str(ROOT / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / sub))
 
-from kac_tools.analysis import aggregate, tunnel_metrics  # noqa: E402
-from kac_tools.progress import Progress  # noqa: E402
-from kac_tools.trials import TrialCache, slug  # noqa: E402
+from kac_tools.reports.analysis import aggregate, tunnel_metrics  # noqa: E402
+from kac_tools.runs.progress import Progress  # noqa: E402
+from kac_tools.runs.trials import TrialCache, slug  # noqa: E402
 
 STEPS = 5000
 EVAL_SEEDS = (1, 2, 3, 4, 5)
@@ -82,7 +82,7 @@ def sb3_trial(algo: str, hp: dict, seed: int, mode: str, steps: int) -> dict:
     from stable_baselines3 import A2C, DQN, PPO
     from stable_baselines3.common.logger import Logger
 
-    import kac_tools.gym_envs  # noqa: F401 - registers the ids
+    import kac_tools.gym.gym_envs  # noqa: F401 - registers the ids
     torch.set_num_threads(1)   # one core per trial; the machine runs two at a time
     cls = {"ppo": PPO, "a2c": A2C, "dqn": DQN}[algo]
 
@@ -121,7 +121,7 @@ def sb3_trial(algo: str, hp: dict, seed: int, mode: str, steps: int) -> dict:
 
 
 def project_trial(kind: str, params_file: str, seed: int, mode: str, steps: int) -> dict:
-    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.runs.inprocess import params_file_values, run_episode
     from tunnel_sim.config import TunnelConfig
     values = params_file_values(ROOT / "src" / "kac_controller" / "config" / params_file)
     values = {k: v for k, v in values.items() if k not in ("controller", "task", "seed")}
@@ -136,7 +136,7 @@ def run_cases(cases: dict, seeds, modes, steps: int, out: Path, jobs: int,
               ray_address: str | None) -> dict:
     """cases: name -> ("sb3", algo, hp) | ("project", kind, params_file). Returns
     {(name, mode): aggregate}."""
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     store = TrialCache(out / "trials", field="metrics", indent=1)
     todo = []
     for name, spec in cases.items():
@@ -202,7 +202,7 @@ def main(argv=None) -> int:
     ap.add_argument("--modes", nargs="+", choices=MODES, default=None)
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--out", type=Path, default=None)
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     sweep.add_arguments(ap)
     args = ap.parse_args(argv)
     try:

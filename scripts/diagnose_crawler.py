@@ -6,8 +6,8 @@
     python scripts/diagnose_crawler.py --seeds 101 102 103 --steps 20000 --out docs/figures/crawler
 
 Each trial runs the crawler plant and a kernel actor-critic built by the project's factory with
-the parameters scripts/experiment_crawler.py gives the method (kac_tools.crawler_diagnosis: the
-same loop as kac_tools.inprocess.run_episode, without the message layer), and records per
+the parameters scripts/experiment_crawler.py gives the method (kac_tools.experiments.crawler_diagnosis: the
+same loop as kac_tools.runs.inprocess.run_episode, without the message layer), and records per
 step: the lattice state, the action, the reward, the TD error the actor used (Eq. 44), both
 variants of that TD error (``in_window``: critic refitted with the current transition, the
 paper's indexing; ``pre_update``: critic fitted before admitting it), and the number of distinct states in the window. Every ``--every`` steps it stores the critic's
@@ -21,7 +21,7 @@ about the action (independent truth, not the critic's own fit).
 Outputs (OUT, default results/crawler_diagnosis): diagnosis_<tag>.json (per-block numbers),
 fig_diag_<tag>_curves.png (TD error, corr(TD, A), entropy, visited states, speed over time) and
 fig_diag_<tag>_values.png (critic V and exact V^pi over the lattice at three times).
-Trials run as Ray tasks (kac_tools.sweep): ``--jobs`` at a time on a local Ray, or on a cluster
+Trials run as Ray tasks (kac_tools.runs.sweep): ``--jobs`` at a time on a local Ray, or on a cluster
 with ``--ray-address``; ``--jobs 1`` runs them in this process.
 """
 from __future__ import annotations
@@ -43,7 +43,7 @@ for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim", "kac_tools"):
 
 import numpy as np  # noqa: E402
 
-from kac_tools.crawler_diagnosis import run_trial  # noqa: E402
+from kac_tools.experiments.crawler_diagnosis import run_trial  # noqa: E402
 
 
 def fig_curves(trials, path: Path, title: str) -> None:
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--every", type=int, default=1000, help="block / snapshot length [steps]")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "crawler_diagnosis")
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     sweep.add_arguments(p)
     args = p.parse_args(argv)
     from crawler_sim.gait import optimal_gait

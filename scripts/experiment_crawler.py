@@ -32,9 +32,9 @@ uniformly random policy's exact speed (crawler_sim.gait.random_policy_speed) is 
 "found a gait" when it reaches > 50 % of the optimum; it is "trapped" when it visited fewer than
 3 distinct joint states in its last 1,000 steps (the corner trap: the arm held at a joint limit).
 
-Backends. ``--backend inprocess`` (default) runs kac_tools.inprocess.run_episode: the exact
+Backends. ``--backend inprocess`` (default) runs kac_tools.runs.inprocess.run_episode: the exact
 control loop of the ROS system (same factory, profile, message conversion and learner status),
-one trial per Ray task (kac_tools.sweep: ``--jobs`` at a time on a local Ray, or on a cluster
+one trial per Ray task (kac_tools.runs.sweep: ``--jobs`` at a time on a local Ray, or on a cluster
 with ``--ray-address``; ``--jobs 1`` runs them in this process). ``--batched`` runs each
 setting's trials in one task instead, stepped together with numpy arrays across the trials
 (kac_controller.batched, main and alternative; tests/crawler_experiment/test_batched_trials.py
@@ -44,7 +44,7 @@ the default because the full experiment is 240 trials x 20,000 steps = 4.8 milli
 agent and recorder as ROS 2 processes, about 400-1000 steps/s on this shared 2-core machine)
 that would take well over an hour (2-3 h), in-process about 1,200 CPU s (10 min on 2 idle
 cores), batched about 190 CPU s (docs/performance.md). ``--backend ros`` runs each setting through
-kac_tools.orchestrate.run (one run per setting, episodes = trials, seed = --seed, one Ray task per
+kac_tools.runs.orchestrate.run (one run per setting, episodes = trials, seed = --seed, one Ray task per
 setting, each run on a ROS domain of its own) and records one MCAP bag per trial under
 OUT/bags/<method>_N<N>/episode_NNN; the task reads the metrics back from its bags. Use it for
 small configurations or to spot-check the in-process numbers. On a cluster the bags stay on the
@@ -58,8 +58,8 @@ summary.json, fig1_speed_vs_window.png (paper methods), fig1_all_methods.png (wh
 extra methods ran), fig_learning_curves.png.
 
 The machinery (the method table, each setting's parameters, the plan, both backends and the
-trial cache) is kac_tools.crawler_trials; this script is the experiment: its settings, its
-tables and its figures (kac_tools.figures).
+trial cache) is kac_tools.experiments.crawler_trials; this script is the experiment: its settings, its
+tables and its figures (kac_tools.reports.figures).
 """
 from __future__ import annotations
 
@@ -78,10 +78,10 @@ ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim", "kac_tools"):  # fallback when not sourced
     sys.path.append(str(ROOT / "src" / _pkg))
 
-from kac_tools import crawler_trials as ct  # noqa: E402
-from kac_tools import sweep  # noqa: E402
-from kac_tools.cli import parse_pairs  # noqa: E402
-from kac_tools.crawler_trials import METHODS, METRIC_WINDOW  # noqa: E402
+from kac_tools.experiments import crawler_trials as ct  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
+from kac_tools.runs.cli import parse_pairs  # noqa: E402
+from kac_tools.experiments.crawler_trials import METHODS, METRIC_WINDOW  # noqa: E402
 
 WINDOWS = (5, 10, 15, 25, 40, 60)
 LEARNING_CURVE_N = (15, 25, 60)  # settings shown in the learning-curve figure
@@ -152,7 +152,7 @@ def analyze(args, jobs, refs: dict, runtime_s: float | None) -> dict:
         + by_steps + "\n")
 
     # figures: Fig. 1 (paper methods), all methods, paper vs tuned, learning curves
-    from kac_tools import figures
+    from kac_tools.reports import figures
     results = {}
     for r in rows:
         if r["window"] is not None:

@@ -7,10 +7,10 @@ physical limit (scripts/tunnel_limit.py), in smooth and realistic traffic.
     python scripts/experiment_pareto.py run --seeds 1-10        # results/pareto/sweep.json
     python scripts/experiment_pareto.py report                  # figures + table in docs/
 
-In-process runs (kac_tools.inprocess.run_episode: the agent node's loop without ROS), 5,000
+In-process runs (kac_tools.runs.inprocess.run_episode: the agent node's loop without ROS), 5,000
 steps per episode, the last 500 scored. Evaluation seeds 1-10 were used by no tuning (the
 baselines were tuned on seeds 1-10 by scripts/tune_baselines.py before this study: that
-favours the PI, not the learner). Episodes run as Ray tasks (kac_tools.sweep): ``--jobs`` at a
+favours the PI, not the learner). Episodes run as Ray tasks (kac_tools.runs.sweep): ``--jobs`` at a
 time on a local Ray (default 1: in this process, no Ray), or on a cluster with ``--ray-address``.
 Progress goes to stderr.
 """
@@ -28,10 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "src/crawler_sim", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
-from kac_tools import sweep as trials  # noqa: E402  (sweep is the results' name here)
-from kac_tools.sweep import seeds_arg  # noqa: E402
-from kac_tools.tunnel_trials import PARETO_SWEEPS as SWEEPS  # noqa: E402
-from kac_tools.tunnel_trials import pareto_episode  # noqa: E402
+from kac_tools.runs import sweep as trials  # noqa: E402  (sweep is the results' name here)
+from kac_tools.runs.sweep import seeds_arg  # noqa: E402
+from kac_tools.experiments.tunnel_trials import PARETO_SWEEPS as SWEEPS  # noqa: E402
+from kac_tools.experiments.tunnel_trials import pareto_episode  # noqa: E402
 
 OUT = ROOT / "results/pareto"
 FIG = ROOT / "docs/figures/tunnel"

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "src/kac_tools", "src/kac_ros_common"):
     sys.path.insert(0, str(ROOT / sub))
 
-from kac_tools import predictive as P  # noqa: E402
+from kac_tools.experiments import predictive as P  # noqa: E402
 
 CACHE = ROOT / "results/predictive/trials.jsonl"
 FIG = ROOT / "docs/figures/tunnel"

@@ -15,7 +15,7 @@ actor-critic beyond the paper (config/tunnel_residual.yaml) as residual_beyond.
 ``--backend ros`` (default) runs each case through real ROS 2 nodes with MCAP recording
 (scripts/run_experiment.py, each on its own ROS_DOMAIN_ID); ``--backend inprocess`` runs the same
 loop without ROS (no bags) for quick studies, and so does ``--ejf-study``. Cases (ros) and
-episodes (in-process) run as Ray tasks (kac_tools.sweep): up to ``--jobs`` at a time on a local
+episodes (in-process) run as Ray tasks (kac_tools.runs.sweep): up to ``--jobs`` at a time on a local
 Ray, or on a cluster with ``--ray-address``; ``--jobs 1`` runs them one after another from this
 process. On a cluster a ROS case writes its bags on the node that runs it, and the analysis
 reads OUT/bags here: OUT must be a directory every node shares at the same path.
@@ -35,11 +35,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"
 
 import numpy as np  # noqa: E402
 
-from kac_tools import analysis, figures, sweep  # noqa: E402
-from kac_tools.cli import parse_pairs  # noqa: E402
-from kac_tools.orchestrate import PLANTS, ROOT, recorded_steps  # noqa: E402
-from kac_tools.progress import Progress  # noqa: E402
-from kac_tools.tunnel_trials import (CASES, PAPER_TABLE1, check_cases,  # noqa: E402
+from kac_tools.reports import analysis, figures  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
+from kac_tools.runs.cli import parse_pairs  # noqa: E402
+from kac_tools.runs.orchestrate import PLANTS, ROOT, recorded_steps  # noqa: E402
+from kac_tools.runs.progress import Progress  # noqa: E402
+from kac_tools.experiments.tunnel_trials import (CASES, PAPER_TABLE1, check_cases,  # noqa: E402
                                      inprocess_episode, params_file, ros_case, settling_peak)
 
 

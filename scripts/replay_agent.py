@@ -39,9 +39,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
 from kac_ros_common import schema  # noqa: E402
-from kac_tools import orchestrate, shm  # noqa: E402
+from kac_tools.runs import orchestrate, shm  # noqa: E402
 from kac_ros_common.topics import AGENT_NODE, STATUS_TOPIC, STATUS_TYPE  # noqa: E402
-from kac_tools.orchestrate import PLANTS, Child, RunFailed  # noqa: E402
+from kac_tools.runs.orchestrate import PLANTS, Child, RunFailed  # noqa: E402
 
 NO_PROGRESS_S = 30.0     # no new decision for this long after the player finished: stop waiting
 OURS = ("learning", "explore", "state_file", "restore_state", "save_on_shutdown")
@@ -82,8 +82,8 @@ def agent_command(meta: dict, args, out: Path) -> list[str]:
 
 def replay(bag: Path, args, out: Path) -> dict:
     """Run the three processes; returns the comparison (analysis.compare_commands)."""
-    from kac_tools import analysis
-    from kac_tools.bag import read_metadata
+    from kac_tools.reports import analysis
+    from kac_tools.bags.bag import read_metadata
 
     meta = dict((read_metadata(bag).get("rosbag2_bagfile_information") or {}).get("custom_data") or {})
     if meta.get("task") not in PLANTS:
@@ -202,7 +202,7 @@ def replay(bag: Path, args, out: Path) -> dict:
             cells = [" ".join(f"{v:g}" for v in c) if c else "" for c in (sent.get(s), policy.get(s))]
             fh.write(",".join([str(s)] + ([f"{co[s]:.4f}" if s in co else ""] if co else [])
                               + cells) + "\n")
-    from kac_tools import figures
+    from kac_tools.reports import figures
     result["figure"] = str(figures.fig_replay(
         ep, sent, policy, out / "replay_commands.png",
         label=f"{custom['controller']} replayed (learning off, explore {str(bool(args.explore)).lower()})"))

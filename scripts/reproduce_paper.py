@@ -8,8 +8,8 @@ batched per setting), compared row by row with the stored tables.
     python scripts/reproduce_paper.py --tunnel-episodes 1 --crawler-trials 2 --crawler-steps 2000
     python scripts/reproduce_paper.py --bench 4 --bench-steps 2000   # batched vs per-trial speed
 
-The tasks (60 tunnel episodes, 12 crawler settings) run as one sweep (kac_tools.reproduce,
-kac_tools.sweep: ``--jobs`` at a time on a local Ray, ``--jobs 1`` in this process). The
+The tasks (60 tunnel episodes, 12 crawler settings) run as one sweep (kac_tools.experiments.reproduce,
+kac_tools.runs.sweep: ``--jobs`` at a time on a local Ray, ``--jobs 1`` in this process). The
 stored rows are docs/figures/tunnel/summary.json and docs/figures/crawler/summary.json; a
 regenerated row "holds" when its mean lies within the stored row's sd (across episodes or
 trials) of the stored mean. Outputs in OUT (default results/reproduce): tunnel_table1.md,
@@ -20,7 +20,7 @@ times, load averages, the checkout) and the crawler's trial records under OUT/tr
 Times: wall seconds of the whole run and the sum of the tasks' process CPU seconds (the CPU
 seconds over the cores used is the run's wall time on an idle machine), with the load average
 before and after. ``--bench K`` instead times, in this process and interleaved, K per-trial
-crawler runs (kac_tools.inprocess.run_episode) against one batch of the same K trials
+crawler runs (kac_tools.runs.inprocess.run_episode) against one batch of the same K trials
 (kac_controller.batched), for main and alternative at each N, and prints steps/s per core.
 """
 from __future__ import annotations
@@ -43,11 +43,12 @@ ROOT = Path(__file__).resolve().parents[1]
 for _pkg in ("kac_controller", "crawler_sim", "tunnel_sim", "kac_ros_common", "kac_tools"):
     sys.path.append(str(ROOT / "src" / _pkg))   # fallback when the environment is not sourced
 
-from kac_tools import analysis, sweep  # noqa: E402
-from kac_tools import crawler_trials as ct  # noqa: E402
-from kac_tools import reproduce as rp  # noqa: E402
-from kac_tools.progress import Progress  # noqa: E402
-from kac_tools.tunnel_trials import PAPER_CASES  # noqa: E402
+from kac_tools.reports import analysis  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
+from kac_tools.experiments import crawler_trials as ct  # noqa: E402
+from kac_tools.experiments import reproduce as rp  # noqa: E402
+from kac_tools.runs.progress import Progress  # noqa: E402
+from kac_tools.experiments.tunnel_trials import PAPER_CASES  # noqa: E402
 
 TUNNEL_CASES = [c for c in PAPER_CASES if c != "dqn"]   # the 6 cases of the paper's Table 1
 WINDOWS = (5, 10, 15, 25, 40, 60)
@@ -154,7 +155,7 @@ def crawler_table(rows: list) -> str:
 def bench(args) -> None:
     """Steps/s per core of K per-trial runs and of one batch of the same K trials, interleaved
     per setting in this process (one core)."""
-    from kac_tools.inprocess import run_episode
+    from kac_tools.runs.inprocess import run_episode
     base = ct.yaml_params()
     seeds = list(range(args.seed, args.seed + args.bench))
     print(f"[bench] {args.bench} trials x {args.bench_steps:,} steps per setting, per-trial then "

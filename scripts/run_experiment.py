@@ -28,8 +28,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "kac_tools"))
 
 from kac_tools import tasks  # noqa: E402
-from kac_tools.cli import parse_pairs  # noqa: E402
-from kac_tools.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
+from kac_tools.runs.cli import parse_pairs  # noqa: E402
+from kac_tools.runs.orchestrate import ROOT, RunFailed, RunSpec, run  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
         results[controller] = bags
     if args.no_summary:
         return 0
-    from kac_tools import analysis
+    from kac_tools.reports import analysis
     try:
         table = analysis.summarize_runs(args.task, results)
     except (ValueError, OSError) as exc:     # BagRefused, PartialEpisode, an unreadable bag

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Measure and tune the learning controllers on the tunnel (docs/tuning.md).
 
-Every run is one 5000-step episode of the in-process loop (kac_tools.inprocess.run_episode,
+Every run is one 5000-step episode of the in-process loop (kac_tools.runs.inprocess.run_episode,
 the exact control loop of the ROS system), scored over the last 500 steps
 (analysis.tunnel_metrics). A *case* is a controller kind, flat parameter overrides on top of a
 parameter file, and optionally the decision-period / exploration-schedule wrapper of
@@ -22,7 +22,7 @@ Usage:
     python scripts/tune_learners.py --stage sweep --only kac     # a subset of the sweep
     python scripts/tune_learners.py --stage table
 
-Episodes run as Ray tasks (kac_tools.sweep): on a local Ray with --jobs CPUs, at most 2 (the
+Episodes run as Ray tasks (kac_tools.runs.sweep): on a local Ray with --jobs CPUs, at most 2 (the
 machine is shared), or on a cluster with --ray-address; --jobs 1 runs them in this process.
 Every trial runs at nice 10 at least, with OPENBLAS threads 1.
 """
@@ -39,9 +39,9 @@ for p in (ROOT / "src" / "kac_controller", ROOT / "src" / "tunnel_sim", ROOT / "
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-from kac_tools import tuning  # noqa: E402
-from kac_tools.trials import TrialLog  # noqa: E402
-from kac_tools.tuning import (ALL, EVAL_SEEDS, LEARNERS, TUNE_SEEDS, TUNED_YAML,  # noqa: E402
+from kac_tools.experiments import tuning  # noqa: E402
+from kac_tools.runs.trials import TrialLog  # noqa: E402
+from kac_tools.experiments.tuning import (ALL, EVAL_SEEDS, LEARNERS, TUNE_SEEDS, TUNED_YAML,  # noqa: E402
                               case, run_cases, table)
 
 
@@ -161,7 +161,7 @@ def sweep_cases(only: str | None = None) -> dict[str, list[dict]]:
 
 
 def main(argv=None) -> None:
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     try:
         stages(argv)
     finally:
@@ -175,7 +175,7 @@ def stages(argv=None) -> None:
     ap.add_argument("--only", default=None, help="sweep: only groups starting with this")
     ap.add_argument("--seeds", type=int, default=None, help="use only the first N seeds")
     ap.add_argument("--cache", default="/tmp/tuning/results.jsonl")
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     sweep.add_arguments(ap)
     args = ap.parse_args(argv)
     cache = TrialLog(Path(args.cache))

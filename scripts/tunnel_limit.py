@@ -12,7 +12,7 @@ the future traffic and the plant: a bound for comparison, not a controller.
     python scripts/tunnel_limit.py --only-causal --lams 4 6 10    # adds the same search without
         # foresight (traffic held, limit.causal_clone): a causal MPC with an exact plant model
 
-Episodes run as Ray tasks (kac_tools.sweep): ``--jobs`` at a time on a local Ray (default 1: in
+Episodes run as Ray tasks (kac_tools.runs.sweep): ``--jobs`` at a time on a local Ray (default 1: in
 this process, no Ray), or on a cluster with ``--ray-address``. Progress goes to stderr; the
 result is one JSON file of per-episode metrics (last 500 steps).
 """
@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 for sub in ("src/tunnel_sim", "src/kac_controller", "src/kac_tools"):
     sys.path.insert(0, str(ROOT / sub))
 
-from kac_tools import sweep  # noqa: E402
-from kac_tools.sweep import seeds_arg  # noqa: E402
-from kac_tools.tunnel_trials import limit_trial  # noqa: E402
+from kac_tools.runs import sweep  # noqa: E402
+from kac_tools.runs.sweep import seeds_arg  # noqa: E402
+from kac_tools.experiments.tunnel_trials import limit_trial  # noqa: E402
 
 LAMS = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 15.0, 30.0)
 

@@ -1,4 +1,4 @@
-"""The stop of a tunnel ROS case (``kac_tools.tunnel_trials.ros_case``, as experiment_tunnel.py
+"""The stop of a tunnel ROS case (``kac_tools.experiments.tunnel_trials.ros_case``, as experiment_tunnel.py
 runs it) on a local Ray, as a function for tests/test_sweep.py and as a script that runs it
 with SIGINT ignored, the way a driver started in the background by a shell (a CI runner,
 ``cmd &``) has it.
@@ -35,8 +35,8 @@ def stop_a_running_case(tmp: Path) -> str:
     """Start a quick and a 600 s case, stop the sweep once the long one's child runs; "sigint"
     if that child was stopped with SIGINT, "killed" if it ended otherwise. Raises if the child
     does not start within 60 s or still runs 30 s after the stop."""
-    from kac_tools import sweep
-    from kac_tools.tunnel_trials import ros_case
+    from kac_tools.runs import sweep
+    from kac_tools.experiments.tunnel_trials import ros_case
     trials = sweep.run(ros_case, [case(tmp, 0, 0), case(tmp, 7, 600)], jobs=2, stop_s=30)
     if next(trials) != (0, 0):
         raise AssertionError("the quick case did not finish first with exit code 0")
@@ -64,7 +64,7 @@ def stop_a_running_case(tmp: Path) -> str:
 if __name__ == "__main__":
     if "--ignore-sigint" in sys.argv:
         signal.signal(signal.SIGINT, signal.SIG_IGN)     # before Ray starts: it inherits this
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     try:
         print(stop_a_running_case(Path(sys.argv[1])))
     finally:

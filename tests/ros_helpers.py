@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from kac_tools import shm
+from kac_tools.runs import shm
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).resolve().parent / "ros_nodes"
@@ -72,7 +72,7 @@ def new_domain_id(hold: bool = True) -> int:
     """A ROS_DOMAIN_ID no other process holds, held until the test ends (release_domains).
     ``hold=False``: released at once, for a child process that reserves it itself (a run of
     scripts/run_experiment.py given ``--domain-id``)."""
-    from kac_tools.orchestrate import reserve_domain
+    from kac_tools.runs.orchestrate import reserve_domain
     needs_marker("ros", "takes a ROS domain (new_domain_id)")
     lease = reserve_domain(domains=_test_domains())
     if hold:
@@ -114,7 +114,7 @@ class _DdsFiles:
     Fast DDS leaves some of a participant's files in /dev/shm when its process ends (all of
     them after a SIGKILL; port files and their semaphores even after a clean exit). A thread
     notes, every POLL_S, which files this process and its descendants own (by pid: the lock
-    files they hold, kac_tools.shm), so :meth:`clean` can remove those whose lock no live
+    files they hold, kac_tools.runs.shm), so :meth:`clean` can remove those whose lock no live
     process holds any more. Processes that live shorter than POLL_S without creating a
     participant are the only ones it can miss."""
 
@@ -190,7 +190,7 @@ class _DdsFiles:
 
 
 def _descendants(pid: int) -> list[int]:
-    """``pid`` and its live descendants, as kac_tools.shm.descendants, from the kernel's
+    """``pid`` and its live descendants, as kac_tools.runs.shm.descendants, from the kernel's
     per-thread child lists: a fraction of a millisecond instead of a read of every process's
     stat (the look runs around every test)."""
     if not Path(f"/proc/{pid}/task/{pid}/children").exists():

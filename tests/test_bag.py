@@ -20,7 +20,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from kac_msgs.msg import JetFanCommand, TunnelState  # noqa: E402
-from kac_tools.bag import BagWriter, MessageDefinitions, header_stamp_ns, read_bag  # noqa: E402
+from kac_tools.bags.bag import BagWriter, MessageDefinitions, header_stamp_ns, read_bag  # noqa: E402
 
 
 def _state(step):
@@ -157,7 +157,7 @@ def test_recorder_process_records_dds_traffic(tmp_path):
 def _in_process_recorder(tmp_path, domain):
     """A Recorder node in this process (state and /clock topics) with a bag open, and a
     publisher node for each topic: (recorder, node, state publisher, clock publisher)."""
-    from kac_tools.recorder import Recorder
+    from kac_tools.bags.recorder import Recorder
     rclpy.init(domain_id=domain)   # the Recorder node takes the default context
     rec = Recorder({"/t/state": "kac_msgs/msg/TunnelState", "/clock": "rosgraph_msgs/msg/Clock"},
                    discover=False)

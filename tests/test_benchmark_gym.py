@@ -1,4 +1,4 @@
-"""The benchmark machinery (kac_tools.benchmark, scripts/benchmark_gym.py) against independent
+"""The benchmark machinery (kac_tools.gym.benchmark, scripts/benchmark_gym.py) against independent
 truth: the random-policy row against Gymnasium run directly with the same seeds, the cache,
 checkpoint evaluation leaving the learner alone, the shipped gym_*.yaml files."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from kac_tools import benchmark as bm
+from kac_tools.gym import benchmark as bm
 
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
@@ -95,7 +95,7 @@ def test_online_steps_to_threshold():
 @pytest.mark.parametrize("env_id", list(bm.TASKS))
 def test_shipped_parameter_files_build_the_controller(env_id):
     from kac_controller import factory
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
     raw = params_file_values(bm.CONFIG_DIR / bm.TASKS[env_id].params_file)
     assert raw["task"] == "gym" and raw["profile.env_id"] == env_id
     values = bm.params_values(bm.TASKS[env_id].params_file)
@@ -104,7 +104,7 @@ def test_shipped_parameter_files_build_the_controller(env_id):
 
 
 def test_default_gym_parameter_file_is_pendulum():
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
     raw = params_file_values(bm.CONFIG_DIR / "gym.yaml")
     assert raw["task"] == "gym" and raw["profile.env_id"] == "Pendulum-v1"
 
@@ -123,8 +123,8 @@ def test_zoo_conventions():
 
 
 def test_through_ros_helpers_count_steps_and_find_the_first_difference():
-    from kac_tools import benchmark_ros as br
-    from kac_tools.inprocess import run_episode
+    from kac_tools.gym import benchmark_ros as br
+    from kac_tools.runs.inprocess import run_episode
     values = _cartpole_values()
     trial = bm.kernel_trial("CartPole-v1", br.KIND, values, seed=3, budget=400, checkpoints=(),
                             diagnose=False)

@@ -99,8 +99,8 @@ def test_in_process_paths_refuse_names_they_would_drop():
     """The tuning cases and an episode run with a controller built elsewhere refuse a name
     they would otherwise drop, as the node refuses it from its file."""
     from kac_controller import factory
-    from kac_tools import tuning
-    from kac_tools.inprocess import run_episode
+    from kac_tools.experiments import tuning
+    from kac_tools.runs.inprocess import run_episode
     with pytest.raises(ValueError, match=r"'critic.widow' \(did you mean 'critic.window'\?\)"):
         tuning.case("typo", "kernel_ac_main", over={"critic.widow": 40})
     # a real name of another controller would not reach this one: refused too

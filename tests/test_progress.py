@@ -1,7 +1,7 @@
-"""kac_tools.progress: the one status line of the tools, fed by episodes or by work items."""
+"""kac_tools.runs.progress: the one status line of the tools, fed by episodes or by work items."""
 import io
 
-from kac_tools.progress import Progress
+from kac_tools.runs.progress import Progress
 
 
 def test_rate_counts_from_the_first_update():

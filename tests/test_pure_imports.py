@@ -11,7 +11,7 @@ PACKAGES = ("kac_controller", "tunnel_sim", "crawler_sim", "gym_sim", "kac_ros_c
 # the nodes and what only nodes use: they may import rclpy at module level
 ROS_SHELLS = {"kac_controller.agent_node", "tunnel_sim.node", "crawler_sim.node",
               "gym_sim.node", "kac_ros_common.lockstep", "kac_ros_common.parameters",
-              "kac_ros_common.runtime", "kac_tools.recorder"}
+              "kac_ros_common.runtime", "kac_tools.bags.recorder"}
 BLOCKED = ("rclpy", "rcl_interfaces", "rosgraph_msgs", "kac_msgs", "std_msgs",
            "builtin_interfaces", "rosidl_runtime_py")
 

@@ -85,7 +85,7 @@ class Graph:
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
     import ros_helpers
-    from kac_tools.orchestrate import reserve_domain
+    from kac_tools.runs.orchestrate import reserve_domain
     # held for the whole module (new_domain_id's leases end with each test); under xdist from
     # this worker's share of the test domains where ros_helpers splits them
     domains = getattr(ros_helpers, "_test_domains", lambda: TEST_DOMAINS)()

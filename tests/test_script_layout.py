@@ -49,7 +49,7 @@ def test_the_scan_sees_a_script_import(tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text("import experiment_crawler\nfrom run_experiment import main\n"
                      "import importlib\nimportlib.import_module('tune_learners')\n"
-                     "from kac_tools import crawler_trials\n")
+                     "from kac_tools.experiments import crawler_trials\n")
     assert [name for _, name in imported_modules(probe) if name in SCRIPT_NAMES] == [
         "experiment_crawler", "run_experiment", "tune_learners"]
 

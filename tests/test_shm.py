@@ -1,5 +1,5 @@
 """Fast DDS shared-memory files of killed processes are found by pid and removed
-(kac_tools.shm), and files of live processes are never touched."""
+(kac_tools.runs.shm), and files of live processes are never touched."""
 import os
 import signal
 import subprocess
@@ -13,7 +13,7 @@ pytestmark = pytest.mark.ros
 
 require_ros()
 
-from kac_tools import shm  # noqa: E402
+from kac_tools.runs import shm  # noqa: E402
 
 PARTICIPANT = """
 import rclpy, time

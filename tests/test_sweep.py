@@ -1,4 +1,4 @@
-"""Sweeps on Ray (kac_tools.sweep): a local Ray gives exactly the serial results, for the sweep
+"""Sweeps on Ray (kac_tools.runs.sweep): a local Ray gives exactly the serial results, for the sweep
 itself and for the trial function of every script that runs its trials through it."""
 import os
 import subprocess
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kac_tools import sweep
+from kac_tools.runs import sweep
 
 TRIALS = [("crawler", "kernel_ac_main", 400, seed, {"critic.window": 15}) for seed in (1, 2)] + \
          [("tunnel", "pi", 300, seed, None, {"traffic_mode": "realistic"}) for seed in (3, 4)]
@@ -51,7 +51,7 @@ def test_four_trials_on_local_ray_equal_the_serial_run():
 def test_the_local_ray_is_our_own(tmp_path):
     """Without an address the sweep starts its own Ray, whatever RAY_ADDRESS (or a cluster that
     ``ray start`` runs on this machine) says."""
-    code = ("from kac_tools import sweep\n"
+    code = ("from kac_tools.runs import sweep\n"
             "print(sweep.run_all(sweep.episode_metrics, [('crawler', 'kernel_ac_main', 50, 1)], "
             "jobs=2)[0] == sweep.episode_metrics('crawler', 'kernel_ac_main', 50, 1))\n"
             "sweep.shutdown()\n")
@@ -98,7 +98,7 @@ def test_tick_runs_while_no_trial_completes(jobs):
 
 @pytest.mark.ray
 def test_experiment_crawler_inprocess_trials():
-    from kac_tools import crawler_trials as ct
+    from kac_tools.experiments import crawler_trials as ct
     base = ct.yaml_params()
     opt = ct.references()["optimum_m_per_step"]
     jobs = [((m, 15, s, 300, ct.agent_values(m, 15, {}, base), opt),)
@@ -111,7 +111,7 @@ def test_experiment_crawler_inprocess_trials():
 
 @pytest.mark.ray
 def test_tune_learners_trials():
-    from kac_tools import tuning as tl
+    from kac_tools.experiments import tuning as tl
     cases = [tl.case("pi (paper)", "pi"), tl.case("fixed (paper)", "fixed")]
     todo = [(cases[0], 1), (cases[1], 2)]          # run_one: always 5,000 steps
     serial, on_ray = serial_and_ray(tl.run_one, todo, drop=("wall_s",))
@@ -121,7 +121,7 @@ def test_tune_learners_trials():
 
 @pytest.mark.ray
 def test_experiment_pareto_trials():
-    from kac_tools.tunnel_trials import pareto_episode
+    from kac_tools.experiments.tunnel_trials import pareto_episode
     jobs = [((name, kv, mode, 1, 600),) for name, kv in (("pi", 24.5), ("residual", 24.75))
             for mode in ("smooth", "realistic")]
     serial, on_ray = serial_and_ray(pareto_episode, jobs)
@@ -132,7 +132,7 @@ def test_experiment_pareto_trials():
 @pytest.mark.ray
 def test_diagnose_crawler_trials():
     from crawler_sim.gait import optimal_gait
-    from kac_tools import crawler_diagnosis as dc
+    from kac_tools.experiments import crawler_diagnosis as dc
     opt = float(optimal_gait().speed)
     jobs = [((m, 15, s, 600, 200, opt),) for m in ("main", "alternative") for s in (101, 102)]
     serial, on_ray = serial_and_ray(dc.run_trial, jobs)
@@ -143,7 +143,7 @@ def test_diagnose_crawler_trials():
 @pytest.mark.ray
 @pytest.mark.slow
 def test_experiment_tunnel_inprocess_and_settling_trials():
-    from kac_tools import tunnel_trials as et
+    from kac_tools.experiments import tunnel_trials as et
     jobs = [((name, et.CASES[name], 300, seed, {}),) for name in ("pi", "controller3_main")
             for seed in (1, 2)]
     serial, on_ray = serial_and_ray(et.inprocess_episode, jobs)
@@ -163,7 +163,7 @@ def test_experiment_tunnel_inprocess_and_settling_trials():
 def test_experiment_tunnel_ros_case_runner(tmp_path):
     """The ROS cases' runner (a child process per case) returns the child's exit code, logs
     its output, and stops its child with SIGINT when the sweep stops early."""
-    from kac_tools.tunnel_trials import ros_case
+    from kac_tools.experiments.tunnel_trials import ros_case
     from ros_case_stop import case, stop_a_running_case
     assert sweep.run_all(ros_case, [case(tmp_path, 0, 0), case(tmp_path, 3, 0)],
                          jobs=2) == [0, 3]
@@ -189,7 +189,7 @@ def test_a_ros_case_is_stopped_with_sigint_when_the_driver_ignores_sigint(tmp_pa
 @pytest.mark.ray
 @pytest.mark.slow
 def test_tunnel_limit_trials():
-    from kac_tools import tunnel_trials as tlim
+    from kac_tools.experiments import tunnel_trials as tlim
     trials = [("all_fans", "smooth", 1, None, 540, 3), ("foresight", "smooth", 1, 30.0, 540, 3),
               ("cap", "realistic", 2, 0.5, 540, 3)]            # >= the scored 500 + lead-in
     serial, on_ray = serial_and_ray(tlim.limit_trial, trials)

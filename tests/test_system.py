@@ -19,8 +19,8 @@ require_ros()
 
 from mcap_ros2.reader import read_ros2_messages  # noqa: E402
 
-from kac_tools import shm  # noqa: E402
-from kac_tools.orchestrate import RunFailed, RunSpec, recorded_steps, run  # noqa: E402
+from kac_tools.runs import shm  # noqa: E402
+from kac_tools.runs.orchestrate import RunFailed, RunSpec, recorded_steps, run  # noqa: E402
 
 STEPS = 150
 
@@ -99,7 +99,7 @@ def test_crawler_episode_through_dds(tmp_path, executor):
     commands = {c.step: list(c.direction) for c in _decoded(bag, "/crawler/motor_command")}
     assert [s.step for s in states] == list(range(STEPS + 1))
     import json
-    from kac_tools.bag import read_metadata
+    from kac_tools.bags.bag import read_metadata
     custom = read_metadata(bag)["rosbag2_bagfile_information"]["custom_data"]
     assert json.loads(custom["agent_params"]) == params
     assert all(s.window_size == 20 for s in _decoded(bag, "/agent/status")[1:])
@@ -135,7 +135,7 @@ def test_each_bag_holds_exactly_its_own_episode(tmp_path):
     saturating both cores, so this guards the invariant rather than reproducing that load."""
     steps = 400
     bags = _run(tmp_path, "tunnel", controller="kernel_ac_main", steps=steps, episodes=3, seed=5)
-    from kac_tools.bag import read_metadata
+    from kac_tools.bags.bag import read_metadata
     for episode, bag in enumerate(bags):
         info = read_metadata(bag)["rosbag2_bagfile_information"]
         counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}

@@ -10,7 +10,7 @@ import pytest
 from kac_controller import factory
 from kac_ros_common.topics import PLANTS
 from kac_tools import tasks
-from kac_tools.inprocess import run_episode
+from kac_tools.runs.inprocess import run_episode
 
 ROOT = Path(__file__).resolve().parents[1]
 # where a task's name may be compared: the declarations themselves
@@ -114,7 +114,7 @@ def test_the_tunnel_agent_rejects_states_of_a_plant_with_other_fans():
     """A hand-wired ROS graph has no orchestrator to couple: the profile refuses a state whose
     plant reports another fan count than the agent's bound, naming both."""
     from kac_controller.profiles import InvalidState
-    from kac_tools.inprocess import blank_message
+    from kac_tools.runs.inprocess import blank_message
     plant = tasks.get("tunnel").plant(tasks.plant_config("tunnel", {"fans_installed": 20}), 1)
     msg = plant.fill_state(blank_message(), plant.reset(1), episode=1, stamp_ns=0,
                            frame_id="tunnel", fail_safe=False, commands_rejected=0)

@@ -1,9 +1,9 @@
-"""kac_tools.trials: the experiment scripts' trial cache finds a stored trial only under its
+"""kac_tools.runs.trials: the experiment scripts' trial cache finds a stored trial only under its
 key, reads the files the scripts have always written, and never leaves half a file."""
 import json
 
-from kac_tools import crawler_trials as ct
-from kac_tools.trials import TrialCache, TrialLog, digest, read_json, slug
+from kac_tools.experiments import crawler_trials as ct
+from kac_tools.runs.trials import TrialCache, TrialLog, digest, read_json, slug
 
 
 def test_a_trial_is_found_under_its_key_only(tmp_path):

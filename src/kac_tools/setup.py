@@ -21,10 +21,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = kac_tools.recorder:main',
-            'analyze = kac_tools.analyze:main',
-            'play = kac_tools.play:main',
-            'bag = kac_tools.bag:main',
+            'recorder = kac_tools.bags.recorder:main',
+            'analyze = kac_tools.reports.analyze:main',
+            'play = kac_tools.bags.play:main',
+            'bag = kac_tools.bags.bag:main',
         ],
     },
 )

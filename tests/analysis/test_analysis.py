@@ -18,8 +18,8 @@ require_ros()
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from kac_msgs.msg import LearnerStatus, TunnelState  # noqa: E402
-from kac_tools import analysis, figures  # noqa: E402
-from kac_tools.bag import BagWriter  # noqa: E402
+from kac_tools.reports import analysis, figures  # noqa: E402
+from kac_tools.bags.bag import BagWriter  # noqa: E402
 
 STEPS = 1000
 RNG = np.random.default_rng(42)
@@ -123,7 +123,7 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
     assert summary["rows"]["uncontrolled"]["episodes"] == 2
     # the same traffic for every case: the uncontrolled run is reproduced by the in-process plant
     ep = analysis.load_episode(out / "bags" / "tunnel_uncontrolled" / "episode_001")
-    from kac_tools.inprocess import run_episode
+    from kac_tools.runs.inprocess import run_episode
     ref = run_episode("tunnel", "fixed", 120, seed=2)
     assert np.array_equal(ep["co_peak"], ref["co_peak"])
     for name in ("table1.md", "table1.csv", "fig3_peak_co_main.png", "fig2_fig4_co_profile.png",
@@ -134,7 +134,7 @@ def test_tunnel_experiment_command_end_to_end(tmp_path):
 def test_progress_rate_leaves_out_the_start_up():
     """The progress line's steps/s and ETA count from its first update, so the seconds the
     processes take to start (before any step) do not drag the rate down."""
-    from kac_tools.progress import Progress
+    from kac_tools.runs.progress import Progress
     out = io.StringIO()
     bar = Progress("t", 5000, stream=out)
     assert bar.rate(0, now=100.0) == 0.0           # first point: no rate yet
@@ -146,7 +146,7 @@ def test_progress_rate_leaves_out_the_start_up():
 
 
 def test_recorded_steps_reads_progress_from_the_recorder_log(tmp_path):
-    from kac_tools.orchestrate import recorded_steps
+    from kac_tools.runs.orchestrate import recorded_steps
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "recorder.log").write_text(
         "ready\nopened a\nprogress /tunnel/state=301 /clock=301\nclosed 1200 dropped=0\n"

@@ -1,5 +1,5 @@
-"""The batched crawler trials (kac_tools.crawler_trials.batched_run / batched_setting) against
-the per-trial in-process path (kac_tools.inprocess.run_episode / inprocess_trial), the
+"""The batched crawler trials (kac_tools.experiments.crawler_trials.batched_run / batched_setting) against
+the per-trial in-process path (kac_tools.runs.inprocess.run_episode / inprocess_trial), the
 reference: same seeds and parameters, every trial's actions identical at every step, its TD
 errors and values within 1e-9, its plant trajectory equal, and its stored record equal
 (except the wall time)."""
@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kac_tools import crawler_trials as ct
-from kac_tools.inprocess import run_episode
+from kac_tools.experiments import crawler_trials as ct
+from kac_tools.runs.inprocess import run_episode
 
 SEEDS = [1, 2, 3]
 TOL = 1e-9

@@ -122,8 +122,8 @@ def test_tuned_methods_take_their_own_yaml_and_sit_beside_the_paper_rows(tmp_pat
 @pytest.mark.ros
 def test_ros_backend_records_one_decodable_bag_per_trial(tmp_path):
     require_ros()
-    from kac_tools import analysis
-    from kac_tools.inprocess import run_episode
+    from kac_tools.reports import analysis
+    from kac_tools.runs.inprocess import run_episode
 
     out = tmp_path / "crawler_ros"
     domain = new_domain_id(hold=False)   # the experiment's run reserves it

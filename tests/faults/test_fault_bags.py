@@ -24,8 +24,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from kac_msgs.msg import LearnerStatus, TunnelState  # noqa: E402
-from kac_tools import analysis  # noqa: E402
-from kac_tools.bag import BagWriter, read_bag, read_metadata, recover_bag  # noqa: E402
+from kac_tools.reports import analysis  # noqa: E402
+from kac_tools.bags.bag import BagWriter, read_bag, read_metadata, recover_bag  # noqa: E402
 
 STEPS = 600
 
@@ -166,7 +166,7 @@ def test_bag_with_another_episodes_states_is_refused(tmp_path):
 @pytest.mark.parametrize("size", [0, 100])
 def test_recover_refuses_a_bag_with_nothing_recoverable_and_leaves_it_as_it_was(tmp_path, size,
                                                                               capsys):
-    from kac_tools import bag
+    from kac_tools.bags import bag
     bag_dir = _bag(tmp_path / "ep")
     f = bag_dir / "ep_0.mcap"
     f.write_bytes(f.read_bytes()[:size])
@@ -280,7 +280,7 @@ def _open_recorder(bag_dir, stdin):
     """A recorder process recording /tunnel/state into ``bag_dir`` from its start (--open),
     and a publishing node on its domain: (process, context, node)."""
     domain = new_domain_id()
-    rec = subprocess.Popen([sys.executable, "-m", "kac_tools.recorder", "--open", str(bag_dir),
+    rec = subprocess.Popen([sys.executable, "-m", "kac_tools.bags.recorder", "--open", str(bag_dir),
                             "--topic", "/tunnel/state=kac_msgs/msg/TunnelState"],
                            env=_env(domain), stdin=stdin, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
@@ -381,7 +381,7 @@ def test_recover_command_line(tmp_path):
     bag_dir = _bag(tmp_path / "ep")
     f = bag_dir / "ep_0.mcap"
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-    r = subprocess.run([sys.executable, "-m", "kac_tools.bag", "recover", str(bag_dir)],
+    r = subprocess.run([sys.executable, "-m", "kac_tools.bags.bag", "recover", str(bag_dir)],
                        env=_env(new_domain_id()), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "recovered" in r.stdout and "truncated" in r.stdout

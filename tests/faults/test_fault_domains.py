@@ -16,8 +16,8 @@ import rclpy  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from kac_msgs.msg import TunnelState  # noqa: E402
-from kac_tools import analysis  # noqa: E402
-from kac_tools.orchestrate import (RunFailed, RunSpec, foreign_participants,  # noqa: E402
+from kac_tools.reports import analysis  # noqa: E402
+from kac_tools.runs.orchestrate import (RunFailed, RunSpec, foreign_participants,  # noqa: E402
                                    reserve_domain, run)
 
 STEPS = 120
@@ -43,7 +43,7 @@ def test_a_held_domain_is_refused_naming_the_holder_and_skipped_by_the_picker(tm
 
 def test_a_domain_held_by_another_process_is_refused_until_it_ends(tmp_path):
     code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; "
-            "from kac_tools.orchestrate import reserve_domain; "
+            "from kac_tools.runs.orchestrate import reserve_domain; "
             "lease = reserve_domain(211, lock_dir=Path(sys.argv[1])); print('held', flush=True); "
             "sys.stdin.readline()")
     from ros_helpers import ROOT
@@ -93,7 +93,7 @@ def _spec(tmp_path, name, domain, steps=STEPS):
 
 
 def test_a_second_run_on_the_same_domain_fails_at_once_and_the_first_is_untouched(tmp_path):
-    from kac_tools.orchestrate import LOCK_DIR
+    from kac_tools.runs.orchestrate import LOCK_DIR
     from ros_helpers import ROOT, ros_env
     env = ros_env(new_domain_id())
     domain = new_domain_id(hold=False)   # the first run reserves it

@@ -14,7 +14,7 @@ from ros_helpers import ROOT, new_domain_id, require_ros, ros_env, wait_for
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 require_ros()
 
-from kac_tools.orchestrate import RunFailed, reserve_domain  # noqa: E402
+from kac_tools.runs.orchestrate import RunFailed, reserve_domain  # noqa: E402
 
 def _processes_on(domain: int) -> list[tuple[int, str]]:
     """(pid, command) of every live process whose environment has ROS_DOMAIN_ID=domain."""
@@ -84,7 +84,7 @@ def test_a_domain_held_by_live_processes_is_refused_naming_them(tmp_path):
     holder = subprocess.Popen([sys.executable, "-c", f"""
 import subprocess, sys, os
 sys.path.insert(0, {str(ROOT / 'src' / 'kac_tools')!r})
-from kac_tools.orchestrate import reserve_domain
+from kac_tools.runs.orchestrate import reserve_domain
 from pathlib import Path
 lease = reserve_domain({DOMAIN}, lock_dir=Path({str(tmp_path)!r}))
 child = subprocess.Popen(["sleep", "120"], pass_fds=lease.fds())

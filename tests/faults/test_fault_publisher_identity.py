@@ -174,9 +174,9 @@ def test_an_impostor_joining_an_orchestrated_run_is_recorded_apart_and_never_lea
     each step with one command; the bag holds the copies on the impostor's own channel, and
     the analysis keeps the plant's complete episode and says what it dropped."""
     from pathlib import Path
-    from kac_tools import analysis
-    from kac_tools.bag import read_bag
-    from kac_tools.orchestrate import RunSpec, run
+    from kac_tools.reports import analysis
+    from kac_tools.bags.bag import read_bag
+    from kac_tools.runs.orchestrate import RunSpec, run
     from ros_helpers import spawn_python
 
     domain = new_domain_id()

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.ros
 
 require_ros()
 
-from kac_tools.orchestrate import RunFailed, RunSpec, run  # noqa: E402
+from kac_tools.runs.orchestrate import RunFailed, RunSpec, run  # noqa: E402
 
 STEPS = 3000
 
@@ -74,7 +74,7 @@ def test_killed_recorder_run_reports_steps_saved_and_leaves_a_readable_bag(tmp_p
         rb_steps = {rb.deserialize(raw, c.msgtype).step for c, _, raw in rb.messages(connections=states)}
         assert states and rb.message_count >= saved
     assert rb_steps == set(range(saved))
-    from kac_tools import analysis
+    from kac_tools.reports import analysis
     with pytest.warns(analysis.PartialBagWarning, match=f"{planned - saved} of the planned {planned} missing"):
         ep = analysis.load_episode(bag)
     with pytest.raises(analysis.PartialEpisode):
@@ -100,7 +100,7 @@ def test_a_child_that_fails_or_hangs_at_stop_is_reported(tmp_path, handler, time
     killed, or exits non-zero, may have lost what it saves at shutdown (the learner state)."""
     import sys
 
-    from kac_tools.orchestrate import Child
+    from kac_tools.runs.orchestrate import Child
     script = tmp_path / "node.py"
     script.write_text(STUBBORN.replace("{handler}", handler))
     child = Child("agent", [sys.executable, str(script)], dict(os.environ), tmp_path / "agent.log",
@@ -115,7 +115,7 @@ def test_a_child_that_fails_or_hangs_at_stop_is_reported(tmp_path, handler, time
 def test_a_child_that_stops_cleanly_reports_nothing(tmp_path):
     import sys
 
-    from kac_tools.orchestrate import Child
+    from kac_tools.runs.orchestrate import Child
     script = tmp_path / "node.py"
     script.write_text(STUBBORN.replace("{handler}", "lambda *_: sys.exit(0)"))
     child = Child("plant", [sys.executable, str(script)], dict(os.environ), tmp_path / "plant.log",

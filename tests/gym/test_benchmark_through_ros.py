@@ -1,14 +1,14 @@
 """A benchmark row through ROS (gym_sim plant node, agent node, recorder, MCAP bag) is its
-in-process run (scripts/benchmark_gym.py --through-ros, kac_tools.benchmark_ros): every
-per-step array of the bag equals kac_tools.inprocess.run_episode's, the env episodes equal the
+in-process run (scripts/benchmark_gym.py --through-ros, kac_tools.gym.benchmark_ros): every
+per-step array of the bag equals kac_tools.runs.inprocess.run_episode's, the env episodes equal the
 benchmark's own trial's, and the learner the agent saved evaluates like the trial's checkpoint."""
 import numpy as np
 import pytest
 
-from kac_tools import analysis
-from kac_tools import benchmark as bm
-from kac_tools import benchmark_ros as br
-from kac_tools.inprocess import run_episode
+from kac_tools.reports import analysis
+from kac_tools.gym import benchmark as bm
+from kac_tools.gym import benchmark_ros as br
+from kac_tools.runs.inprocess import run_episode
 
 from ros_helpers import new_domain_id
 

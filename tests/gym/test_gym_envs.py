@@ -1,14 +1,14 @@
-"""Gymnasium environments in-process (kac_tools.gym_envs): the API contract (Gymnasium's own
+"""Gymnasium environments in-process (kac_tools.gym.gym_envs): the API contract (Gymnasium's own
 checker), and trajectories and rewards identical to the system's in-process control loop
-(kac_tools.inprocess.run_episode, the ROS run's twin) for the same seed and actions."""
+(kac_tools.runs.inprocess.run_episode, the ROS run's twin) for the same seed and actions."""
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import kac_tools.gym_envs  # noqa: F401 - registers the ids
+import kac_tools.gym.gym_envs  # noqa: F401 - registers the ids
 from kac_controller.interface import Action, StepInfo
-from kac_tools.inprocess import run_episode
+from kac_tools.runs.inprocess import run_episode
 
 
 class Replay:

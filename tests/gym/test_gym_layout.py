@@ -1,4 +1,4 @@
-"""The two Gymnasium env modules share their task plumbing through kac_tools.gym_common and do
+"""The two Gymnasium env modules share their task plumbing through kac_tools.gym.gym_common and do
 not import each other (the ROS env's module is named only in the registry's entry point, so
 rclpy is imported by ``gym.make`` of a ROS id alone)."""
 import ast
@@ -22,13 +22,13 @@ def _imports(module):
 
 
 def test_gym_envs_and_gym_ros_do_not_import_each_other():
-    envs, ros = _imports("kac_tools.gym_envs"), _imports("kac_tools.gym_ros")
-    assert "kac_tools.gym_ros" not in envs
-    assert "kac_tools.gym_envs" not in ros
-    assert "kac_tools.gym_common" in envs & ros
+    envs, ros = _imports("kac_tools.gym.gym_envs"), _imports("kac_tools.gym.gym_ros")
+    assert "kac_tools.gym.gym_ros" not in envs
+    assert "kac_tools.gym.gym_envs" not in ros
+    assert "kac_tools.gym.gym_common" in envs & ros
 
 
 def test_each_id_names_its_own_module():
-    import kac_tools.gym_envs  # noqa: F401 - registers the ids
-    assert gym.spec("kac/TunnelRos-v0").entry_point == "kac_tools.gym_ros:RosPlantEnv"
-    assert gym.spec("kac/Crawler-v0").entry_point == "kac_tools.gym_envs:PlantEnv"
+    import kac_tools.gym.gym_envs  # noqa: F401 - registers the ids
+    assert gym.spec("kac/TunnelRos-v0").entry_point == "kac_tools.gym.gym_ros:RosPlantEnv"
+    assert gym.spec("kac/Crawler-v0").entry_point == "kac_tools.gym.gym_envs:PlantEnv"

@@ -1,4 +1,4 @@
-"""The Gymnasium API over the real plant nodes (kac_tools.gym_ros): lockstep over DDS gives
+"""The Gymnasium API over the real plant nodes (kac_tools.gym.gym_ros): lockstep over DDS gives
 the in-process env's trajectory for the same seed and actions, the bag it records holds every
 step once, and a dead plant raises a clear error instead of hanging."""
 import os
@@ -14,8 +14,8 @@ pytestmark = pytest.mark.ros
 
 require_ros()
 
-import kac_tools.gym_envs  # noqa: E402,F401 - registers the ids
-from kac_tools.gym_ros import PlantGone  # noqa: E402
+import kac_tools.gym.gym_envs  # noqa: E402,F401 - registers the ids
+from kac_tools.gym.gym_ros import PlantGone  # noqa: E402
 
 
 def _random_actions(n_actions, steps, seed):
@@ -50,7 +50,7 @@ def test_random_agent_over_ros_matches_in_process_and_records_every_step(tmp_pat
             assert np.allclose(np.diff(times), 1.0), "sim time: one second per step"
     finally:
         env.close()
-    from kac_tools.bag import iter_bag
+    from kac_tools.bags.bag import iter_bag
     bags = sorted((tmp_path / "bags").glob("episode_*"))
     assert [b.name for b in bags] == ["episode_000", "episode_001"]
     state_topic = "/tunnel/state" if task == "tunnel" else "/crawler/state"

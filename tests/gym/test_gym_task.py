@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from kac_tools import analysis
-from kac_tools.inprocess import run_episode
-from kac_tools.task_metrics import env_episodes
+from kac_tools.reports import analysis
+from kac_tools.runs.inprocess import run_episode
+from kac_tools.reports.task_metrics import env_episodes
 
 from ros_helpers import ROOT, new_domain_id, ros2_command, ros_env
 
@@ -85,8 +85,8 @@ def test_an_unknown_env_id_and_a_typo_are_refused_in_one_line_before_anything_st
 @pytest.mark.ros
 @pytest.mark.slow
 def test_a_ros_run_is_the_in_process_run_step_for_step_and_is_analysed(tmp_path):
-    from kac_tools.inprocess import params_file_values
-    from kac_tools.orchestrate import RunSpec, run
+    from kac_tools.runs.inprocess import params_file_values
+    from kac_tools.runs.orchestrate import RunSpec, run
     steps, seed = 300, 4
     shipped = ROOT / "src" / "kac_controller" / "config" / "gym_cartpole.yaml"
     spec = RunSpec(task="gym", controller="kernel_ac_main", episodes=1, steps=steps, seed=seed,
@@ -130,7 +130,7 @@ def test_an_env_raising_inside_step_fails_the_run_naming_it_and_the_bag_is_reada
     fails naming the plant and that line; the bag is closed and holds the steps before."""
     import warnings
 
-    from kac_tools.orchestrate import RunFailed, RunSpec, run
+    from kac_tools.runs.orchestrate import RunFailed, RunSpec, run
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
         [str(ROOT / "tests" / "gym_sim"), os.environ.get("PYTHONPATH", "")]))
     env_id = "gym_sim_test_envs:GymSimRaising-v0"

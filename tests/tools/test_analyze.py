@@ -18,7 +18,7 @@ require_ros()
 from rclpy.serialization import serialize_message  # noqa: E402
 
 from kac_msgs.msg import CrawlerState, TunnelState  # noqa: E402
-from kac_tools.bag import BagWriter, iter_raw, read_metadata  # noqa: E402
+from kac_tools.bags.bag import BagWriter, iter_raw, read_metadata  # noqa: E402
 
 STEPS = 40   # the recorded runs' episode length (tests/tools/conftest.py)
 
@@ -184,7 +184,7 @@ def test_bad_arguments_are_refused_with_one_line(tmp_path, args, message):
 
 def test_crawler_speed_is_given_as_a_fraction_of_the_exact_optimum(tmp_path, capsys):
     from crawler_sim.gait import optimal_gait
-    from kac_tools import analyze as tool
+    from kac_tools.reports import analyze as tool
     optimum = optimal_gait().speed
     bag_dir = tmp_path / "crawler"
     with BagWriter(bag_dir, custom_data={"task": "crawler", "controller": "x", "seed": "3",

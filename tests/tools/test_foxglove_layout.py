@@ -11,8 +11,8 @@ pytestmark = pytest.mark.ros
 
 require_ros()
 
-from kac_tools.bag import read_metadata  # noqa: E402
-from kac_tools.recorder import _message_class  # noqa: E402
+from kac_tools.bags.bag import read_metadata  # noqa: E402
+from kac_tools.bags.recorder import _message_class  # noqa: E402
 
 LAYOUT = ROOT / "src" / "kac_tools" / "foxglove" / "tunnel.json"
 

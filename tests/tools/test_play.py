@@ -23,8 +23,8 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from kac_msgs.msg import TunnelState  # noqa: E402
-from kac_tools.analysis import _flat  # noqa: E402
-from kac_tools.bag import BagWriter, iter_bag, parse_qos, read_metadata  # noqa: E402
+from kac_tools.reports.analysis import _flat  # noqa: E402
+from kac_tools.bags.bag import BagWriter, iter_bag, parse_qos, read_metadata  # noqa: E402
 
 TOPICS = {"/tunnel/state": "kac_msgs/msg/TunnelState",
           "/tunnel/jet_fan_command": "kac_msgs/msg/JetFanCommand",

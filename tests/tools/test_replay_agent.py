@@ -18,8 +18,8 @@ pytestmark = pytest.mark.ros
 
 require_ros()
 
-from kac_tools import analysis  # noqa: E402
-from kac_tools.bag import iter_bag, read_metadata  # noqa: E402
+from kac_tools.reports import analysis  # noqa: E402
+from kac_tools.bags.bag import iter_bag, read_metadata  # noqa: E402
 
 STEPS = 40   # the recorded runs' episode length (tests/tools/conftest.py)
 

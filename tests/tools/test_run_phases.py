@@ -1,5 +1,5 @@
 """What an orchestrated run's phases decide, from hand-built inputs, without DDS or processes
-(kac_tools.orchestrate): the per-step topics declared once and everything derived from them
+(kac_tools.runs.orchestrate): the per-step topics declared once and everything derived from them
 (the recorder's topics, the matched wait, the publishers each topic may have), the recorder's
 replies, when an episode is complete or stalled, whether a graph snapshot can be judged, and
 what each episode's bag says about itself."""
@@ -11,7 +11,7 @@ import pytest
 
 from kac_ros_common import topics
 from kac_ros_common.topics import StepTopic
-from kac_tools.orchestrate import (EpisodeProgress, Run, RunFailed, RunSpec, recorder_counts,
+from kac_tools.runs.orchestrate import (EpisodeProgress, Run, RunFailed, RunSpec, recorder_counts,
                                    agent_command, all_matched, closed_fields, episode_meta,
                                    foreign_participants, graph_verdict, no_progress_message,
                                    open_line, plant_args, recorder_topics, refusal_is_final)
@@ -216,7 +216,7 @@ def test_the_agent_gets_its_parameter_file_only_if_it_exists(tmp_path):
 
 
 def test_a_start_refused_before_any_process_frees_its_domain(tmp_path, monkeypatch):
-    from kac_tools import orchestrate
+    from kac_tools.runs import orchestrate
 
     def refuse(spec, params_file):
         raise RunFailed("refused")

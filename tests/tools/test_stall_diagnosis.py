@@ -4,7 +4,7 @@ agent a command and a status per state it acts on."""
 import pytest
 
 from kac_ros_common.topics import PLANTS
-from kac_tools.orchestrate import silent_node
+from kac_tools.runs.orchestrate import silent_node
 
 P = PLANTS["tunnel"].as_dict()
 

@@ -225,7 +225,7 @@ def test_wrap_from_values_and_errors():
 def test_values_the_schedule_owns_refuse_a_runtime_change_and_others_do_not():
     """The tuned kernel AC anneals sigma_a: a runtime sigma_a or alpha would be overwritten by
     the schedule, so they are refused naming it; without the schedule they are taken."""
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
     from pathlib import Path
     config = Path(__file__).resolve().parents[2] / "src" / "kac_controller" / "config"
     for name, owned in (("tunnel_tuned.yaml", True), ("tunnel.yaml", False)):

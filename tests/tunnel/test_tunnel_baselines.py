@@ -4,8 +4,8 @@ import pytest
 
 from kac_controller.baselines import FixedFans, PIController, ThresholdController
 from kac_controller.interface import Action, Controller, Observation, StepInfo
-from kac_tools.analysis import tunnel_metrics
-from kac_tools.inprocess import run_episode
+from kac_tools.reports.analysis import tunnel_metrics
+from kac_tools.runs.inprocess import run_episode
 
 
 def obs(co, src=2.89, running=None):

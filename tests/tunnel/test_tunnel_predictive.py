@@ -8,7 +8,7 @@ import pytest
 
 from kac_controller.baselines import DailySourceProfile, PIController
 from kac_controller.interface import Observation
-from kac_tools.predictive import TrialCache, energy_at
+from kac_tools.experiments.predictive import TrialCache, energy_at
 from tunnel_sim import limit
 from tunnel_sim.config import TunnelConfig
 from tunnel_sim.forecast import ForecastSettings

@@ -4,7 +4,7 @@ A plant package declares one :class:`PlantAdapter` subclass in its ``spec`` modu
 interface (``topics``, from ``kac_ros_common.topics.PLANTS``), its frozen config class, its
 core class, how a state message is filled and a command message parsed, and its fail-safe
 command. ``kac_ros_common.lockstep.LockstepPlantNode`` hosts it as a ROS 2 node; the in-process
-runner (``kac_tools.inprocess``) and the Gymnasium environments step the very same adapter, so
+runner (``kac_tools.runs.inprocess``) and the Gymnasium environments step the very same adapter, so
 every path converts states and commands the same way.
 """
 from __future__ import annotations

@@ -1517,7 +1517,7 @@ def _time_point(ns: int) -> str:
 def bag_summary(bag: Path) -> dict:
     """What rosbag2's Info::read_metadata gives for a bag: metadata.yaml of a bag folder (bag
     size: the folder's files), or, for an .mcap file, what the file holds."""
-    from kac_tools.bag import iter_raw, read_metadata
+    from kac_tools.bags.bag import iter_raw, read_metadata
     if not bag.exists():
         raise CliError(f"Bag path {bag} does not exist.")
     if bag.is_dir():
@@ -1555,7 +1555,7 @@ def bag_summary(bag: Path) -> dict:
 
 
 def _sizes(paths) -> dict:
-    from kac_tools.bag import iter_raw
+    from kac_tools.bags.bag import iter_raw
     out: dict = {}
     for path in paths:
         if Path(path).is_file():

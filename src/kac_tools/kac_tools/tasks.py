@@ -7,7 +7,7 @@ A task joins three declarations, each made where it belongs:
 - the **agent** side: ``kac_controller.profiles.PROFILES[name]`` (the profile class that turns a
   state into the learner's state and reward and an action into a command, the actor it needs,
   the task's defaults, the controllers that apply);
-- the **analysis** side: ``kac_tools.task_metrics`` (the arrays, numbers, table columns and
+- the **analysis** side: ``kac_tools.reports.task_metrics`` (the arrays, numbers, table columns and
   figures of a recorded run).
 
 :data:`TASKS` holds them together with the **couplings** between plant and agent: a plant
@@ -30,7 +30,7 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
-from kac_tools import task_metrics as tm
+from kac_tools.reports import task_metrics as tm
 
 
 @dataclass(frozen=True)

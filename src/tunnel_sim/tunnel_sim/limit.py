@@ -37,7 +37,7 @@ never reads the generator's expected values: the causal bound with the informati
 of day.
 
 The scored window is the last ``window`` states of an episode of ``steps`` steps (the Table 1
-convention of kac_tools.analysis.tunnel_metrics). The search starts ``lead_in`` steps before
+convention of kac_tools.reports.analysis.tunnel_metrics). The search starts ``lead_in`` steps before
 the window from the state that ``prefix_controller`` (a function step -> fan count) left; the
 lead-in is searched with the same cost, so the window does not start from a state the search
 could not have prepared.
@@ -164,7 +164,7 @@ class Trajectory:
 
     def metrics(self, window: int = 500, co_ref: float = 25.0) -> dict:
         """The Table 1 columns over the last ``window`` steps, plus the time-weighted excess
-        [ppm min] (same definitions as kac_tools.analysis.tunnel_metrics)."""
+        [ppm min] (same definitions as kac_tools.reports.analysis.tunnel_metrics)."""
         co = self.co_peak[-window:]
         return {"co_mean": float(co.mean()), "co_std": float(co.std()),
                 "co_max": float(co.max()), "co_min": float(co.min()),

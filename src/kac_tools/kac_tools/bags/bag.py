@@ -212,7 +212,7 @@ class BagWriter:
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression={"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                                            "none": CompressionType.NONE}[compression])
-        self._writer.start(profile="ros2", library="kac_tools.bag")
+        self._writer.start(profile="ros2", library="kac_tools.bags.bag")
         self._custom = dict(custom_data or {})
         # the custom data (provenance, planned steps) also inside the .mcap, right after its
         # header: a bag whose metadata.yaml was lost still says what it was meant to hold
@@ -652,7 +652,7 @@ def recover_bag(bag_dir: str | Path) -> dict:
     count = 0
     with open(tmp_dir / name, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library="kac_tools.bag recover")
+        writer.start(profile="ros2", library="kac_tools.bags.bag recover")
         schema_ids: dict[tuple, int] = {}
         channel_ids: dict[tuple, int] = {}
         recovered: set[str] = set()       # topics (one per publisher channel or one in all)

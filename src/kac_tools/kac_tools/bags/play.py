@@ -55,7 +55,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from kac_ros_common.topics import CLOCK_TOPIC
-from kac_tools import cli
+from kac_tools.runs import cli
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -80,7 +80,7 @@ class TopicInfo:
 
 def read_bag_for_play(bag: Path, topics: list[str] | None) -> tuple[list[Recorded], dict[str, TopicInfo], dict]:
     """The bag's messages (raw) in play order, its topics, and the reader's status."""
-    from kac_tools.bag import iter_raw, mcap_files, read_metadata
+    from kac_tools.bags.bag import iter_raw, mcap_files, read_metadata
 
     metadata = read_metadata(bag)
     info = metadata.get("rosbag2_bagfile_information") or {}
@@ -108,7 +108,7 @@ def playback_qos(qos_text: str):
     """The QoS a topic is played with (module docstring), from its recorded offers."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from kac_tools.bag import parse_qos
+    from kac_tools.bags.bag import parse_qos
 
     offers = parse_qos(qos_text)
     reliable = all(o["reliability"] == 1 for o in offers) if offers else True
@@ -154,7 +154,7 @@ class Player:
         from rosgraph_msgs.msg import Clock
 
         from kac_ros_common.parameters import declare_all, refuse_undeclared
-        from kac_tools.recorder import _message_class
+        from kac_tools.bags.recorder import _message_class
 
         self._rclpy = rclpy
         self._Clock = Clock
@@ -280,7 +280,7 @@ class Player:
         """Lockstep: after each message, wait for a message on ``topic`` (module docstring)."""
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        from kac_tools.recorder import _message_class
+        from kac_tools.bags.recorder import _message_class
 
         self.answers, self.answer_timeout, self.answer_give_up = 0, timeout, give_up
         self.republished = 0

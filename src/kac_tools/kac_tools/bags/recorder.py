@@ -21,7 +21,7 @@ Messages arriving while no bag is open are counted as ``dropped`` and reported a
 message is stamped with the sim time from its header (its first field; /clock likewise), read
 from the CDR bytes without decoding; messages without one get the node's (sim) clock.
 Each message's sender (its DDS publisher GID, and its node as the graph names it) is kept: a
-publisher's messages go to a channel of their own (``kac_tools.bag``), so a participant that
+publisher's messages go to a channel of their own (``kac_tools.bags.bag``), so a participant that
 published on a run's topic is in the bag, apart from the plant's and the agent's messages.
 ``--discover`` also records any other topic that appears (e.g. /rosout), like `ros2 bag record -a`.
 SIGINT/SIGTERM close the open bag cleanly; a SIGKILL leaves it readable up to its last chunk, and
@@ -49,7 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 import importlib  # noqa: E402
 
 from kac_ros_common.identity import endpoint_gid, gid_hex, message_gid  # noqa: E402
-from kac_tools.bag import BagWriter, header_stamp_ns, qos_yaml  # noqa: E402
+from kac_tools.bags.bag import BagWriter, header_stamp_ns, qos_yaml  # noqa: E402
 
 HIDDEN = ("/parameter_events",)
 

@@ -2,8 +2,8 @@
 stalls and why small windows fail.
 
 A trial runs the crawler plant and a kernel actor-critic built by the project's factory with
-the parameters the crawler experiment gives the method (kac_tools.crawler_trials.agent_values;
-the loop of kac_tools.inprocess.run_episode without the message layer) and records per step
+the parameters the crawler experiment gives the method (kac_tools.experiments.crawler_trials.agent_values;
+the loop of kac_tools.runs.inprocess.run_episode without the message layer) and records per step
 the TD error the actor used (Eq. 44), both variants of it (``in_window``: the critic refitted
 with the current transition, the paper's indexing; ``pre_update``: fitted before admitting
 it) and the true advantage A(s, a) = r + gamma V^pi(s') - V^pi(s) from the exact value of the
@@ -32,7 +32,7 @@ def run_trial(job) -> dict:
     from crawler_sim.plant import CrawlerPlant, normalize_angles
     from kac_controller import factory
     from kac_controller.interface import Observation
-    from kac_tools.crawler_trials import METHODS, agent_values, yaml_params
+    from kac_tools.experiments.crawler_trials import METHODS, agent_values, yaml_params
     values = agent_values(method, window, {}, yaml_params())
     kind = METHODS[method][1]
     ctl = factory.make_controller(kind, "crawler", values, seed=seed)

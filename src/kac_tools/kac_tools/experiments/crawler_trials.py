@@ -8,7 +8,7 @@ is scored by its mean forward speed over the last ``METRIC_WINDOW`` steps, in m/
 fraction of the model's exact optimum (crawler_sim.gait.optimal_gait).
 
 Finished trials are stored under ``OUT/trials/<backend>/<method>_N<N>/seed_NNNN.json`` (the
-record itself, :class:`kac_tools.trials.TrialCache` with ``field=None``) and reused when their
+record itself, :class:`kac_tools.runs.trials.TrialCache` with ``field=None``) and reused when their
 ``steps`` and ``params_hash`` match.
 """
 from __future__ import annotations
@@ -26,8 +26,8 @@ from typing import NamedTuple
 import numpy as np
 
 from kac_tools.paths import ROOT
-from kac_tools.progress import Progress
-from kac_tools.trials import TrialCache, digest
+from kac_tools.runs.progress import Progress
+from kac_tools.runs.trials import TrialCache, digest
 
 TASK = "crawler"
 METRIC_WINDOW = 1000     # steps at the end of a trial that the metric averages
@@ -173,10 +173,10 @@ def trial_record(ep: dict, method: str, window, seed: int, steps: int, values: d
 
 
 def inprocess_trial(job) -> dict:
-    """One trial in-process (kac_tools.inprocess.run_episode); ``job`` = (method, N, seed,
+    """One trial in-process (kac_tools.runs.inprocess.run_episode); ``job`` = (method, N, seed,
     steps, values, optimum [m/step])."""
     method, window, seed, steps, values, optimum = job
-    from kac_tools.inprocess import run_episode
+    from kac_tools.runs.inprocess import run_episode
     t0 = time.monotonic()
     ep = run_episode(TASK, METHODS[method][1], steps, seed, values=values)
     return trial_record(ep, method, window, seed, steps, values, optimum, "inprocess",
@@ -187,7 +187,7 @@ def batched_run(kind: str, seeds, steps: int, values: dict, record: bool = False
     """Trials of one setting (controller ``kind``, flat parameters ``values``), one per seed,
     stepped together in this process: the B learners as one kac_controller.batched.
     BatchedKernelAC, the B plants as look-ups in the plant's own transition table. Each trial
-    is the loop of kac_tools.inprocess.run_episode with that seed (plant reset, act, plant step,
+    is the loop of kac_tools.runs.inprocess.run_episode with that seed (plant reset, act, plant step,
     observe, act, ...); the observations, rewards and motor commands are those of the per-trial
     path, taken once per lattice state and action through the same adapter, message
     conversion and task profile. Returns ``displacement`` and ``joint_angle`` per trial (as in
@@ -199,7 +199,7 @@ def batched_run(kind: str, seeds, steps: int, values: dict, record: bool = False
     from kac_controller.interface import Action
     from crawler_sim.plant import action_index
     from kac_tools import tasks
-    from kac_tools.inprocess import blank_message, command_message, make_plant
+    from kac_tools.runs.inprocess import blank_message, command_message, make_plant
     seeds = [int(s) for s in seeds]
     plant_values, values = tasks.join(TASK, {}, values)
     plant_config = tasks.plant_config(TASK, plant_values)
@@ -342,11 +342,11 @@ def _where(jobs: int, ray_address, inprocess: bool) -> str:
 
 def run_inprocess(jobs: list[Planned], out: Path, steps: int, optimum: float, n_jobs: int,
                   ray_address=None, batched: bool = False) -> None:
-    """The planned trials not yet stored, in-process (kac_tools.sweep): one Ray task per trial
-    (kac_tools.inprocess.run_episode), or with ``batched`` one task per setting that steps all
+    """The planned trials not yet stored, in-process (kac_tools.runs.sweep): one Ray task per trial
+    (kac_tools.runs.inprocess.run_episode), or with ``batched`` one task per setting that steps all
     of its trials together (:func:`batched_setting`; tested equal to the per-trial path, so its
     records go to the same store)."""
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     store = cache(out, "inprocess")
     todo = [j for j in jobs if load(store, j, steps) is None]
     unit = "settings batched" if batched else "trials"
@@ -397,8 +397,8 @@ def ros_setting(job) -> list[dict]:
     method, window, trials, steps, seed, values, out_dir, domain, optimum = job
     import yaml
     from kac_ros_common.schema import nest
-    from kac_tools import analysis
-    from kac_tools.orchestrate import RunSpec, run
+    from kac_tools.reports import analysis
+    from kac_tools.runs.orchestrate import RunSpec, run
     # The setting's parameters go in as a parameter file (the YAML's values merged with the
     # method's, --set and N), not as RunSpec.agent_params: orchestrate.run writes agent_params
     # as JSON into the recorder's space-separated, shlex-parsed "open" line, which breaks on
@@ -428,8 +428,8 @@ def run_ros(jobs: list[Planned], out: Path, trials: int, steps: int, seed: int, 
             n_jobs: int, ray_address=None, domain_id: int | None = None) -> None:
     """The settings with a trial not yet stored, each one orchestrate.run (episodes = trials)
     on a ROS domain of its own, one Ray task per setting; bags under OUT/bags/<setting>/."""
-    from kac_tools import sweep
-    from kac_tools.orchestrate import PLANTS, recorded_steps
+    from kac_tools.runs import sweep
+    from kac_tools.runs.orchestrate import PLANTS, recorded_steps
     store = cache(out, "ros")
     groups: dict = {}
     for j in jobs:

@@ -61,10 +61,10 @@ def forecast_trial(mode: str, seed: int, settings: dict | None = None) -> dict:
 
 def controller_trial(kind: str, params_file: str | None, values: dict, mode: str,
                      seed: int) -> dict:
-    """One in-process episode (kac_tools.inprocess) of ``kind`` with the parameter file (in
+    """One in-process episode (kac_tools.runs.inprocess) of ``kind`` with the parameter file (in
     src/kac_controller/config) and values over it."""
-    from kac_tools.analysis import excess_metrics, tunnel_metrics
-    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.reports.analysis import excess_metrics, tunnel_metrics
+    from kac_tools.runs.inprocess import params_file_values, run_episode
     v = params_file_values(CONFIG / params_file) if params_file else {}
     v.update(values)
     ep = run_episode("tunnel", kind, STEPS, seed, values=v, plant_config=_plant_config(mode))

@@ -1,6 +1,6 @@
 """The paper's reproduction in one sweep (scripts/reproduce_paper.py): the 6 tunnel cases of
-Table 1 (in-process, kac_tools.tunnel_trials) and the crawler's Fig. 1 settings (main, Eq. 27,
-and alternative, Eq. 29, at each window N; batched, kac_tools.crawler_trials.batched_setting),
+Table 1 (in-process, kac_tools.experiments.tunnel_trials) and the crawler's Fig. 1 settings (main, Eq. 27,
+and alternative, Eq. 29, at each window N; batched, kac_tools.experiments.crawler_trials.batched_setting),
 as one list of Ray tasks, and the comparison of the regenerated rows with the stored ones.
 
 A task is (kind, job); :data:`TASKS` names the function of each kind. Every task returns plain
@@ -25,9 +25,9 @@ TUNNEL_METRICS = ("co_mean", "co_std", "co_max", "co_min", "energy_kwh", "starts
 def tunnel_episode(job) -> tuple:
     """One tunnel episode in-process, its Table 1 metrics (analysis.tunnel_metrics); ``job`` =
     (case, controller kind, steps, seed). Returns (case, seed, metrics)."""
-    from kac_tools.analysis import tunnel_metrics
-    from kac_tools.inprocess import params_file_values, run_episode
-    from kac_tools.tunnel_trials import params_file
+    from kac_tools.reports.analysis import tunnel_metrics
+    from kac_tools.runs.inprocess import params_file_values, run_episode
+    from kac_tools.experiments.tunnel_trials import params_file
     name, kind, steps, seed = job
     ep = run_episode("tunnel", kind, steps, seed, values=params_file_values(params_file(name)))
     return name, seed, tunnel_metrics(ep)
@@ -35,7 +35,7 @@ def tunnel_episode(job) -> tuple:
 
 def crawler_setting(job) -> list:
     """A crawler setting's trials, batched (crawler_trials.batched_setting)."""
-    from kac_tools.crawler_trials import batched_setting
+    from kac_tools.experiments.crawler_trials import batched_setting
     return batched_setting(job)
 
 
@@ -52,7 +52,7 @@ def run_task(kind: str, job):
 
 def tunnel_tasks(cases, episodes: int, steps: int, seed: int) -> list:
     """Every case's ``episodes`` episodes, seeds ``seed`` .. ``seed + episodes - 1``."""
-    from kac_tools.tunnel_trials import CASES
+    from kac_tools.experiments.tunnel_trials import CASES
     return [("tunnel", (name, CASES[name], steps, seed + e)) for name in cases
             for e in range(episodes)]
 
@@ -60,7 +60,7 @@ def tunnel_tasks(cases, episodes: int, steps: int, seed: int) -> list:
 def crawler_tasks(methods, windows, trials: int, steps: int, seed: int) -> list:
     """One task per Fig. 1 setting (method, N) with its ``trials`` seeds; main's first and the
     larger N first (the costliest tasks start first, so the last to finish is short)."""
-    from kac_tools import crawler_trials as ct
+    from kac_tools.experiments import crawler_trials as ct
     base = ct.yaml_params()
     optimum = ct.references()["optimum_m_per_step"]
     out = []

@@ -2,9 +2,9 @@
 kind, flat parameter overrides on top of a parameter file (the paper's config/tunnel.yaml or
 config/tunnel_tuned.yaml), and optionally the decision-period / exploration-schedule wrapper of
 kac_controller.decision_period. Every run is one ``STEPS``-step episode of the in-process loop
-(kac_tools.inprocess.run_episode, the exact control loop of the ROS system), scored over the
+(kac_tools.runs.inprocess.run_episode, the exact control loop of the ROS system), scored over the
 last 500 steps (analysis.tunnel_metrics). Episodes are cached per (case, seed) in a JSON-lines
-:class:`kac_tools.trials.TrialLog` under :func:`case_key`, so a rerun only computes what is
+:class:`kac_tools.runs.trials.TrialLog` under :func:`case_key`, so a rerun only computes what is
 missing.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from kac_tools.paths import ROOT
-from kac_tools.trials import TrialLog, digest
+from kac_tools.runs.trials import TrialLog, digest
 
 PAPER_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel.yaml"
 TUNED_YAML = ROOT / "src" / "kac_controller" / "config" / "tunnel_tuned.yaml"
@@ -115,8 +115,8 @@ def run_one_nice(c: dict, seed: int) -> dict:
 
 def run_one(c: dict, seed: int) -> dict:
     from kac_controller import factory
-    from kac_tools.analysis import tunnel_metrics
-    from kac_tools.inprocess import run_episode
+    from kac_tools.reports.analysis import tunnel_metrics
+    from kac_tools.runs.inprocess import run_episode
     wrap = {"decision_period." + k: v for k, v in c["wrap"].items()}
     if c["kind"] in factory.KERNEL_KINDS:   # the agent node's path: the factory wraps them
         ctl = factory.make_controller(c["kind"], "tunnel", {**c["values"], **wrap}, seed=seed)
@@ -147,7 +147,7 @@ def stored(log: TrialLog, c: dict, seed: int):
 
 def run_cases(cases: list[dict], seeds: list[int], log: TrialLog, jobs: int = 2,
               ray_address: str | None = None) -> None:
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     todo = [(c, s) for c in cases for s in seeds if stored(log, c, s) is None]
     if ray_address is None:
         jobs = min(jobs, 2)

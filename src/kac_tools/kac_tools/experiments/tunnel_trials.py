@@ -3,7 +3,7 @@ tunnel_limit.py): the cases of the Table 1 reproduction and their parameter file
 of a ROS case (scripts/run_experiment.py in a child process), the in-process episode and the
 E_JF-unit study's trial; the Pareto sweeps' knobs and their episode; one episode of the
 physical limit (tunnel_sim.limit). Each trial function takes plain arguments and returns plain
-results, so it runs on a Ray worker (kac_tools.sweep) as well as here.
+results, so it runs on a Ray worker (kac_tools.runs.sweep) as well as here.
 """
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ def ros_case(cmd: list[str], log_path: str) -> int:
 def inprocess_episode(job) -> dict:
     """One tunnel episode in-process with the CO profiles; ``job`` = (case, controller kind,
     steps, seed, --set overrides)."""
-    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.runs.inprocess import params_file_values, run_episode
     name, kind, steps, seed, overrides = job
     values = {**params_file_values(params_file(name)), **overrides}
     ep = run_episode("tunnel", kind, steps, seed, values=values, with_profiles=True)
@@ -85,7 +85,7 @@ def inprocess_episode(job) -> dict:
 def settling_peak(job) -> float:
     """Controller 3 at the paper's settings with E_JF in ``unit`` kWh: the mean peak CO over
     the last 500 steps [ppm]; ``job`` = (unit, seed, steps)."""
-    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.runs.inprocess import params_file_values, run_episode
     unit, seed, steps = job
     values = {**params_file_values(CONFIG / "tunnel.yaml"), "profile.energy_unit_kwh": unit}
     ep = run_episode("tunnel", "kernel_ac_main", steps, seed, values=values)
@@ -96,8 +96,8 @@ def check_cases(cases, items) -> None:
     """Every case's parameters (its file and --set) as its agent would take them, refused
     before any case starts (a typo would otherwise surface per case, after start-up)."""
     from kac_controller import factory
-    from kac_tools.cli import parse_pairs
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.cli import parse_pairs
+    from kac_tools.runs.inprocess import params_file_values
     overrides = parse_pairs(items, "--set")
     for name, kind in cases.items():
         try:
@@ -124,8 +124,8 @@ def pareto_episode(job) -> tuple:
     """One episode of a Pareto sweep: ``job`` = (controller, knob value, traffic mode, seed,
     steps); returns (controller, knob value, mode, seed, the last 500 steps' metrics)."""
     name, knob_value, mode, seed, steps = job
-    from kac_tools.analysis import excess_metrics, tunnel_metrics
-    from kac_tools.inprocess import params_file_values, run_episode
+    from kac_tools.reports.analysis import excess_metrics, tunnel_metrics
+    from kac_tools.runs.inprocess import params_file_values, run_episode
     from tunnel_sim.config import TunnelConfig
     kind, pfile, knob, _, extra = PARETO_SWEEPS[name]
     values = params_file_values(CONFIG / pfile) if pfile else {}

@@ -37,7 +37,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from kac_tools.paths import ROOT
-from kac_tools.trials import TrialCache, digest, slug
+from kac_tools.runs.trials import TrialCache, digest, slug
 
 CHECKPOINTS = (5_000, 20_000, 50_000, 100_000)
 TUNE_SEEDS = (101, 102, 103)          # settings are chosen on these only
@@ -183,7 +183,7 @@ def random_trial(env_id: str, seed: int, episodes: int = EVAL_EPISODES,
 def params_values(params_file: str | Path) -> dict:
     """The agent parameters of a shipped gym_*.yaml (node ``kac_agent``) without the node's
     selectors (controller, task, seed)."""
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
     path = Path(params_file)
     if not path.is_absolute():
         path = CONFIG_DIR / path
@@ -258,12 +258,12 @@ def kernel_trial(env_id: str, kind: str, values: Mapping, seed: int, budget: int
                  diagnose: bool = True) -> dict:
     """One online run of a project controller on the gym task, in the system's own loop (the
     plant adapter, its state messages, the profile, act -> observe as in
-    kac_tools.inprocess.run_episode), for ``budget`` env steps, evaluated at ``checkpoints``.
+    kac_tools.runs.inprocess.run_episode), for ``budget`` env steps, evaluated at ``checkpoints``.
     ``diagnose``: also return per-1,000-step TD-error RMS, value range and action saturation."""
     import gymnasium
     from kac_controller import factory
     from kac_tools import tasks
-    from kac_tools.inprocess import blank_message, command_message, make_plant
+    from kac_tools.runs.inprocess import blank_message, command_message, make_plant
     plant_values, values = tasks.join("gym", {}, {**values, "profile.env_id": env_id})
     plant = make_plant("gym", seed, tasks.plant_config("gym", plant_values))
     run = factory.run_config(kind, "gym", values, seed=seed)
@@ -444,7 +444,7 @@ class Trial:
 
 def trial_cache(out: Path) -> TrialCache:
     """The benchmark's finished trials, ``{"key": Trial.key(), "result": ...}`` files under
-    OUT/trials/ (kac_tools.trials)."""
+    OUT/trials/ (kac_tools.runs.trials)."""
     return TrialCache(Path(out) / "trials", field="result")
 
 
@@ -471,9 +471,9 @@ def load_cached(trial: Trial, out: Path) -> dict | None:
 def run_trials(trials: Sequence[Trial], out: Path, jobs: int = 2,
                address: str | None = None, runner: Callable = run_trial) -> list[dict]:
     """Every trial's result, in order: cached ones read back, the others run through
-    kac_tools.sweep (Ray, ``jobs`` at a time; ``jobs=1`` in this process) and stored as each
+    kac_tools.runs.sweep (Ray, ``jobs`` at a time; ``jobs=1`` in this process) and stored as each
     completes, with a progress line on stderr."""
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     results: list = [load_cached(t, out) for t in trials]
     todo = [i for i, r in enumerate(results) if r is None]
     print(f"[benchmark] {len(trials)} trials, {len(trials) - len(todo)} cached, "

@@ -4,12 +4,12 @@
 For one task, seed and budget of B env steps, three runs of the kernel actor-critic (main
 critic, the shipped ``gym_<env>.yaml``):
 
-1. the benchmark's own trial (:func:`kac_tools.benchmark.kernel_trial`), online for B env
+1. the benchmark's own trial (:func:`kac_tools.gym.benchmark.kernel_trial`), online for B env
    steps and evaluated with the deterministic policy at B (the checkpoint protocol);
-2. :func:`kac_tools.inprocess.run_episode` for the same T control steps (T = B plus one
+2. :func:`kac_tools.runs.inprocess.run_episode` for the same T control steps (T = B plus one
    plant step per env episode that ended before B: the step that starts the next one);
 3. the same T steps through ROS: the gym_sim plant node, the agent node and the recorder
-   (:func:`kac_tools.orchestrate.run`, one MCAP bag), the agent saving its learner at the end.
+   (:func:`kac_tools.runs.orchestrate.run`, one MCAP bag), the agent saving its learner at the end.
 
 Compared: every per-step array of the bag against run 2 (actions sampled and applied, env
 and learner rewards, TD errors, values, env steps and returns, ...; the first step and array
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kac_tools import benchmark as bm
+from kac_tools.gym import benchmark as bm
 
 KIND = "kernel_ac_main"
 # run_episode's arrays that are measurements of this machine, not of the run
@@ -101,9 +101,9 @@ def stored_checkpoint(env_id: str, seed: int, budget: int, cache: Path) -> list 
 def compare_task(env_id: str, seed: int, budget: int, out: Path,
                  domain_id: int | None = None) -> dict:
     """The three runs of the module docstring for one task; a JSON-able record."""
-    from kac_tools import analysis
-    from kac_tools.inprocess import run_episode
-    from kac_tools.orchestrate import RunSpec, run
+    from kac_tools.reports import analysis
+    from kac_tools.runs.inprocess import run_episode
+    from kac_tools.runs.orchestrate import RunSpec, run
     task = bm.TASKS[env_id]
     values = bm.params_values(task.params_file)
     w0 = time.monotonic()

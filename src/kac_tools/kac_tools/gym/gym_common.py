@@ -1,5 +1,5 @@
-"""What the in-process and the ROS Gymnasium envs share (``kac_tools.gym_envs``,
-``kac_tools.gym_ros``): the task's spaces, its observation and reward (the agent node's task
+"""What the in-process and the ROS Gymnasium envs share (``kac_tools.gym.gym_envs``,
+``kac_tools.gym.gym_ros``): the task's spaces, its observation and reward (the agent node's task
 profile) and its command, and the range of the plant seeds a reset draws."""
 from __future__ import annotations
 

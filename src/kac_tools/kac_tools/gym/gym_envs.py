@@ -2,7 +2,7 @@
 (the real plant nodes, lockstep over DDS).
 
     import gymnasium as gym
-    import kac_tools.gym_envs  # registers the ids below
+    import kac_tools.gym.gym_envs  # registers the ids below
     env = gym.make("kac/Tunnel-v0", traffic_mode="realistic")
     obs, info = env.reset(seed=1)
 
@@ -34,8 +34,8 @@ from typing import Any, Mapping
 import gymnasium as gym
 
 from kac_tools import tasks
-from kac_tools.gym_common import SEED_BOUND, ProfileSpaces
-from kac_tools.inprocess import blank_message, command_message, make_plant
+from kac_tools.gym.gym_common import SEED_BOUND, ProfileSpaces
+from kac_tools.runs.inprocess import blank_message, command_message, make_plant
 
 class PlantEnv(ProfileSpaces, gym.Env):
     """A plant core in this process, behind the Gymnasium API (see the module docstring)."""
@@ -88,8 +88,8 @@ def _register() -> None:
     for task, name in ENV_NAMES.items():
         steps = tasks.get(task).episode_steps
         # the ROS env's module (rclpy) is imported by gym.make, only when it is asked for
-        for suffix, entry in (("", "kac_tools.gym_envs:PlantEnv"),
-                              ("Ros", "kac_tools.gym_ros:RosPlantEnv")):
+        for suffix, entry in (("", "kac_tools.gym.gym_envs:PlantEnv"),
+                              ("Ros", "kac_tools.gym.gym_ros:RosPlantEnv")):
             env_id = f"kac/{name}{suffix}-v0"
             if env_id not in gym.registry:
                 gym.register(env_id, entry_point=entry, max_episode_steps=steps,

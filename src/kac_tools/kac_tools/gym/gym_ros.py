@@ -1,5 +1,5 @@
 """The Gymnasium API over the real ROS 2 plant nodes (``kac/TunnelRos-v0``,
-``kac/CrawlerRos-v0``; kac_tools.gym_envs registers them).
+``kac/CrawlerRos-v0``; kac_tools.gym.gym_envs registers them).
 
 The env starts the plant node as its own process (``ros2 run tunnel_sim tunnel_sim`` in
 lockstep, no autostart, no fail-safe timeout: the agent may think as long as it likes) on a
@@ -36,8 +36,9 @@ from typing import Any, Mapping
 
 import gymnasium as gym
 
-from kac_tools import orchestrate, shm, tasks
-from kac_tools.gym_common import SEED_BOUND, ProfileSpaces
+from kac_tools.runs import orchestrate, shm
+from kac_tools import tasks
+from kac_tools.gym.gym_common import SEED_BOUND, ProfileSpaces
 
 DISCOVERY_TIMEOUT_S = 60.0   # plant start-up and DDS matching on a busy machine [s]
 

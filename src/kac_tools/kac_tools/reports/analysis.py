@@ -1,6 +1,6 @@
 """Bags -> numpy arrays -> the paper's tables (no ROS needed; mcap + mcap_ros2 only).
 
-    from kac_tools import analysis
+    from kac_tools.reports import analysis
     ep = analysis.load_episode("results/bags/tunnel_kernel_ac_main/episode_000")
     ep["co_peak"], ep["fans_running"], ep["td_error"]        # one entry per plant step
     analysis.tunnel_metrics(ep)                               # Table 1 columns, last 500 steps
@@ -28,8 +28,8 @@ import numpy as np
 
 from kac_ros_common.topics import AGENT_NODE, STATUS_TYPE
 from kac_tools import tasks
-from kac_tools.bag import iter_bag, read_metadata, recorded_counts
-from kac_tools.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
+from kac_tools.bags.bag import iter_bag, read_metadata, recorded_counts
+from kac_tools.reports.task_metrics import (CRAWLER_FIELDS, TUNNEL_FIELDS, PartialEpisode,  # noqa: F401
                                     check_whole, crawler_metrics, gym_metrics, tunnel_metrics)
 
 STATUS_FIELDS = ("reward", "td_error", "value", "critic_solve_time", "window_fill", "learning",
@@ -169,7 +169,7 @@ def select_own(states: list, statuses: list, steps: int | None, bag: str = "bag"
 
 def from_publisher(messages: list, node: str, what: str, bag: str, notes: list[str]) -> list:
     """The messages (``bag.BagMessage``) that node ``node`` published, where the bag says who
-    sent each (the recorder keeps a channel per publisher: ``kac_tools.bag``).
+    sent each (the recorder keeps a channel per publisher: ``kac_tools.bags.bag``).
 
     A publisher is its DDS GID; its node is the name the graph gave it (a sender first seen
     before the graph named it has a channel without one, and later channels with it). The

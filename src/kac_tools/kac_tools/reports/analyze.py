@@ -52,7 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kac_tools import cli, tasks
+from kac_tools.runs import cli
+from kac_tools import tasks
 
 
 
@@ -131,8 +132,8 @@ def find_cases(args: list[str]) -> tuple[list[Case], list[str]]:
 
 def load(episode: Episode) -> None:
     """Fill ``episode`` from its bag: the arrays, or why it is partial or refused."""
-    from kac_tools.analysis import BagRefused, PartialBagWarning, load_episode
-    from kac_tools.bag import METADATA_MISSING, read_metadata
+    from kac_tools.reports.analysis import BagRefused, PartialBagWarning, load_episode
+    from kac_tools.bags.bag import METADATA_MISSING, read_metadata
 
     try:
         full = read_metadata(episode.bag)
@@ -179,7 +180,7 @@ def episode_metrics(ep: dict, task: str, window: int, limit: float, plant_params
 
 def analyse(case: Case, window: int | None, limit: float, allow_partial: bool) -> None:
     """Load the case's bags and compute its row (whole episodes only unless allow_partial)."""
-    from kac_tools.analysis import aggregate
+    from kac_tools.reports.analysis import aggregate
 
     for e in case.episodes:
         load(e)
@@ -372,7 +373,7 @@ def _slug(name: str) -> str:
 
 def write_figures(cases: list[Case], out: Path, limit: float) -> list[Path]:
     """The figures of the module docstring, for the cases with an analysed episode."""
-    from kac_tools import figures
+    from kac_tools.reports import figures
 
     written: list[Path] = []
     for task, spec in tasks.TASKS.items():

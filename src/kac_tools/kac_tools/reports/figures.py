@@ -26,7 +26,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from kac_tools.analysis import block_std  # noqa: E402
+from kac_tools.reports.analysis import block_std  # noqa: E402
 
 DPI = 110
 

@@ -111,7 +111,7 @@ def tunnel_heading(windows: str, limit: float) -> str:
 
 
 def tunnel_figures(shown: Mapping[str, Mapping], out: Path, limit: float, slug) -> list[Path]:
-    from kac_tools import figures
+    from kac_tools.reports import figures
     written = [figures.fig_peak_co(ep, out / f"tunnel_peak_co_{slug(name)}.png", co_ref=limit,
                                    title=f"{name}: peak CO and fans running "
                                          f"({Path(ep['path']).name})")
@@ -248,7 +248,7 @@ def gym_heading(windows: str, limit: float) -> str:
 
 def gym_figures(shown: Mapping[str, Mapping], out: Path, limit: float, slug) -> list[Path]:
     """Return of each finished environment episode against the plant step it ended at."""
-    from kac_tools import figures
+    from kac_tools.reports import figures
     curves = {name: env_episodes(ep) for name, ep in shown.items()}
     return [figures.fig_env_returns({n: (c[2], c[0]) for n, c in curves.items()},
                                     out / "gym_returns.png")]

@@ -2,7 +2,7 @@
 profile + controller, with the plant's states converted exactly as the plant node converts them
 (its ros_conversions.fill_state) and the learner status filled as the agent node fills it.
 
-    from kac_tools.inprocess import run_episode
+    from kac_tools.runs.inprocess import run_episode
     ep = run_episode("tunnel", "kernel_ac_main", steps=5000, seed=1)
     analysis.tunnel_metrics(ep)
 
@@ -26,7 +26,7 @@ from kac_ros_common.topics import AGENT_NODE
 from kac_controller.status import fill_status
 
 from kac_tools import tasks
-from kac_tools.analysis import episode_arrays
+from kac_tools.reports.analysis import episode_arrays
 
 
 def params_file_values(path, node: str = AGENT_NODE) -> dict:

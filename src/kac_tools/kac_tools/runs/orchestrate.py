@@ -55,9 +55,9 @@ from pathlib import Path
 
 from kac_ros_common import topics as _topics
 from kac_ros_common.topics import AGENT_NODE, STATUS_KEY, StepTopic
-from kac_tools import shm
+from kac_tools.runs import shm
 from kac_tools.paths import ROOT
-from kac_tools.progress import Progress
+from kac_tools.runs.progress import Progress
 
 # the plants' nodes and interfaces (kac_ros_common.topics), as dicts
 PLANTS = {task: plant.as_dict() for task, plant in _topics.PLANTS.items()}
@@ -293,7 +293,7 @@ def effective_agent_params(controller: str, task: str, params_file: Path | None,
     controller or task is unknown or the file unreadable (the agent then refuses to start,
     naming it)."""
     from kac_controller import factory
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
 
     try:
         specs = factory.parameter_specs(controller, task)
@@ -311,7 +311,7 @@ def coupled_params(spec: RunSpec, params_file) -> tuple[dict, dict]:
     checks states against; an explicit agent value (file or override) that disagrees with
     the plant's is refused naming both (RunFailed)."""
     from kac_tools import tasks
-    from kac_tools.inprocess import params_file_values
+    from kac_tools.runs.inprocess import params_file_values
 
     task = tasks.get(spec.task)
     plant_values = tasks.plant_config_values(spec.task, spec.plant_params)
@@ -993,7 +993,7 @@ def _await_fail_safe_recorded(plant: Child, recorder: Child, state_topic: str,
 def _with_fail_safe_note(message: str, recorder, out: Path, steps: int | None = None) -> str:
     """Add what the last open bag says about the plant's fail-safe (it is closed by now), and,
     if the recorder could not close it, how many steps it saved (the bag is then recovered
-    into a finished file, see ``kac_tools.bag.recover_bag``)."""
+    into a finished file, see ``kac_tools.bags.bag.recover_bag``)."""
     if recorder is not None and recorder.alive():
         try:
             recorder.send("close")
@@ -1004,7 +1004,7 @@ def _with_fail_safe_note(message: str, recorder, out: Path, steps: int | None = 
     if not bags:
         return message
     try:
-        from kac_tools.bag import iter_bag, recover_bag
+        from kac_tools.bags.bag import iter_bag, recover_bag
         first_fail_safe, last_step = None, None
         status: dict = {}
         saved: set = set()

@@ -1,6 +1,6 @@
 """Sweeps: independent trials on Ray, locally or on a cluster.
 
-    from kac_tools import sweep
+    from kac_tools.runs import sweep
     for index, result in sweep.run(trial_fn, [args0, args1, ...], jobs=2):
         ...                                    # results as they complete
 
@@ -11,12 +11,12 @@ tunnel_limit.py, diagnose_crawler.py and benchmark_gym.py, each with the options
 nothing changes for a user on one machine; ``address="auto"`` or ``"HOST:PORT"`` (the scripts' ``--ray-address``)
 runs the same trials on a running Ray cluster. ``jobs=1`` without an address runs the trials
 in this process, in order, without Ray (debugging, and the reference the tests compare Ray
-against). The scripts keep their caches (kac_tools.trials), resume and progress display
-(kac_tools.progress) on the machine that runs them: a trial returns its result, and the script
+against). The scripts keep their caches (kac_tools.runs.trials), resume and progress display
+(kac_tools.runs.progress) on the machine that runs them: a trial returns its result, and the script
 stores it.
 
 Workers import the project from the same paths as this process: ``src/*`` goes into their
-``PYTHONPATH``. A trial function lives in a kac_tools module (kac_tools.crawler_trials,
+``PYTHONPATH``. A trial function lives in a kac_tools module (kac_tools.experiments.crawler_trials,
 tunnel_trials, tuning, benchmark, ...) or in the running script itself (sent by value), never
 in another script. On a cluster every node needs the repository at the same path and its
 ``.venv`` (README, "Sweeps on a Ray cluster").
@@ -233,10 +233,10 @@ def run_all(fn: Callable, arg_tuples: Iterable[tuple], jobs: int = 2,
 
 def episode_metrics(task: str, kind: str, steps: int, seed: int, values: dict | None = None,
                     plant_values: dict | None = None) -> dict:
-    """A ready-made trial: one in-process episode (``kac_tools.inprocess.run_episode``) and its
+    """A ready-made trial: one in-process episode (``kac_tools.runs.inprocess.run_episode``) and its
     metrics (Table 1's for the tunnel over the last 500 steps, the speed for the crawler)."""
     from kac_tools import tasks
-    from kac_tools.inprocess import run_episode
+    from kac_tools.runs.inprocess import run_episode
     analysis = tasks.get(task).analysis
     ep = run_episode(task, kind, steps, seed=seed, values=values,
                      plant_config=tasks.plant_config(task, plant_values) if plant_values else None)

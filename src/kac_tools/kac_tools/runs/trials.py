@@ -7,7 +7,7 @@ settings, seed, steps) is the one stored; a changed setting runs the trial again
 - :class:`TrialCache`: one JSON file per trial under a directory, written atomically (a
   temporary file renamed over the old one, so a stopped run never leaves half a file). The
   file either holds ``{"key": KEY, FIELD: RESULT}`` (``field="result"`` or ``"metrics"``:
-  kac_tools.benchmark, compare_sb3.py) or is the result itself with its key among its fields
+  kac_tools.gym.benchmark, compare_sb3.py) or is the result itself with its key among its fields
   (``field=None``: the crawler experiment's records carry their ``steps`` and
   ``params_hash``).
 - :class:`TrialLog`: one JSON-lines file, a row per trial with its ``key`` (a hash) and

@@ -1,0 +1,1 @@
+"""MCAP bags: writing and reading them (rosbag2 layout), the recorder process, playback."""

@@ -1,0 +1,1 @@
+"""The experiments' machinery: the crawler and tunnel trials, tuning, predictive ventilation, the paper's reproduction."""
