@@ -278,8 +278,10 @@ def test_topic_pub_reaches_an_echo(graph):
         if echo.poll() is None:
             echo.kill()
             echo.wait()
-    # ros2cli says it waits only if the subscription has not matched when it first looks
-    text = pub.stdout.removeprefix("Waiting for at least 1 matching subscription(s)...\n")
+    # ros2cli says it waits (once a second) only while the subscription has not matched yet
+    text = pub.stdout
+    while text.startswith("Waiting for at least 1 matching subscription(s)...\n"):
+        text = text.removeprefix("Waiting for at least 1 matching subscription(s)...\n")
     assert text.startswith("publisher: beginning loop\n"
                            "publishing #1: std_msgs.msg.String(data='hello')\n\n"), pub.stdout
     assert "publishing #50: " in text

@@ -170,6 +170,9 @@ UNKNOWN = "_NODE_NAME_UNKNOWN_"
     ({"/s": [UNKNOWN], "/c": ["agent"]}, {}, True, "by count"),      # names lag, counts right
     ({"/s": ["plant", UNKNOWN], "/c": ["agent"]}, {}, True, "judge"),   # one too many
     ({"/s": [UNKNOWN, UNKNOWN], "/c": ["agent"]}, {}, True, "missing"),
+    # the run's own still unnamed, a named stranger beside them: judged (it is foreign)
+    ({"/s": [UNKNOWN, "rogue"], "/c": [UNKNOWN]}, {}, True, "judge"),
+    ({"/s": [UNKNOWN, "rogue"], "/c": [UNKNOWN]}, {}, False, "wait"),
 ])
 def test_a_graph_snapshot_is_judged_once_it_shows_the_runs_own_named_publishers(
         pubs, subs, timed_out, verdict):

@@ -555,7 +555,8 @@ def graph_verdict(publishers: dict[str, list[str]], subscribers: dict[str, list[
     info can lag the endpoints by more than a minute) but each topic has as many publishers as
     expected, which still shows a second run or a rogue publisher: accepted without judging;
     ``"missing"``: the run's own publishers never showed; else ``"judge"`` (an endpoint that
-    never got a node name is judged foreign)."""
+    never got a node name is judged foreign), and so when a publisher the graph names is not
+    the run's own, even if the run's own endpoints are still unnamed."""
     named = not any(n.startswith(UNKNOWN_NODE)
                     for v in (*publishers.values(), *subscribers.values()) for n in v)
     present = all(all(w in publishers.get(t, []) for w in want) for t, want in expected.items())
@@ -563,6 +564,10 @@ def graph_verdict(publishers: dict[str, list[str]], subscribers: dict[str, list[
         return "judge"
     if not timed_out:
         return "wait"
+    # a named publisher that is not the run's own is foreign, whatever the others' names
+    if any(n not in want and not n.startswith(UNKNOWN_NODE)
+           for t, want in expected.items() for n in publishers.get(t, [])):
+        return "judge"
     if not named and all(len(publishers.get(t, [])) == len(want) for t, want in expected.items()):
         return "by count"
     return "judge" if present else "missing"
